@@ -1,0 +1,597 @@
+//! Configuration files: gait, lateral controller, robot, scenario (all TOML).
+//!
+//! Every shipped file under `config/` explains each key with its unit; unknown keys are
+//! errors. Errors name the file, the key and the problem.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use serde::de::DeserializeOwned;
+
+use crate::msgs::{CommandKind, Side};
+
+/// A configuration problem, naming the file and the key.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("{}: {key}: {message}", path.display())]
+pub struct ConfigError {
+    pub path: PathBuf,
+    /// Dotted key path, e.g. `step.duration_s`; `-` when the whole file is concerned.
+    pub key: String,
+    pub message: String,
+}
+
+impl ConfigError {
+    pub fn new(path: &Path, key: impl Into<String>, message: impl Into<String>) -> Self {
+        Self { path: path.to_owned(), key: key.into(), message: message.into() }
+    }
+}
+
+fn read_table(path: &Path) -> Result<toml::Table, ConfigError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| ConfigError::new(path, "-", format!("cannot read: {e}")))?;
+    text.parse::<toml::Table>().map_err(|e| ConfigError::new(path, "-", e.message().to_owned()))
+}
+
+/// Deserialize `table` (read from `path`) into `T`; an error names the offending key.
+fn from_table<T: DeserializeOwned>(path: &Path, table: toml::Table) -> Result<T, ConfigError> {
+    serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+        let key = e.path().to_string();
+        let key = if key == "." { "-".to_owned() } else { key };
+        ConfigError::new(path, key, e.into_inner().message().to_owned())
+    })
+}
+
+/// Read and deserialize a TOML file.
+pub fn load<T: DeserializeOwned>(path: &Path) -> Result<T, ConfigError> {
+    from_table(path, read_table(path)?)
+}
+
+/// Overlay `over` onto `base`, key by key (tables merge, other values replace).
+pub fn merge_tables(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+fn check(path: &Path, key: &str, ok: bool, message: impl FnOnce() -> String) -> Result<(), ConfigError> {
+    if ok { Ok(()) } else { Err(ConfigError::new(path, key, message())) }
+}
+
+fn finite_in(path: &Path, key: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), ConfigError> {
+    check(path, key, v.is_finite() && (lo..=hi).contains(&v), || {
+        format!("{v} {unit} is outside [{lo}, {hi}] {unit}")
+    })
+}
+
+/// Whole number of ticks in `seconds` at `rate_hz`, or an error if it is not one.
+fn ticks_of(path: &Path, key: &str, seconds: f64, rate_hz: f64, min: u32) -> Result<u32, ConfigError> {
+    let exact = seconds * rate_hz;
+    let n = exact.round();
+    check(path, key, (exact - n).abs() < 1e-6 && n >= f64::from(min) && n < 1e7, || {
+        format!(
+            "{seconds} s is not a whole number (≥ {min}) of {} s ticks: it is {exact} ticks",
+            1.0 / rate_hz
+        )
+    })?;
+    Ok(n as u32)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Gait
+
+/// `config/gait.toml`: step timing, command ranges and limits of the sagittal plane.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct GaitConfig {
+    /// Tick rate of the generator [Hz]; every duration below is a whole number of ticks.
+    pub tick_rate_hz: f64,
+    pub step: StepConfig,
+    pub stride: RangeConfig,
+    pub feet_distance: RangeConfig,
+    pub steering: SteeringConfig,
+    pub start: StartConfig,
+    pub limits: LimitsConfig,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct StepConfig {
+    /// D, duration of one step (single support; impact and lift-off are one tick) [s].
+    pub duration_s: f64,
+    /// Swing-foot apex height above the ground [m].
+    pub clearance_m: f64,
+}
+
+/// An online-commanded quantity: its value at start and its allowed range.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RangeConfig {
+    pub initial_m: f64,
+    pub min_m: f64,
+    pub max_m: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SteeringConfig {
+    /// Largest |φ| per step [deg] (the paper's stated 30°).
+    pub max_per_step_deg: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartConfig {
+    /// Double-support weight shift before the first lift-off [s].
+    pub weight_shift_s: f64,
+    /// Foot that swings first.
+    pub first_swing: Side,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsConfig {
+    /// Fraction of the eq. 19 bound g·l/(2h) used for sagittal CoM accelerations (0, 1].
+    pub accel_fraction: f64,
+    /// Smallest clearance kept between the two soles' edges [m]: with the sole width it
+    /// bounds the feet distance from below.
+    pub sole_gap_m: f64,
+}
+
+/// Gait parameters in ticks and SI units, validated.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GaitParams {
+    /// Tick period [s].
+    pub dt: f64,
+    /// Step duration [ticks].
+    pub step_ticks: u32,
+    /// Weight-shift duration before the first step [ticks].
+    pub shift_ticks: u32,
+    /// Swing apex height [m].
+    pub clearance: f64,
+    /// Stride at start, and its range [m].
+    pub stride_initial: f64,
+    pub stride_min: f64,
+    pub stride_max: f64,
+    /// Feet distance at start, and its range [m] (lower bound raised by the soles later).
+    pub feet_distance_initial: f64,
+    pub feet_distance_min: f64,
+    pub feet_distance_max: f64,
+    /// Largest |φ| per step [rad].
+    pub steer_max: f64,
+    pub first_swing: Side,
+    pub accel_fraction: f64,
+    pub sole_gap: f64,
+}
+
+impl GaitParams {
+    /// Step duration D [s].
+    pub fn step_duration(&self) -> f64 {
+        f64::from(self.step_ticks) * self.dt
+    }
+}
+
+impl GaitConfig {
+    /// Check ranges and convert durations to ticks. `path` names the file in errors.
+    pub fn params(&self, path: &Path) -> Result<GaitParams, ConfigError> {
+        finite_in(path, "tick_rate_hz", self.tick_rate_hz, 1.0, 10_000.0, "Hz")?;
+        let rate = self.tick_rate_hz;
+        let step_ticks = ticks_of(path, "step.duration_s", self.step.duration_s, rate, 4)?;
+        let shift_ticks = ticks_of(path, "start.weight_shift_s", self.start.weight_shift_s, rate, 1)?;
+        finite_in(path, "step.clearance_m", self.step.clearance_m, 0.0, 0.3, "m")?;
+        for (name, r, hi) in [("stride", &self.stride, 1.0), ("feet_distance", &self.feet_distance, 1.0)] {
+            finite_in(path, &format!("{name}.min_m"), r.min_m, 0.0, hi, "m")?;
+            finite_in(path, &format!("{name}.max_m"), r.max_m, r.min_m, hi, "m")?;
+            finite_in(path, &format!("{name}.initial_m"), r.initial_m, r.min_m, r.max_m, "m")?;
+        }
+        finite_in(path, "steering.max_per_step_deg", self.steering.max_per_step_deg, 0.0, 45.0, "deg")?;
+        check(path, "limits.accel_fraction", self.limits.accel_fraction > 0.0 && self.limits.accel_fraction <= 1.0, || {
+            format!("{} is outside (0, 1]", self.limits.accel_fraction)
+        })?;
+        finite_in(path, "limits.sole_gap_m", self.limits.sole_gap_m, 0.0, 0.2, "m")?;
+        Ok(GaitParams {
+            dt: 1.0 / rate,
+            step_ticks,
+            shift_ticks,
+            clearance: self.step.clearance_m,
+            stride_initial: self.stride.initial_m,
+            stride_min: self.stride.min_m,
+            stride_max: self.stride.max_m,
+            feet_distance_initial: self.feet_distance.initial_m,
+            feet_distance_min: self.feet_distance.min_m,
+            feet_distance_max: self.feet_distance.max_m,
+            steer_max: self.steering.max_per_step_deg.to_radians(),
+            first_swing: self.start.first_swing,
+            accel_fraction: self.limits.accel_fraction,
+            sole_gap: self.limits.sole_gap_m,
+        })
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Lateral
+
+/// `config/lateral.toml`: the preview controller of sec. 4.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct LateralConfig {
+    /// Preview horizon N·T [s]; N = horizon / tick period.
+    pub horizon_s: f64,
+    /// Q, weight on the squared ZMP tracking error in eq. 11 [1/m²].
+    pub q_zmp: f64,
+    /// R, weight on the squared jerk in eq. 11 (r = R/Q) [s⁶/m²].
+    pub r_jerk: f64,
+    /// Gravity g [m/s²].
+    pub gravity: f64,
+}
+
+/// Lateral controller parameters, validated.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LateralParams {
+    /// Preview horizon N [samples].
+    pub horizon: u32,
+    pub q_zmp: f64,
+    pub r_jerk: f64,
+    pub gravity: f64,
+}
+
+impl LateralConfig {
+    /// Check the values; `dt` is the tick period [s].
+    pub fn params(&self, path: &Path, dt: f64) -> Result<LateralParams, ConfigError> {
+        let horizon = ticks_of(path, "horizon_s", self.horizon_s, 1.0 / dt, 2)?;
+        finite_in(path, "q_zmp", self.q_zmp, 1e-12, 1e12, "")?;
+        finite_in(path, "r_jerk", self.r_jerk, 1e-12, 1e12, "")?;
+        finite_in(path, "gravity", self.gravity, 0.1, 100.0, "m/s²")?;
+        Ok(LateralParams { horizon, q_zmp: self.q_zmp, r_jerk: self.r_jerk, gravity: self.gravity })
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Robot
+
+/// `config/robots/*.toml`: which URDF, which frames, the home posture, IK settings.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Robot name: the `{robot}` key segment.
+    pub name: String,
+    /// URDF file, relative to the robot config file.
+    pub urdf: PathBuf,
+    pub frames: FrameNames,
+    pub sole: SoleConfig,
+    /// Home (walking) posture: joint name → position [rad]; joints not listed are at 0.
+    /// Both soles must be flat and level in it.
+    #[serde(default)]
+    pub home: BTreeMap<String, f64>,
+    pub ik: IkConfig,
+    /// Per-joint overrides of the URDF limits.
+    #[serde(default)]
+    pub joints: BTreeMap<String, JointOverride>,
+}
+
+/// URDF frames (links) the gait and the IK act on.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameNames {
+    /// Sole frames: origin at the centre of the sole's contact rectangle, z up, x forward.
+    pub left_sole: String,
+    pub right_sole: String,
+    /// Ankle frames: the stance point of the virtual leg (eq. 15).
+    pub left_ankle: String,
+    pub right_ankle: String,
+    /// Waist (pelvis) frame: level-2 orientation task.
+    pub waist: String,
+    /// Torso frame: level-3 roll task.
+    pub torso: String,
+}
+
+/// The sole's contact rectangle [m].
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SoleConfig {
+    /// Heel-to-toe length l (eq. 19) [m].
+    pub length_m: f64,
+    /// Width [m].
+    pub width_m: f64,
+}
+
+/// Whole-body IK settings (sec. 6.2, eq. 14).
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct IkConfig {
+    /// Task gains λ per tick (1 = correct the whole error in one tick).
+    pub gain_feet: f64,
+    pub gain_com: f64,
+    pub gain_waist: f64,
+    pub gain_torso: f64,
+    pub gain_posture: f64,
+    /// Damping of the least-squares solves (singularity robustness) [–].
+    pub damping: f64,
+    /// Solver passes per tick (re-linearised Gauss-Newton iterations).
+    pub iterations: u32,
+    /// Which solver runs the constrained levels.
+    #[serde(default = "IkConfig::default_solver")]
+    pub solver: IkSolver,
+}
+
+impl IkConfig {
+    fn default_solver() -> IkSolver {
+        IkSolver::Nullspace
+    }
+}
+
+/// The solver of the strict-priority stack.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IkSolver {
+    /// Exact nullspace projections with active-set joint limits.
+    Nullspace,
+    /// One QP per level (Clarabel interior point), higher levels as equality constraints.
+    Clarabel,
+    /// One QP per level (OSQP ADMM).
+    Osqp,
+}
+
+/// Override of one joint's URDF limits.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointOverride {
+    /// Lower position limit [rad].
+    pub lower: Option<f64>,
+    /// Upper position limit [rad].
+    pub upper: Option<f64>,
+    /// Velocity limit [rad/s].
+    pub velocity: Option<f64>,
+}
+
+impl RobotConfig {
+    /// The URDF path, resolved against the directory of the robot file `path`.
+    pub fn urdf_path(&self, path: &Path) -> PathBuf {
+        path.parent().unwrap_or(Path::new(".")).join(&self.urdf)
+    }
+
+    /// Check the values that do not need the URDF.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        crate::keys::check_robot(&self.name).map_err(|e| ConfigError::new(path, "name", e.to_string()))?;
+        finite_in(path, "sole.length_m", self.sole.length_m, 0.01, 1.0, "m")?;
+        finite_in(path, "sole.width_m", self.sole.width_m, 0.01, 1.0, "m")?;
+        for (k, v) in &self.home {
+            check(path, &format!("home.{k}"), v.is_finite(), || format!("{v} is not finite"))?;
+        }
+        let ik = &self.ik;
+        for (k, v) in [
+            ("ik.gain_feet", ik.gain_feet),
+            ("ik.gain_com", ik.gain_com),
+            ("ik.gain_waist", ik.gain_waist),
+            ("ik.gain_torso", ik.gain_torso),
+            ("ik.gain_posture", ik.gain_posture),
+        ] {
+            finite_in(path, k, v, 0.0, 1.0, "")?;
+        }
+        finite_in(path, "ik.damping", ik.damping, 0.0, 1.0, "")?;
+        check(path, "ik.iterations", (1..=20).contains(&ik.iterations), || {
+            format!("{} is outside [1, 20]", ik.iterations)
+        })?;
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Scenario
+
+/// A scenario (`config/scenarios/*.toml`): robot + gait + lateral files, overrides, and a
+/// timed command script. Paths are relative to the scenario file.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// One line saying what the scenario shows.
+    pub description: String,
+    pub robot: PathBuf,
+    pub gait: PathBuf,
+    pub lateral: PathBuf,
+    /// Keys of the gait file to override, same layout as the gait file.
+    #[serde(default)]
+    pub gait_overrides: toml::Table,
+    #[serde(default)]
+    pub lateral_overrides: toml::Table,
+    pub end: EndConfig,
+    #[serde(default)]
+    pub script: Vec<ScriptEntry>,
+}
+
+/// When the run ends.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EndConfig {
+    /// Keep running this long after the walk returns to Idle after its last command [s].
+    pub idle_s: f64,
+    /// Hard limit on the run [s].
+    pub max_s: f64,
+}
+
+/// One scripted command: exactly one trigger and exactly one command key.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScriptEntry {
+    /// Send at this generator time [s] …
+    pub at_s: Option<f64>,
+    /// … or at the first tick of this step (1 = first step).
+    pub at_step: Option<u32>,
+    pub start: Option<bool>,
+    pub stop: Option<bool>,
+    /// Heading change for the next step [deg], positive = left.
+    pub steer_deg: Option<f64>,
+    /// Stride [m].
+    pub stride_m: Option<f64>,
+    /// Feet distance [m].
+    pub feet_distance_m: Option<f64>,
+}
+
+/// When a scripted command is sent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Trigger {
+    /// At the first tick with t ≥ this time [s], as a tick number.
+    Tick(u64),
+    /// At the first tick of this step.
+    Step(u32),
+}
+
+/// A validated script entry.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ScriptCommand {
+    pub trigger: Trigger,
+    pub kind: CommandKind,
+}
+
+/// A loaded scenario with its files read and checked.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub path: PathBuf,
+    pub description: String,
+    pub robot_path: PathBuf,
+    pub robot: RobotConfig,
+    pub gait: GaitParams,
+    pub gait_config: GaitConfig,
+    pub lateral: LateralParams,
+    pub script: Vec<ScriptCommand>,
+    /// Idle time after the last command before the run ends [ticks].
+    pub end_idle_ticks: u64,
+    /// Hard limit [ticks].
+    pub max_ticks: u64,
+}
+
+impl Scenario {
+    /// Read a scenario and every file it names.
+    pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
+        let file: ScenarioFile = load(path)?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let robot_path = dir.join(&file.robot);
+        let robot: RobotConfig = load(&robot_path)?;
+        robot.validate(&robot_path)?;
+
+        let gait_path = dir.join(&file.gait);
+        let mut gait_table = read_table(&gait_path)?;
+        merge_tables(&mut gait_table, file.gait_overrides.clone());
+        let gait_config: GaitConfig = from_table(&gait_path, gait_table)
+            .map_err(|e| ConfigError { message: format!("{} (after gait_overrides of {})", e.message, path.display()), ..e })?;
+        let gait = gait_config.params(&gait_path)?;
+
+        let lateral_path = dir.join(&file.lateral);
+        let mut lateral_table = read_table(&lateral_path)?;
+        merge_tables(&mut lateral_table, file.lateral_overrides.clone());
+        let lateral_config: LateralConfig = from_table(&lateral_path, lateral_table)?;
+        let lateral = lateral_config.params(&lateral_path, gait.dt)?;
+
+        finite_in(path, "end.idle_s", file.end.idle_s, 0.0, 3600.0, "s")?;
+        finite_in(path, "end.max_s", file.end.max_s, 0.0, 86_400.0, "s")?;
+        let script = file
+            .script
+            .iter()
+            .enumerate()
+            .map(|(i, e)| e.validate(path, i, gait.dt))
+            .collect::<Result<Vec<_>, _>>()?;
+        let end_idle_ticks = (file.end.idle_s / gait.dt).round() as u64;
+        let max_ticks = (file.end.max_s / gait.dt).round() as u64;
+        Ok(Scenario {
+            path: path.to_owned(),
+            description: file.description,
+            robot_path,
+            robot,
+            gait,
+            gait_config,
+            lateral,
+            script,
+            end_idle_ticks,
+            max_ticks,
+        })
+    }
+}
+
+impl ScriptEntry {
+    fn validate(&self, path: &Path, index: usize, dt: f64) -> Result<ScriptCommand, ConfigError> {
+        let key = |k: &str| format!("script[{index}].{k}");
+        let trigger = match (self.at_s, self.at_step) {
+            (Some(t), None) => {
+                finite_in(path, &key("at_s"), t, 0.0, 86_400.0, "s")?;
+                Trigger::Tick((t / dt).round() as u64)
+            }
+            (None, Some(s)) => {
+                check(path, &key("at_step"), s >= 1, || "steps are numbered from 1".into())?;
+                Trigger::Step(s)
+            }
+            _ => {
+                return Err(ConfigError::new(path, format!("script[{index}]"), "set exactly one of at_s, at_step"));
+            }
+        };
+        let mut kinds = Vec::new();
+        if self.start == Some(true) {
+            kinds.push(CommandKind::Start);
+        }
+        if self.stop == Some(true) {
+            kinds.push(CommandKind::Stop);
+        }
+        if let Some(deg) = self.steer_deg {
+            check(path, &key("steer_deg"), deg.is_finite(), || format!("{deg} is not finite"))?;
+            kinds.push(CommandKind::Steer { phi: deg.to_radians() });
+        }
+        if let Some(m) = self.stride_m {
+            check(path, &key("stride_m"), m.is_finite(), || format!("{m} is not finite"))?;
+            kinds.push(CommandKind::Stride { stride: m });
+        }
+        if let Some(m) = self.feet_distance_m {
+            check(path, &key("feet_distance_m"), m.is_finite(), || format!("{m} is not finite"))?;
+            kinds.push(CommandKind::FeetDistance { distance: m });
+        }
+        match kinds.as_slice() {
+            [kind] => Ok(ScriptCommand { trigger, kind: *kind }),
+            _ => Err(ConfigError::new(
+                path,
+                format!("script[{index}]"),
+                "set exactly one of start = true, stop = true, steer_deg, stride_m, feet_distance_m",
+            )),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn merge_overlays_nested_keys() {
+        let mut base: toml::Table = "a = 1\n[step]\nx = 1\ny = 2".parse().unwrap();
+        merge_tables(&mut base, "[step]\ny = 3".parse().unwrap());
+        assert_eq!(base["a"].as_integer(), Some(1));
+        assert_eq!(base["step"]["x"].as_integer(), Some(1));
+        assert_eq!(base["step"]["y"].as_integer(), Some(3));
+    }
+
+    #[test]
+    fn script_entries_need_one_trigger_and_one_command() {
+        let p = Path::new("s.toml");
+        let e = ScriptEntry { at_s: Some(1.0), at_step: None, start: None, stop: None, steer_deg: Some(10.0), stride_m: None, feet_distance_m: None };
+        let c = e.validate(p, 0, 0.01).unwrap();
+        assert_eq!(c.trigger, Trigger::Tick(100));
+        assert_eq!(c.kind, CommandKind::Steer { phi: 10f64.to_radians() });
+        let two = ScriptEntry { stride_m: Some(0.3), ..e.clone() };
+        let err = two.validate(p, 3, 0.01).unwrap_err();
+        assert_eq!(err.key, "script[3]");
+        let none = ScriptEntry { at_s: None, ..e };
+        assert!(none.validate(p, 0, 0.01).unwrap_err().message.contains("at_s, at_step"));
+    }
+
+    #[test]
+    fn durations_must_be_whole_ticks() {
+        let p = Path::new("g.toml");
+        assert_eq!(ticks_of(p, "k", 0.4, 100.0, 1), Ok(40));
+        assert_eq!(ticks_of(p, "k", 0.4, 1000.0, 1), Ok(400));
+        let err = ticks_of(p, "step.duration_s", 0.405, 100.0, 1).unwrap_err();
+        assert_eq!(err.key, "step.duration_s");
+        assert!(err.to_string().starts_with("g.toml: step.duration_s: 0.405 s is not a whole number"));
+    }
+}

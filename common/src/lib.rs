@@ -1,0 +1,11 @@
+//! Shared vocabulary of the hybrid walking pattern generator (Ruscelli et al. 2021):
+//! messages ([`msgs`]), the one wire codec ([`wire`]), every key expression ([`keys`]),
+//! configuration files ([`config`]), planar geometry ([`geometry`]) and tick-continuity
+//! bookkeeping ([`seq`]). No network code lives here.
+
+pub mod config;
+pub mod geometry;
+pub mod keys;
+pub mod msgs;
+pub mod seq;
+pub mod wire;

@@ -1,0 +1,404 @@
+//! Every message exchanged between the services, one type per Zenoh topic.
+//!
+//! Conventions (all messages):
+//! - world frame: x forward, y left, z up, origin on the ground midway between the soles at
+//!   start-up; angles in radians, positive counter-clockwise about z (a positive heading
+//!   change is a left turn);
+//! - lengths in metres, times in seconds, velocities in m/s, accelerations in m/s²;
+//! - quaternions are `[x, y, z, w]` (Hamilton, unit norm);
+//! - every per-tick message starts with a [`Header`] so a consumer can detect a lost, stale
+//!   or reordered tick.
+//!
+//! The byte layout of every type is the bincode 1.x fixed-width little-endian layout described
+//! in `docs/wire.md`; [`crate::wire`] adds a 4-byte prefix (schema version, type id).
+
+use serde::{Deserialize, Serialize};
+
+/// Stamp carried by every per-tick message.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    /// Robot name: the `{robot}` segment of every key expression.
+    pub robot: String,
+    /// Generator tick number, 0 at start-up, +1 per tick.
+    pub tick: u64,
+    /// Generator time t = tick · dt [s]: computed from the integer tick, never accumulated.
+    pub t: f64,
+    /// Wall-clock time the tick was issued by its clock [ns since the UNIX epoch], carried
+    /// unchanged down the chain so each hop can measure its latency; 0 in offline runs.
+    pub origin_ns: u64,
+}
+
+impl Header {
+    /// The stamp of tick `tick` of `robot` at period `dt` [s], issued at `origin_ns`.
+    pub fn new(robot: &str, tick: u64, dt: f64, origin_ns: u64) -> Self {
+        Self { robot: robot.to_owned(), tick, t: tick as f64 * dt, origin_ns }
+    }
+}
+
+/// The walking state machine (DESIGN §3): Idle → Starting → Walking → Stopping → LastStep → Idle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum WalkState {
+    /// Standing on both feet, the CoM at rest midway between them.
+    Idle,
+    /// Weight shift onto the stance foot, then the first (half-stride) step from rest.
+    Starting,
+    /// Steady stepping; stride, heading and feet distance follow the commands.
+    Walking,
+    /// A stop was accepted: the current step ends, then the walk decelerates (eq. 19).
+    Stopping,
+    /// The closing step that brings the feet side by side, the CoM coming to rest.
+    LastStep,
+}
+
+impl WalkState {
+    /// The state's name as written in `trajectory.csv`.
+    pub fn name(self) -> &'static str {
+        match self {
+            WalkState::Idle => "Idle",
+            WalkState::Starting => "Starting",
+            WalkState::Walking => "Walking",
+            WalkState::Stopping => "Stopping",
+            WalkState::LastStep => "LastStep",
+        }
+    }
+}
+
+/// A foot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Side {
+    Left,
+    Right,
+}
+
+impl Side {
+    /// The other foot.
+    pub fn other(self) -> Side {
+        match self {
+            Side::Left => Side::Right,
+            Side::Right => Side::Left,
+        }
+    }
+
+    /// +1 for the left foot, −1 for the right: the sign of its lateral offset from the path.
+    pub fn sign(self) -> f64 {
+        match self {
+            Side::Left => 1.0,
+            Side::Right => -1.0,
+        }
+    }
+
+    /// `L` or `R`.
+    pub fn letter(self) -> char {
+        match self {
+            Side::Left => 'L',
+            Side::Right => 'R',
+        }
+    }
+}
+
+/// Which feet carry the robot. There is no double support while stepping: impact and
+/// lift-off are the same tick (DESIGN §3); `Double` only occurs standing (Idle, the weight
+/// shift before the first step, after the closing step).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Support {
+    Double,
+    Single(Side),
+}
+
+impl Support {
+    /// `L`, `R` or `-` as written in `trajectory.csv`.
+    pub fn letter(self) -> char {
+        match self {
+            Support::Double => '-',
+            Support::Single(side) => side.letter(),
+        }
+    }
+}
+
+/// Pose of a sole frame on flat ground: position [m] and yaw [rad] (roll = pitch = 0).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FootPose {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub yaw: f64,
+}
+
+/// A rigid transform: translation [m] and unit quaternion `[x, y, z, w]`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub position: [f64; 3],
+    pub orientation: [f64; 4],
+}
+
+/// What the sagittal plane (footstep service) decided for one tick.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SagittalState {
+    pub state: WalkState,
+    /// Number of the step in progress, 1 for the first; 0 before the first step.
+    pub step: u32,
+    pub support: Support,
+    /// Phase variable α_sag: tilt of the virtual leg, stance ankle → CoM (eq. 15) [rad].
+    pub alpha_sag: f64,
+    /// α_sag at the start of the current step (the sensed tilt, §6.1) [rad].
+    pub alpha_sag_min: f64,
+    /// α_sag at the planned impact ending the current step [rad].
+    pub alpha_sag_max: f64,
+    /// Ticks elapsed in the current support phase, 1 ..= `phase_ticks` (0 while idle).
+    pub phase_tick: u32,
+    /// Length of the current support phase [ticks].
+    pub phase_ticks: u32,
+    /// Heading ψ of the path frame (x axis along the direction of walking) [rad].
+    pub heading: f64,
+    /// dψ/dt [rad/s].
+    pub heading_rate: f64,
+    /// Sagittal CoM point: the CoM without its lateral swing, world xy [m].
+    pub com_sag: [f64; 2],
+    /// Its velocity, world xy [m/s].
+    pub com_sag_vel: [f64; 2],
+    /// Its acceleration, world xy [m/s²]; its component along the heading obeys eq. 19.
+    pub com_sag_acc: [f64; 2],
+    /// CoM height above the world ground plane, held constant (DESIGN §3) [m].
+    pub com_z: f64,
+    /// Lateral coordinate of `com_sag` in the lateral controller's frame [m]: the CoM is
+    /// `com_sag + (y_lat − lateral_origin)·n(ψ)`, n the path's left normal.
+    pub lateral_origin: f64,
+    pub lfoot: FootPose,
+    pub rfoot: FootPose,
+}
+
+/// One piece of the lateral ZMP plan: a constant reference held for `ticks` samples.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ZmpSegment {
+    /// Lateral ZMP reference in the lateral controller's frame [m].
+    pub zmp: f64,
+    /// Duration [ticks].
+    pub ticks: u32,
+}
+
+/// How the ZMP plan continues after its last listed segment.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ZmpTail {
+    /// Repeat the last two segments alternately (steady stepping, sec. 5).
+    Alternate,
+    /// Hold the last segment's value (standing).
+    Hold,
+}
+
+/// The footholds ahead as a lateral ZMP plan. Segment 0 is the whole current support phase;
+/// the preview window slides over it with α_lat.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ZmpPlan {
+    pub segments: Vec<ZmpSegment>,
+    pub tail: ZmpTail,
+}
+
+/// Footstep → sync, once per tick (`keys::gait_state`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GaitState {
+    pub header: Header,
+    pub sagittal: SagittalState,
+    pub zmp_plan: ZmpPlan,
+    /// Incremented whenever the footstep plan changes (impact, accepted command).
+    pub plan_version: u64,
+}
+
+/// A piecewise-constant preview window: `Y_ref` of eq. 12, sample 0 aligned with this tick.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PreviewWindow {
+    /// Consecutive constant pieces; their lengths sum to exactly `horizon` samples.
+    pub segments: Vec<ZmpSegment>,
+    /// N, the preview horizon [samples].
+    pub horizon: u32,
+}
+
+impl PreviewWindow {
+    /// The window as N samples [m].
+    pub fn samples(&self) -> Vec<f64> {
+        self.segments
+            .iter()
+            .flat_map(|s| std::iter::repeat_n(s.zmp, s.ticks as usize))
+            .collect()
+    }
+}
+
+/// Sync → lateral, once per tick (`keys::preview`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LateralInput {
+    pub header: Header,
+    pub sagittal: SagittalState,
+    /// Lateral phase α_lat ∈ (0, 1]: progress of the support phase, driven by α_sag (sec. 5).
+    pub alpha_lat: f64,
+    pub window: PreviewWindow,
+    pub plan_version: u64,
+}
+
+/// The lateral plane's state after this tick's update (eq. 8, 12), its own frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LateralState {
+    /// CoM lateral position y [m].
+    pub y: f64,
+    /// ẏ [m/s].
+    pub y_vel: f64,
+    /// ÿ [m/s²].
+    pub y_acc: f64,
+    /// ZMP of the cart-table model, C·x (eq. 10) [m].
+    pub zmp: f64,
+    /// The reference it tracks, Y_ref[0] [m].
+    pub zmp_ref: f64,
+    /// Jerk input u = u_fb + u_ff (eq. 12) [m/s³].
+    pub jerk: f64,
+    /// Feedback part K_fb·x [m/s³].
+    pub jerk_fb: f64,
+    /// Preview part K_ff·Y_ref [m/s³].
+    pub jerk_ff: f64,
+}
+
+/// The whole-body Cartesian reference of one tick (lateral → wbik, `keys::reference`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CartesianRef {
+    pub header: Header,
+    pub sagittal: SagittalState,
+    pub lateral: LateralState,
+    /// CoM position, world [m].
+    pub com: [f64; 3],
+    /// CoM velocity, world [m/s].
+    pub com_vel: [f64; 3],
+    /// Left sole pose in world.
+    pub t_world_lsole: Pose,
+    /// Right sole pose in world.
+    pub t_world_rsole: Pose,
+    /// Waist orientation in world, quaternion `[x, y, z, w]`.
+    pub waist_orientation: [f64; 4],
+}
+
+/// Result of one whole-body IK tick (wbik → robot, `keys::joints`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JointState {
+    pub header: Header,
+    /// Floating-base pose in world.
+    pub base: Pose,
+    /// Joint positions in the order of `RobotInfo::joint_names` [rad].
+    pub q: Vec<f64>,
+    /// Joint velocities of this tick's solution [rad/s].
+    pub q_vel: Vec<f64>,
+    /// Task-error norms after the update, per level (m or rad, see `TaskErrors`).
+    pub errors: TaskErrors,
+    /// Indices of joints at a position limit.
+    pub at_position_limit: Vec<u16>,
+    /// Indices of joints at their velocity limit.
+    pub at_velocity_limit: Vec<u16>,
+    /// How the solve went.
+    pub status: IkStatus,
+}
+
+/// Norms of each stack level's error after a tick: position parts in m, orientation parts in rad.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TaskErrors {
+    /// Level 1: both soles, max of position error [m].
+    pub feet_position: f64,
+    /// Level 1: both soles, max of orientation error [rad].
+    pub feet_orientation: f64,
+    /// Level 2: CoM position error [m].
+    pub com: f64,
+    /// Level 2: waist orientation error [rad].
+    pub waist: f64,
+    /// Level 3: torso roll error [rad].
+    pub torso: f64,
+    /// Level 4: posture error, Euclidean norm over the joints [rad].
+    pub posture: f64,
+}
+
+/// Outcome of one IK tick.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum IkStatus {
+    /// Every level solved to tolerance.
+    Ok,
+    /// A level could not be met exactly (limits, singularity, unreachable): the solution is
+    /// the damped least-squares one and the reason names the level.
+    Degraded { reason: String },
+    /// No valid input this tick: the last safe posture is held.
+    Holding { reason: String },
+}
+
+/// Static description of the robot behind `keys::joints` (`keys::robot_info`, latched).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobotInfo {
+    pub robot: String,
+    pub joint_names: Vec<String>,
+    /// Generator tick period [s].
+    pub dt: f64,
+}
+
+/// A teleop / script command (client → footstep, `keys::command`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Robot the command is meant for; another robot's footstep service refuses it.
+    pub robot: String,
+    /// Client-chosen identifier echoed in the acknowledgement.
+    pub id: u64,
+    pub kind: CommandKind,
+}
+
+/// What a command asks for (sec. 6.1).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum CommandKind {
+    Start,
+    Stop,
+    /// Incremental heading change φ for the next step [rad], positive = left turn.
+    Steer { phi: f64 },
+    /// Stride: same-foot travel per step in steady walking [m] (sets α_sag^max).
+    Stride { stride: f64 },
+    /// Lateral distance between the sole centres [m].
+    FeetDistance { distance: f64 },
+}
+
+/// Footstep → client: what was done with a command (`keys::ack`), sent within one tick.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CommandAck {
+    /// Stamp of the tick that took the command.
+    pub header: Header,
+    pub id: u64,
+    pub requested: CommandKind,
+    pub outcome: AckOutcome,
+    /// Step number the command takes effect on (the step planned at the next impact);
+    /// 0 when refused.
+    pub effective_step: u32,
+}
+
+/// Outcome of a command.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum AckOutcome {
+    /// Taken as requested.
+    Accepted { note: String },
+    /// Taken after clamping its value to `applied` (same unit as requested).
+    Clamped { applied: f64, reason: String },
+    /// Not taken; the walk goes on unchanged.
+    Refused { reason: String },
+}
+
+/// A tick of the external clock (simulator → footstep, `keys::clock`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Tick {
+    pub header: Header,
+}
+
+/// Health of one service, published about once per second (`keys::status`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ServiceStatus {
+    pub header: Header,
+    pub service: String,
+    /// Measured input rate over the last report period [Hz].
+    pub rate_hz: f64,
+    pub last_tick: u64,
+    /// Tick-continuity counters on this service's input since start-up.
+    pub lost: u64,
+    pub duplicated: u64,
+    pub reordered: u64,
+    /// Latency from the tick's clock publication to this service's output, median and p99
+    /// over the last report period [µs]; NaN until measured.
+    pub latency_p50_us: f64,
+    pub latency_p99_us: f64,
+    /// `None` when healthy, else why the service is degraded (e.g. a peer was lost).
+    pub degraded: Option<String>,
+}

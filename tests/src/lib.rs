@@ -1,0 +1,1 @@
+//! wpg-tests
