@@ -7,5 +7,6 @@ pub mod config;
 pub mod geometry;
 pub mod keys;
 pub mod msgs;
+pub mod robot;
 pub mod seq;
 pub mod wire;
