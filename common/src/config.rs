@@ -59,18 +59,36 @@ pub fn merge_tables(base: &mut toml::Table, over: toml::Table) {
     }
 }
 
-fn check(path: &Path, key: &str, ok: bool, message: impl FnOnce() -> String) -> Result<(), ConfigError> {
+fn check(
+    path: &Path,
+    key: &str,
+    ok: bool,
+    message: impl FnOnce() -> String,
+) -> Result<(), ConfigError> {
     if ok { Ok(()) } else { Err(ConfigError::new(path, key, message())) }
 }
 
-fn finite_in(path: &Path, key: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), ConfigError> {
+fn finite_in(
+    path: &Path,
+    key: &str,
+    v: f64,
+    lo: f64,
+    hi: f64,
+    unit: &str,
+) -> Result<(), ConfigError> {
     check(path, key, v.is_finite() && (lo..=hi).contains(&v), || {
         format!("{v} {unit} is outside [{lo}, {hi}] {unit}")
     })
 }
 
 /// Whole number of ticks in `seconds` at `rate_hz`, or an error if it is not one.
-fn ticks_of(path: &Path, key: &str, seconds: f64, rate_hz: f64, min: u32) -> Result<u32, ConfigError> {
+fn ticks_of(
+    path: &Path,
+    key: &str,
+    seconds: f64,
+    rate_hz: f64,
+    min: u32,
+) -> Result<u32, ConfigError> {
     let exact = seconds * rate_hz;
     let n = exact.round();
     check(path, key, (exact - n).abs() < 1e-6 && n >= f64::from(min) && n < 1e7, || {
@@ -182,17 +200,30 @@ impl GaitConfig {
         finite_in(path, "tick_rate_hz", self.tick_rate_hz, 1.0, 10_000.0, "Hz")?;
         let rate = self.tick_rate_hz;
         let step_ticks = ticks_of(path, "step.duration_s", self.step.duration_s, rate, 4)?;
-        let shift_ticks = ticks_of(path, "start.weight_shift_s", self.start.weight_shift_s, rate, 1)?;
+        let shift_ticks =
+            ticks_of(path, "start.weight_shift_s", self.start.weight_shift_s, rate, 1)?;
         finite_in(path, "step.clearance_m", self.step.clearance_m, 0.0, 0.3, "m")?;
-        for (name, r, hi) in [("stride", &self.stride, 1.0), ("feet_distance", &self.feet_distance, 1.0)] {
+        for (name, r, hi) in
+            [("stride", &self.stride, 1.0), ("feet_distance", &self.feet_distance, 1.0)]
+        {
             finite_in(path, &format!("{name}.min_m"), r.min_m, 0.0, hi, "m")?;
             finite_in(path, &format!("{name}.max_m"), r.max_m, r.min_m, hi, "m")?;
             finite_in(path, &format!("{name}.initial_m"), r.initial_m, r.min_m, r.max_m, "m")?;
         }
-        finite_in(path, "steering.max_per_step_deg", self.steering.max_per_step_deg, 0.0, 45.0, "deg")?;
-        check(path, "limits.accel_fraction", self.limits.accel_fraction > 0.0 && self.limits.accel_fraction <= 1.0, || {
-            format!("{} is outside (0, 1]", self.limits.accel_fraction)
-        })?;
+        finite_in(
+            path,
+            "steering.max_per_step_deg",
+            self.steering.max_per_step_deg,
+            0.0,
+            45.0,
+            "deg",
+        )?;
+        check(
+            path,
+            "limits.accel_fraction",
+            self.limits.accel_fraction > 0.0 && self.limits.accel_fraction <= 1.0,
+            || format!("{} is outside (0, 1]", self.limits.accel_fraction),
+        )?;
         finite_in(path, "limits.sole_gap_m", self.limits.sole_gap_m, 0.0, 0.2, "m")?;
         Ok(GaitParams {
             dt: 1.0 / rate,
@@ -357,7 +388,8 @@ impl RobotConfig {
 
     /// Check the values that do not need the URDF.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        crate::keys::check_robot(&self.name).map_err(|e| ConfigError::new(path, "name", e.to_string()))?;
+        crate::keys::check_robot(&self.name)
+            .map_err(|e| ConfigError::new(path, "name", e.to_string()))?;
         finite_in(path, "sole.length_m", self.sole.length_m, 0.01, 1.0, "m")?;
         finite_in(path, "sole.width_m", self.sole.width_m, 0.01, 1.0, "m")?;
         for (k, v) in &self.home {
@@ -477,8 +509,11 @@ impl Scenario {
         let gait_path = dir.join(&file.gait);
         let mut gait_table = read_table(&gait_path)?;
         merge_tables(&mut gait_table, file.gait_overrides.clone());
-        let gait_config: GaitConfig = from_table(&gait_path, gait_table)
-            .map_err(|e| ConfigError { message: format!("{} (after gait_overrides of {})", e.message, path.display()), ..e })?;
+        let gait_config: GaitConfig =
+            from_table(&gait_path, gait_table).map_err(|e| ConfigError {
+                message: format!("{} (after gait_overrides of {})", e.message, path.display()),
+                ..e
+            })?;
         let gait = gait_config.params(&gait_path)?;
 
         let lateral_path = dir.join(&file.lateral);
@@ -525,7 +560,11 @@ impl ScriptEntry {
                 Trigger::Step(s)
             }
             _ => {
-                return Err(ConfigError::new(path, format!("script[{index}]"), "set exactly one of at_s, at_step"));
+                return Err(ConfigError::new(
+                    path,
+                    format!("script[{index}]"),
+                    "set exactly one of at_s, at_step",
+                ));
             }
         };
         let mut kinds = Vec::new();
@@ -574,7 +613,15 @@ mod tests {
     #[test]
     fn script_entries_need_one_trigger_and_one_command() {
         let p = Path::new("s.toml");
-        let e = ScriptEntry { at_s: Some(1.0), at_step: None, start: None, stop: None, steer_deg: Some(10.0), stride_m: None, feet_distance_m: None };
+        let e = ScriptEntry {
+            at_s: Some(1.0),
+            at_step: None,
+            start: None,
+            stop: None,
+            steer_deg: Some(10.0),
+            stride_m: None,
+            feet_distance_m: None,
+        };
         let c = e.validate(p, 0, 0.01).unwrap();
         assert_eq!(c.trigger, Trigger::Tick(100));
         assert_eq!(c.kind, CommandKind::Steer { phi: 10f64.to_radians() });
@@ -592,6 +639,8 @@ mod tests {
         assert_eq!(ticks_of(p, "k", 0.4, 1000.0, 1), Ok(400));
         let err = ticks_of(p, "step.duration_s", 0.405, 100.0, 1).unwrap_err();
         assert_eq!(err.key, "step.duration_s");
-        assert!(err.to_string().starts_with("g.toml: step.duration_s: 0.405 s is not a whole number"));
+        assert!(
+            err.to_string().starts_with("g.toml: step.duration_s: 0.405 s is not a whole number")
+        );
     }
 }

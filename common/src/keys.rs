@@ -49,9 +49,7 @@ impl fmt::Display for Service {
 
 /// Why a robot name cannot be a key segment.
 #[derive(Debug, thiserror::Error, PartialEq)]
-#[error(
-    "robot name {name:?} is not a valid key segment: use 1-64 characters from [A-Za-z0-9_-]"
-)]
+#[error("robot name {name:?} is not a valid key segment: use 1-64 characters from [A-Za-z0-9_-]")]
 pub struct BadRobotName {
     pub name: String,
 }

@@ -215,10 +215,7 @@ pub struct PreviewWindow {
 impl PreviewWindow {
     /// The window as N samples [m].
     pub fn samples(&self) -> Vec<f64> {
-        self.segments
-            .iter()
-            .flat_map(|s| std::iter::repeat_n(s.zmp, s.ticks as usize))
-            .collect()
+        self.segments.iter().flat_map(|s| std::iter::repeat_n(s.zmp, s.ticks as usize)).collect()
     }
 }
 
@@ -346,11 +343,17 @@ pub enum CommandKind {
     Start,
     Stop,
     /// Incremental heading change φ for the next step [rad], positive = left turn.
-    Steer { phi: f64 },
+    Steer {
+        phi: f64,
+    },
     /// Stride: same-foot travel per step in steady walking [m] (sets α_sag^max).
-    Stride { stride: f64 },
+    Stride {
+        stride: f64,
+    },
     /// Lateral distance between the sole centres [m].
-    FeetDistance { distance: f64 },
+    FeetDistance {
+        distance: f64,
+    },
 }
 
 /// Footstep → client: what was done with a command (`keys::ack`), sent within one tick.
