@@ -256,6 +256,8 @@ pub struct LateralState {
 pub struct CartesianRef {
     pub header: Header,
     pub sagittal: SagittalState,
+    /// Lateral phase α_lat the preview window slid with this tick (sec. 5).
+    pub alpha_lat: f64,
     pub lateral: LateralState,
     /// CoM position, world [m].
     pub com: [f64; 3],

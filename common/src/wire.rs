@@ -50,14 +50,14 @@ macro_rules! messages {
         #[derive(Clone, Debug, PartialEq, Serialize)]
         #[serde(tag = "type", content = "value")]
         pub enum AnyMessage {
-            $($ty($ty),)*
+            $($ty(Box<$ty>),)*
         }
 
         /// Decode a payload of any known type.
         pub fn decode_any(bytes: &[u8]) -> Result<AnyMessage, WireError> {
             let (_, type_id) = split_prefix(bytes)?;
             match type_id {
-                $($id => decode::<$ty>(bytes).map(AnyMessage::$ty),)*
+                $($id => decode::<$ty>(bytes).map(|m| AnyMessage::$ty(Box::new(m))),)*
                 other => Err(WireError::UnknownType { type_id: other }),
             }
         }

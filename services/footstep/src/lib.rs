@@ -1,1 +1,681 @@
-//! placeholder
+//! Sagittal plane of the hybrid walking pattern generator (Ruscelli et al. 2021, sec. 3, 6.1,
+//! 7): virtual-constraint stepping driven by the phase variable α_sag, online footstep
+//! generation at every impact, steering, the walking state machine and the teleop command
+//! intake. A pure library: the `footstep` service binary only wires it to Zenoh.
+//!
+//! One [`Footstep::next_tick`] per generator tick turns the commands received during the
+//! tick into acknowledgements and produces the tick's [`GaitState`]: the sagittal CoM point,
+//! both feet, the heading, α_sag with its per-step bounds, and the ZMP plan (footholds ahead)
+//! from which the sync service builds the lateral preview window.
+//!
+//! Where we differ from the paper and the authors' code (DESIGN §3): ticks are counted with
+//! integers (a 0.4 s step is exactly 40 ticks at 100 Hz); a command received during step k is
+//! applied to step k+1; the feet distance is applied; start, stop, stride changes and steering
+//! change the CoM velocity continuously within eq. 19; the heading turns smoothly over the
+//! steering step instead of jumping at the impact.
+
+pub mod limits;
+pub mod machine;
+pub mod plan;
+pub mod template;
+pub mod trajectory;
+
+use nalgebra::Vector2;
+use wpg_common::geometry::{left_normal, tangent};
+use wpg_common::msgs::{
+    AckOutcome, Command, CommandAck, CommandKind, FootPose, GaitState, Header, SagittalState, Side,
+    Support, WalkState, ZmpPlan, ZmpSegment, ZmpTail,
+};
+
+use crate::machine::{StopRequest, on_phase_end, on_stop};
+use crate::plan::side_index;
+pub use crate::plan::{GaitModel, PlanInput, SteerLimit, StepKind, StepPlan, plan_step};
+use crate::template::alpha_of_offset;
+
+/// A foot touching down.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Landing {
+    /// Number of the step that ended.
+    pub step: u32,
+    pub tick: u64,
+    pub side: Side,
+    pub pose: FootPose,
+}
+
+/// Number of the step that starts at the tick after the one `s` describes, if one does: how
+/// a script (offline runner, network driver) delivers a command "at the first tick of step k"
+/// from the published state alone.
+pub fn step_starting_next(s: &SagittalState) -> Option<u32> {
+    if s.phase_ticks == 0 || s.phase_tick < s.phase_ticks {
+        return None;
+    }
+    match (s.state, s.support) {
+        (WalkState::Idle | WalkState::LastStep, _) => None,
+        (WalkState::Starting, Support::Double) => Some(1),
+        _ => Some(s.step + 1),
+    }
+}
+
+/// Side effects of one tick besides the gait state.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TickEvents {
+    /// One acknowledgement per command received this tick, in order.
+    pub acks: Vec<CommandAck>,
+    pub landing: Option<Landing>,
+}
+
+/// Why a footstep generator cannot be built.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum FootstepError {
+    #[error(
+        "feet distance {initial} m is below {min} m, the least that keeps the soles {gap} m apart"
+    )]
+    FeetTooClose { initial: f64, min: f64, gap: f64 },
+    #[error("robot geometry: {0}")]
+    Geometry(String),
+}
+
+/// The current support phase.
+#[derive(Clone, Debug, PartialEq)]
+enum Phase {
+    /// Standing on both feet (Idle).
+    Standing,
+    /// Double-support weight shift before the first step, whose plan is already made.
+    Shift { first: StepPlan, ticks: u32 },
+    /// A step in progress.
+    Step(StepPlan),
+}
+
+/// The sagittal-plane generator: model (read-only) and walking state (mutable).
+#[derive(Clone, Debug)]
+pub struct Footstep {
+    robot: String,
+    model: GaitModel,
+    started: bool,
+    tick: u64,
+    state: WalkState,
+    step: u32,
+    phase: Phase,
+    /// Ticks elapsed in the phase, 1 ..= phase length.
+    phase_tick: u32,
+    /// Sole poses on the ground, [left, right] (the swing foot's entry is its lift-off pose).
+    feet: [FootPose; 2],
+    /// Sagittal CoM point and velocity at the start of the phase [m, m/s].
+    com: Vector2<f64>,
+    com_vel: Vector2<f64>,
+    /// Heading at the start of the phase [rad].
+    heading: f64,
+    /// Lateral coordinate of `com` in the lateral controller's frame [m].
+    lateral_origin: f64,
+    /// Commanded stride [m] and feet distance [m].
+    stride: f64,
+    feet_distance: f64,
+    /// Heading change waiting for the next walking step [rad].
+    pending_steer: f64,
+    plan_version: u64,
+    /// Swing phase τ of the previous tick (the swing foot never moves backwards).
+    tau_prev: f64,
+}
+
+impl Footstep {
+    /// A generator standing at the robot's home posture.
+    pub fn new(robot: &str, model: GaitModel) -> Result<Self, FootstepError> {
+        let p = &model.params;
+        if p.feet_distance_initial < model.feet_distance_min {
+            return Err(FootstepError::FeetTooClose {
+                initial: p.feet_distance_initial,
+                min: model.feet_distance_min,
+                gap: p.sole_gap,
+            });
+        }
+        let g = &model.geometry;
+        if !(model.h_sag > 0.1 && model.h_com > model.h_sag) {
+            return Err(FootstepError::Geometry(format!(
+                "ankle → CoM height {:.4} m and sole → CoM height {:.4} m are not plausible",
+                model.h_sag, model.h_com
+            )));
+        }
+        Ok(Footstep {
+            robot: robot.to_owned(),
+            started: false,
+            tick: 0,
+            state: WalkState::Idle,
+            step: 0,
+            phase: Phase::Standing,
+            phase_tick: 1,
+            feet: [g.home_lsole, g.home_rsole],
+            com: Vector2::new(g.home_com[0], g.home_com[1]),
+            com_vel: Vector2::zeros(),
+            heading: 0.0,
+            lateral_origin: 0.0,
+            stride: p.stride_initial,
+            feet_distance: p.feet_distance_initial,
+            pending_steer: 0.0,
+            plan_version: 0,
+            tau_prev: 0.0,
+            model,
+        })
+    }
+
+    pub fn model(&self) -> &GaitModel {
+        &self.model
+    }
+
+    pub fn state(&self) -> WalkState {
+        self.state
+    }
+
+    /// Number of the step in progress (0 before the first).
+    pub fn step(&self) -> u32 {
+        self.step
+    }
+
+    /// The plan of the step in progress, if any.
+    pub fn current_plan(&self) -> Option<&StepPlan> {
+        match &self.phase {
+            Phase::Step(p) => Some(p),
+            _ => None,
+        }
+    }
+
+    /// A `GaitState` with the right robot name, to be filled by [`Self::next_tick`].
+    pub fn empty_state(&self) -> GaitState {
+        let foot = FootPose { x: 0.0, y: 0.0, z: 0.0, yaw: 0.0 };
+        GaitState {
+            header: Header::new(&self.robot, 0, self.model.params.dt, 0),
+            sagittal: SagittalState {
+                state: WalkState::Idle,
+                step: 0,
+                support: Support::Double,
+                alpha_sag: 0.0,
+                alpha_sag_min: 0.0,
+                alpha_sag_max: 0.0,
+                phase_tick: 0,
+                phase_ticks: 0,
+                heading: 0.0,
+                heading_rate: 0.0,
+                com_sag: [0.0; 2],
+                com_sag_vel: [0.0; 2],
+                com_sag_acc: [0.0; 2],
+                com_z: 0.0,
+                lateral_origin: 0.0,
+                lfoot: foot,
+                rfoot: foot,
+            },
+            zmp_plan: ZmpPlan { segments: Vec::with_capacity(8), tail: ZmpTail::Hold },
+            plan_version: 0,
+        }
+    }
+
+    /// Run one tick: the first call produces tick 0, each later call the next tick. Commands
+    /// are taken in order before the tick's state is evaluated; each gets an acknowledgement
+    /// in `events.acks`. `out` is overwritten (its allocations are reused).
+    pub fn next_tick(
+        &mut self,
+        commands: &[Command],
+        out: &mut GaitState,
+        events: &mut TickEvents,
+    ) {
+        events.acks.clear();
+        events.landing = None;
+        if self.started {
+            self.tick += 1;
+            if !matches!(self.phase, Phase::Standing) {
+                self.phase_tick += 1;
+                if self.phase_tick > self.phase_ticks() {
+                    events.landing = self.end_phase();
+                }
+            }
+        } else {
+            self.started = true;
+        }
+        for cmd in commands {
+            let ack = self.handle(cmd);
+            events.acks.push(ack);
+        }
+        self.evaluate(out);
+    }
+
+    fn phase_ticks(&self) -> u32 {
+        match &self.phase {
+            Phase::Standing => 1,
+            Phase::Shift { ticks, .. } => *ticks,
+            Phase::Step(p) => p.ticks,
+        }
+    }
+
+    /// Inputs of the plan made at the end of the current step.
+    fn plan_input_at_impact(&self, plan: &StepPlan, kind: StepKind) -> PlanInput {
+        let mut feet = self.feet;
+        feet[side_index(plan.swing_side())] = plan.swing.goal;
+        PlanInput {
+            kind,
+            stance: plan.swing_side(),
+            feet,
+            com: plan.com.p1,
+            com_vel: plan.com.v1,
+            heading: plan.heading_end(),
+            lateral_origin: plan.lateral_origin,
+            speed_target: self.model.speed_of_stride(self.stride),
+            feet_distance: self.feet_distance,
+            steer: self.pending_steer,
+        }
+    }
+
+    /// What the next step will be if no further command arrives: the plan the next impact
+    /// will make. `None` when the walk ends at the next impact or no step is in progress.
+    pub fn predict_next(&self) -> Option<StepPlan> {
+        let (plan, kind) =
+            match (&self.phase, machine::next_step_kind(self.state, self.speed_end(), &self.model))
+            {
+                (Phase::Step(plan), Some(kind)) => (plan, kind),
+                (Phase::Shift { first, .. }, _) => (first, StepKind::Walk),
+                _ => return None,
+            };
+        Some(plan_step(&self.model, &self.plan_input_at_impact(plan, kind)))
+    }
+
+    /// CoM speed at the end of the current phase [m/s].
+    fn speed_end(&self) -> f64 {
+        match &self.phase {
+            Phase::Step(p) => p.speed_end,
+            Phase::Shift { first, .. } => first.speed_end,
+            Phase::Standing => 0.0,
+        }
+    }
+
+    /// The current phase is over: impact or lift-off. Returns the landing, if a foot landed.
+    fn end_phase(&mut self) -> Option<Landing> {
+        self.phase_tick = 1;
+        self.tau_prev = 0.0;
+        self.plan_version += 1;
+        let phase = std::mem::replace(&mut self.phase, Phase::Standing);
+        match phase {
+            Phase::Standing => None,
+            Phase::Shift { first, .. } => {
+                self.step = 1;
+                self.phase = Phase::Step(first);
+                None
+            }
+            Phase::Step(plan) => {
+                let landing = Landing {
+                    step: self.step,
+                    tick: self.tick - 1,
+                    side: plan.swing_side(),
+                    pose: plan.swing.goal,
+                };
+                let end = on_phase_end(self.state, plan.speed_end, &self.model);
+                let input = end.next_kind.map(|kind| self.plan_input_at_impact(&plan, kind));
+                self.feet[side_index(plan.swing_side())] = plan.swing.goal;
+                self.com = plan.com.p1;
+                self.com_vel = plan.com.v1;
+                self.heading = plan.heading_end();
+                self.lateral_origin = plan.lateral_origin;
+                self.state = end.state;
+                if let Some(input) = input {
+                    if input.kind == StepKind::Walk {
+                        self.pending_steer = 0.0;
+                    }
+                    self.step += 1;
+                    self.phase = Phase::Step(plan_step(&self.model, &input));
+                } else {
+                    self.phase = Phase::Standing;
+                }
+                Some(landing)
+            }
+        }
+    }
+
+    fn ack(&self, cmd: &Command, outcome: AckOutcome, effective_step: u32) -> CommandAck {
+        CommandAck {
+            header: Header::new(&self.robot, self.tick, self.model.params.dt, 0),
+            id: cmd.id,
+            requested: cmd.kind,
+            outcome,
+            effective_step,
+        }
+    }
+
+    /// Step number a command received now takes effect on.
+    fn next_step_number(&self) -> u32 {
+        match self.phase {
+            Phase::Standing => 1,
+            Phase::Shift { .. } => 2,
+            Phase::Step(_) => self.step + 1,
+        }
+    }
+
+    fn refuse(&self, cmd: &Command, reason: impl Into<String>) -> CommandAck {
+        self.ack(cmd, AckOutcome::Refused { reason: reason.into() }, 0)
+    }
+
+    /// Take one command (sec. 6.1). Never panics; a refused command changes nothing.
+    pub fn handle(&mut self, cmd: &Command) -> CommandAck {
+        if cmd.robot != self.robot {
+            return self.refuse(
+                cmd,
+                format!("command for robot {:?}, this is {:?}", cmd.robot, self.robot),
+            );
+        }
+        match cmd.kind {
+            CommandKind::Start => self.handle_start(cmd),
+            CommandKind::Stop => self.handle_stop(cmd),
+            CommandKind::Steer { phi } => self.handle_steer(cmd, phi),
+            CommandKind::Stride { stride } => self.handle_stride(cmd, stride),
+            CommandKind::FeetDistance { distance } => self.handle_feet_distance(cmd, distance),
+        }
+    }
+
+    fn handle_start(&mut self, cmd: &Command) -> CommandAck {
+        if self.state != WalkState::Idle {
+            return self
+                .refuse(cmd, format!("already {}; start is taken when Idle", self.state.name()));
+        }
+        let p = &self.model.params;
+        let stance = p.first_swing.other();
+        let input = PlanInput {
+            kind: StepKind::First,
+            stance,
+            feet: self.feet,
+            com: self.com,
+            com_vel: Vector2::zeros(),
+            heading: self.heading,
+            lateral_origin: self.lateral_origin,
+            speed_target: self.model.speed_of_stride(self.stride),
+            feet_distance: self.feet_distance,
+            steer: 0.0,
+        };
+        let first = plan_step(&self.model, &input);
+        // Re-centring at the start is a relabelling of the standing CoM.
+        let shift = first.lateral_origin - self.lateral_origin;
+        self.com += left_normal(self.heading) * shift;
+        self.lateral_origin = first.lateral_origin;
+        self.phase = Phase::Shift { first, ticks: p.shift_ticks };
+        self.phase_tick = 1;
+        self.state = WalkState::Starting;
+        self.plan_version += 1;
+        let note = format!(
+            "weight shift {:.2} s onto the {:?} foot, then the first step ({:?} foot)",
+            f64::from(p.shift_ticks) * p.dt,
+            stance,
+            p.first_swing
+        );
+        self.ack(cmd, AckOutcome::Accepted { note }, 1)
+    }
+
+    fn handle_stop(&mut self, cmd: &Command) -> CommandAck {
+        match on_stop(self.state, matches!(self.phase, Phase::Shift { .. })) {
+            StopRequest::Refused(reason) => self.refuse(cmd, reason),
+            StopRequest::AbortStart => {
+                self.phase = Phase::Standing;
+                self.phase_tick = 1;
+                self.state = WalkState::Idle;
+                self.plan_version += 1;
+                self.ack(
+                    cmd,
+                    AckOutcome::Accepted { note: "start aborted before lift-off".into() },
+                    0,
+                )
+            }
+            StopRequest::Stopping => {
+                self.state = WalkState::Stopping;
+                let dropped = if self.pending_steer != 0.0 {
+                    format!("; pending steer {:.1}° dropped", self.pending_steer.to_degrees())
+                } else {
+                    String::new()
+                };
+                self.pending_steer = 0.0;
+                self.plan_version += 1;
+                let n = machine::steps_to_stop(self.speed_end(), &self.model);
+                let note = format!(
+                    "the current step ends, then {} decelerating step(s) and the closing step{dropped}",
+                    n
+                );
+                self.ack(cmd, AckOutcome::Accepted { note }, self.next_step_number())
+            }
+        }
+    }
+
+    fn handle_steer(&mut self, cmd: &Command, phi: f64) -> CommandAck {
+        if !phi.is_finite() {
+            return self.refuse(cmd, format!("steering angle {phi} is not finite"));
+        }
+        if !matches!(self.state, WalkState::Starting | WalkState::Walking) {
+            return self.refuse(
+                cmd,
+                format!("steering applies while walking, state is {}", self.state.name()),
+            );
+        }
+        let max = self.model.params.steer_max;
+        let total = self.pending_steer + phi;
+        let combined = self.pending_steer != 0.0;
+        self.pending_steer = total.clamp(-max, max);
+        self.plan_version += 1;
+        let applied = self.predict_next().map_or(self.pending_steer, |p| p.steer);
+        let effective = self.next_step_number();
+        let mut reasons = Vec::new();
+        if combined {
+            reasons
+                .push(format!("combined with the pending steer into {:.2}°", total.to_degrees()));
+        }
+        if total.abs() > max {
+            reasons.push(format!("|φ| ≤ {:.1}° per step", max.to_degrees()));
+        }
+        if let Some(limit) = self.predict_next().and_then(|p| p.steer_limit) {
+            reasons.push(match limit {
+                SteerLimit::Geometric => {
+                    "geometric limit atan(step/d) towards the swing side".into()
+                }
+                SteerLimit::Eq19 => {
+                    "the steering step's CoM path would exceed the eq. 19 acceleration".into()
+                }
+            });
+        }
+        if reasons.is_empty() && (applied - phi).abs() < 1e-12 {
+            self.ack(
+                cmd,
+                AckOutcome::Accepted {
+                    note: format!("step {effective} turns {:.2}°", applied.to_degrees()),
+                },
+                effective,
+            )
+        } else {
+            let reason = reasons.join("; ");
+            let applied_deg = applied.to_degrees();
+            self.ack(
+                cmd,
+                AckOutcome::Clamped {
+                    applied,
+                    reason: format!("{reason} (applied {applied_deg:.2}°)"),
+                },
+                effective,
+            )
+        }
+    }
+
+    fn handle_stride(&mut self, cmd: &Command, stride: f64) -> CommandAck {
+        if !stride.is_finite() {
+            return self.refuse(cmd, format!("stride {stride} is not finite"));
+        }
+        let p = &self.model.params;
+        let applied = stride.clamp(p.stride_min, p.stride_max);
+        self.stride = applied;
+        self.plan_version += 1;
+        let effective = self.next_step_number();
+        let v = self.model.speed_of_stride(applied);
+        let steps =
+            ((v - self.speed_end()).abs() / self.model.speed_change_per_step()).ceil().max(1.0);
+        let note = format!(
+            "α_max {:.4} rad, CoM speed {v:.3} m/s from step {effective}, reached within {steps} step(s) (eq. 19: ≤ {:.3} m/s per step)",
+            self.model.alpha_max_of_stride(applied),
+            self.model.speed_change_per_step()
+        );
+        if applied == stride {
+            self.ack(cmd, AckOutcome::Accepted { note }, effective)
+        } else {
+            let reason = format!("stride range [{}, {}] m; {note}", p.stride_min, p.stride_max);
+            self.ack(cmd, AckOutcome::Clamped { applied, reason }, effective)
+        }
+    }
+
+    fn handle_feet_distance(&mut self, cmd: &Command, distance: f64) -> CommandAck {
+        if !distance.is_finite() {
+            return self.refuse(cmd, format!("feet distance {distance} is not finite"));
+        }
+        let (lo, hi) = (self.model.feet_distance_min, self.model.params.feet_distance_max);
+        let applied = distance.clamp(lo, hi);
+        self.feet_distance = applied;
+        self.plan_version += 1;
+        let effective = self.next_step_number();
+        let note = format!(
+            "the foot landing at the end of step {effective} is {applied:.4} m from its stance foot"
+        );
+        if applied == distance {
+            self.ack(cmd, AckOutcome::Accepted { note }, effective)
+        } else {
+            let reason = format!(
+                "feet distance range [{lo:.4}, {hi}] m (the lower bound keeps {} m between the soles); {note}",
+                self.model.params.sole_gap
+            );
+            self.ack(cmd, AckOutcome::Clamped { applied, reason }, effective)
+        }
+    }
+
+    /// Lateral coordinate of world point `p` in the lateral controller's frame, while the
+    /// sagittal CoM point is `com` and the heading `heading`.
+    fn lateral_of(&self, p: Vector2<f64>, com: Vector2<f64>, heading: f64) -> f64 {
+        self.lateral_origin + (p - com).dot(&left_normal(heading))
+    }
+
+    fn feet_midpoint(&self) -> Vector2<f64> {
+        let [l, r] = self.feet;
+        Vector2::new(0.5 * (l.x + r.x), 0.5 * (l.y + r.y))
+    }
+
+    /// Fill the tick's gait state.
+    fn evaluate(&mut self, out: &mut GaitState) {
+        let dt = self.model.params.dt;
+        out.header.tick = self.tick;
+        out.header.t = self.tick as f64 * dt;
+        out.header.origin_ns = 0;
+        out.plan_version = self.plan_version;
+        let s = &mut out.sagittal;
+        s.state = self.state;
+        s.step = self.step;
+        s.com_z = self.model.geometry.home_com[2];
+        s.phase_tick = self.phase_tick;
+        s.phase_ticks = self.phase_ticks();
+        let [lfoot, rfoot] = self.feet;
+        s.lfoot = lfoot;
+        s.rfoot = rfoot;
+        match &self.phase {
+            Phase::Standing | Phase::Shift { .. } => {
+                s.support = Support::Double;
+                let (amin, amax) = match &self.phase {
+                    Phase::Shift { first, .. } => (first.alpha_min, first.alpha_max),
+                    _ => (0.0, 0.0),
+                };
+                s.alpha_sag = amin;
+                s.alpha_sag_min = amin;
+                s.alpha_sag_max = amax;
+                s.heading = self.heading;
+                s.heading_rate = 0.0;
+                s.com_sag = self.com.into();
+                s.com_sag_vel = [0.0; 2];
+                s.com_sag_acc = [0.0; 2];
+                s.lateral_origin = self.lateral_origin;
+            }
+            Phase::Step(plan) => {
+                let t = f64::from(self.phase_tick) * dt;
+                let c = plan.com.at(t);
+                let (psi, psi_rate, _) = plan.heading.at(t);
+                let alpha_heading = plan.heading_end();
+                let alpha = alpha_of_offset(
+                    (c.p - plan.stance_ankle).dot(&tangent(alpha_heading)),
+                    self.model.h_sag,
+                );
+                let span = plan.alpha_max - plan.alpha_min;
+                let tau = if self.phase_tick >= plan.ticks {
+                    1.0
+                } else if span.abs() > 1e-9 {
+                    ((alpha - plan.alpha_min) / span).clamp(0.0, 1.0).max(self.tau_prev)
+                } else {
+                    f64::from(self.phase_tick) / f64::from(plan.ticks)
+                };
+                self.tau_prev = tau;
+                let swing = plan.swing.at(tau);
+                match plan.swing_side() {
+                    Side::Left => s.lfoot = swing,
+                    Side::Right => s.rfoot = swing,
+                }
+                s.support = Support::Single(plan.stance);
+                s.alpha_sag = alpha;
+                s.alpha_sag_min = plan.alpha_min;
+                s.alpha_sag_max = plan.alpha_max;
+                s.heading = psi;
+                s.heading_rate = psi_rate;
+                s.com_sag = c.p.into();
+                s.com_sag_vel = c.v.into();
+                s.com_sag_acc = c.a.into();
+                s.lateral_origin = plan.lateral_origin;
+            }
+        }
+        self.fill_zmp_plan(&mut out.zmp_plan);
+    }
+
+    /// The footholds ahead as lateral ZMP references (sec. 5): the current support, the
+    /// swing goal, then the steps predicted from the pending commands, with the repeating
+    /// left/right tail, or the feet midpoint once the walk is to end.
+    fn fill_zmp_plan(&self, plan: &mut ZmpPlan) {
+        plan.segments.clear();
+        let n = self.model.params.step_ticks;
+        let d_next = self.feet_distance;
+        let seg = |zmp: f64, ticks: u32| ZmpSegment { zmp, ticks };
+        match &self.phase {
+            Phase::Standing => {
+                let mid = self.lateral_of(self.feet_midpoint(), self.com, self.heading);
+                plan.segments.push(seg(mid, 1));
+                plan.tail = ZmpTail::Hold;
+            }
+            Phase::Shift { first, ticks } => {
+                let mid = self.lateral_of(self.feet_midpoint(), self.com, self.heading);
+                plan.segments.push(seg(mid, *ticks));
+                plan.segments.push(seg(first.zmp_stance(), first.ticks));
+                plan.segments.push(seg(first.zmp_goal(), n));
+                plan.segments.push(seg(first.zmp_goal() + first.stance.sign() * d_next, n));
+                plan.tail = ZmpTail::Alternate;
+            }
+            Phase::Step(step) => {
+                plan.segments.push(seg(step.zmp_stance(), step.ticks));
+                match self.state {
+                    WalkState::Starting | WalkState::Walking => {
+                        let goal = step.zmp_goal();
+                        plan.segments.push(seg(goal, n));
+                        plan.segments.push(seg(goal - step.swing_side().sign() * d_next, n));
+                        plan.tail = ZmpTail::Alternate;
+                    }
+                    WalkState::Stopping => {
+                        // The stances of the remaining steps (decelerating ones, then the
+                        // closing one), then the midpoint of the final feet.
+                        let stances = machine::steps_to_stop(step.speed_end, &self.model) + 1;
+                        let (mut last, mut side) = (step.zmp_goal(), step.swing_side());
+                        for i in 0..stances {
+                            plan.segments.push(seg(last, n));
+                            if i + 1 < stances {
+                                last -= side.sign() * d_next;
+                                side = side.other();
+                            }
+                        }
+                        plan.segments.push(seg(last - side.sign() * 0.5 * d_next, 1));
+                        plan.tail = ZmpTail::Hold;
+                    }
+                    WalkState::LastStep | WalkState::Idle => {
+                        let mid = 0.5 * (step.zmp_stance() + step.zmp_goal());
+                        plan.segments.push(seg(mid, 1));
+                        plan.tail = ZmpTail::Hold;
+                    }
+                }
+            }
+        }
+    }
+}

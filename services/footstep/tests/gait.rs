@@ -1,0 +1,266 @@
+//! Whole-walk properties of the sagittal plane on a COMAN+-like geometry.
+
+use wpg_common::config::GaitParams;
+use wpg_common::geometry::{tangent, wrap_angle};
+use wpg_common::msgs::{
+    AckOutcome, Command, CommandAck, CommandKind, GaitState, Side, Support, WalkState,
+};
+use wpg_common::robot::GaitGeometry;
+use wpg_footstep::{Footstep, GaitModel, Landing, TickEvents, step_starting_next};
+
+/// h = 0.8675 m ankle → CoM: the height at which 0.08 rad pairs with a 0.28 m stride.
+const H_SAG: f64 = 0.8675;
+
+fn params() -> GaitParams {
+    GaitParams {
+        dt: 0.01,
+        step_ticks: 40,
+        shift_ticks: 80,
+        clearance: 0.05,
+        stride_initial: 0.28,
+        stride_min: 0.0,
+        stride_max: 0.5,
+        feet_distance_initial: 0.2063,
+        feet_distance_min: 0.15,
+        feet_distance_max: 0.35,
+        steer_max: 30f64.to_radians(),
+        first_swing: Side::Right,
+        accel_fraction: 0.95,
+        sole_gap: 0.02,
+    }
+}
+
+fn footstep() -> Footstep {
+    let model = GaitModel::new(params(), GaitGeometry::coman_like(H_SAG + 0.069), 9.81);
+    Footstep::new("r", model).unwrap()
+}
+
+/// Every tick's state, every landing and every acknowledgement of a run.
+struct Run {
+    states: Vec<GaitState>,
+    landings: Vec<Landing>,
+    acks: Vec<CommandAck>,
+}
+
+/// Start at tick 0, send `script` commands at the first tick of the given steps, stop after
+/// `stop_after` landings (if any), run until Idle or `max_ticks`.
+fn run(script: &[(u32, CommandKind)], stop_at_step: Option<u32>, max_ticks: u64) -> Run {
+    let mut fs = footstep();
+    let mut out = fs.empty_state();
+    let mut ev = TickEvents::default();
+    let mut r = Run { states: Vec::new(), landings: Vec::new(), acks: Vec::new() };
+    let mut id = 0;
+    let mut starting: Option<u32> = None;
+    for tick in 0..max_ticks {
+        let mut cmds = Vec::new();
+        let mut send = |kind| {
+            id += 1;
+            cmds.push(Command { robot: "r".into(), id, kind });
+        };
+        if tick == 0 {
+            send(CommandKind::Start);
+        }
+        if let Some(k) = starting {
+            for (_, kind) in script.iter().filter(|(s, _)| *s == k) {
+                send(*kind);
+            }
+            if stop_at_step == Some(k) {
+                send(CommandKind::Stop);
+            }
+        }
+        fs.next_tick(&cmds, &mut out, &mut ev);
+        r.acks.extend(ev.acks.iter().cloned());
+        r.landings.extend(ev.landing);
+        r.states.push(out.clone());
+        starting = step_starting_next(&out.sagittal);
+        if tick > 10 && out.sagittal.state == WalkState::Idle {
+            break;
+        }
+    }
+    r
+}
+
+fn stride(a: &Landing, b: &Landing) -> f64 {
+    (b.pose.x - a.pose.x).hypot(b.pose.y - a.pose.y)
+}
+
+#[test]
+fn paper_numbers_steady_stride_speed_and_phase_bounds() {
+    let r = run(&[], None, 1200);
+    assert!(r.landings.len() >= 20, "{} landings", r.landings.len());
+    // Steady state from the 4th landing: same-foot travel 0.28 m ± 1 mm.
+    for w in r.landings.windows(3).skip(3) {
+        assert_eq!(w[0].side, w[2].side);
+        let s = stride(&w[0], &w[2]);
+        assert!((s - 0.28).abs() < 1e-3, "stride {s}");
+    }
+    // CoM speed 0.35 m/s ± 0.01 and α bounds ±0.08 rad in steady walking.
+    let steady: Vec<_> = r.states.iter().filter(|s| s.sagittal.step >= 4).collect();
+    assert!(!steady.is_empty());
+    for s in &steady {
+        let v = s.sagittal.com_sag_vel[0].hypot(s.sagittal.com_sag_vel[1]);
+        assert!((v - 0.35).abs() < 0.01, "speed {v}");
+        assert!((s.sagittal.alpha_sag_max - 0.08).abs() < 2e-4, "{}", s.sagittal.alpha_sag_max);
+        assert!((s.sagittal.alpha_sag_min + 0.08).abs() < 2e-4, "{}", s.sagittal.alpha_sag_min);
+        assert!(s.sagittal.alpha_sag >= s.sagittal.alpha_sag_min - 1e-12);
+        assert!(s.sagittal.alpha_sag <= s.sagittal.alpha_sag_max + 1e-12);
+    }
+    // Integer tick counting: every step lasts exactly D / dt = 40 ticks.
+    for w in r.landings.windows(2) {
+        assert_eq!(w[1].tick - w[0].tick, 40);
+    }
+    // The first step from rest: α_min = 0 (CoM over the ankles), half a stride of foot travel.
+    let first = r.states.iter().find(|s| s.sagittal.step == 1).unwrap();
+    assert!(first.sagittal.alpha_sag_min.abs() < 1e-12);
+    let home_r = -0.2063 / 2.0;
+    let l1 = r.landings[0];
+    assert_eq!(l1.side, Side::Right);
+    assert!(((l1.pose.x).hypot(l1.pose.y - home_r) - 0.14).abs() < 1e-3, "{:?}", l1.pose);
+}
+
+#[test]
+fn paper_fig10_steering_returns_to_the_initial_heading() {
+    let deg = |d: f64| CommandKind::Steer { phi: d.to_radians() };
+    let script = [(5, deg(-30.0)), (13, deg(-30.0)), (19, deg(30.0)), (27, deg(30.0))];
+    let r = run(&script, Some(31), 4000);
+    assert_eq!(r.landings.len(), 32, "the walk lands 32 steps");
+    let last = r.states.last().unwrap();
+    assert_eq!(last.sagittal.state, WalkState::Idle);
+    assert!(wrap_angle(last.sagittal.heading).to_degrees().abs() < 0.1);
+    // Every steering command applies to the next step: the foot landing at the end of step
+    // k+1 turns by φ relative to the previous landing.
+    for (k, kind) in script {
+        let CommandKind::Steer { phi } = kind else { unreachable!() };
+        let turn = r.landings[k as usize].pose.yaw - r.landings[k as usize - 1].pose.yaw;
+        assert!((wrap_angle(turn) - phi).abs() < 1e-9, "step {}: {} vs {}", k + 1, turn, phi);
+        // … and no other step turns.
+        let before = r.landings[k as usize - 1].pose.yaw - r.landings[k as usize - 2].pose.yaw;
+        assert!(wrap_angle(before).abs() < 1e-12);
+    }
+    for a in &r.acks {
+        assert!(
+            !matches!(a.outcome, AckOutcome::Refused { .. } | AckOutcome::Clamped { .. }),
+            "{a:?}"
+        );
+    }
+}
+
+#[test]
+fn a_command_given_during_step_k_changes_step_k_plus_1() {
+    let r = run(&[(6, CommandKind::Stride { stride: 0.2 })], None, 900);
+    let ack = r.acks.iter().find(|a| matches!(a.requested, CommandKind::Stride { .. })).unwrap();
+    assert_eq!(ack.effective_step, 7);
+    // Step 6's CoM advance is unchanged; step 7's is different.
+    let advance = |k: u32| {
+        let s: Vec<_> = r.states.iter().filter(|s| s.sagittal.step == k).collect();
+        let (a, b) = (s.first().unwrap().sagittal.com_sag, s.last().unwrap().sagittal.com_sag);
+        (b[0] - a[0]).hypot(b[1] - a[1])
+    };
+    assert!((advance(6) - advance(5)).abs() < 1e-9);
+    assert!((advance(7) - advance(6)).abs() > 1e-3);
+    // …and the stride converges to 0.2 m.
+    let n = r.landings.len();
+    assert!((stride(&r.landings[n - 3], &r.landings[n - 1]) - 0.2).abs() < 1e-3);
+}
+
+#[test]
+fn out_of_range_commands_are_clamped_and_reported() {
+    let script = [
+        (3, CommandKind::Stride { stride: 0.9 }),
+        (4, CommandKind::FeetDistance { distance: 0.05 }),
+        (6, CommandKind::Steer { phi: 50f64.to_radians() }),
+        (8, CommandKind::Steer { phi: f64::NAN }),
+    ];
+    let r = run(&script, None, 800);
+    let ack = |pred: &dyn Fn(&CommandKind) -> bool| {
+        r.acks.iter().find(|a| pred(&a.requested)).unwrap().clone()
+    };
+    let a = ack(&|k| matches!(k, CommandKind::Stride { .. }));
+    assert!(matches!(a.outcome, AckOutcome::Clamped { applied, .. } if applied == 0.5), "{a:?}");
+    let a = ack(&|k| matches!(k, CommandKind::FeetDistance { .. }));
+    // 0.11 m sole + 0.02 m gap = 0.13 m < configured 0.15 m minimum
+    assert!(matches!(a.outcome, AckOutcome::Clamped { applied, .. } if applied == 0.15), "{a:?}");
+    let a = ack(&|k| matches!(k, CommandKind::Steer { phi } if *phi > 0.5));
+    assert!(
+        matches!(a.outcome, AckOutcome::Clamped { applied, .. } if (applied - 30f64.to_radians()).abs() < 1e-12),
+        "{a:?}"
+    );
+    let a = ack(&|k| matches!(k, CommandKind::Steer { phi } if phi.is_nan()));
+    assert!(matches!(a.outcome, AckOutcome::Refused { .. }), "{a:?}");
+    // The walk went on.
+    assert!(r.landings.len() > 15);
+}
+
+#[test]
+fn sagittal_accelerations_stay_within_eq19_everywhere() {
+    let deg = |d: f64| CommandKind::Steer { phi: d.to_radians() };
+    let script = [
+        (3, CommandKind::Stride { stride: 0.5 }),
+        (6, deg(-30.0)),
+        (9, deg(30.0)),
+        (10, CommandKind::Stride { stride: 0.1 }),
+        (12, deg(30.0)),
+        (15, CommandKind::Stride { stride: 0.5 }),
+    ];
+    let r = run(&script, Some(18), 3000);
+    let fs = footstep();
+    let limit = fs.model().accel_limit;
+    assert!((limit - 0.95 * 9.81 * 0.2105 / (2.0 * 0.9365)).abs() < 1e-12);
+    let mut worst: f64 = 0.0;
+    for w in r.states.windows(2) {
+        let (a, b) = (&w[0].sagittal, &w[1].sagittal);
+        // along the heading, analytic
+        let acc = nalgebra::Vector2::from(b.com_sag_acc).dot(&tangent(b.heading));
+        worst = worst.max(acc.abs());
+        assert!(acc.abs() <= limit + 1e-9, "tick {}: {acc}", w[1].header.tick);
+        // no velocity jump: finite difference of the sagittal velocity (across re-centring of
+        // the lateral frame the point moves laterally, its velocity does not)
+        let dv = ((b.com_sag_vel[0] - a.com_sag_vel[0]).powi(2)
+            + (b.com_sag_vel[1] - a.com_sag_vel[1]).powi(2))
+        .sqrt();
+        assert!(dv / 0.01 < 3.0, "tick {}: Δv {dv}", w[1].header.tick);
+    }
+    println!("peak sagittal acceleration {worst:.3} m/s² (limit {limit:.3})");
+    assert_eq!(r.states.last().unwrap().sagittal.state, WalkState::Idle);
+}
+
+#[test]
+fn stop_during_the_weight_shift_stands_again_and_feet_distance_applies() {
+    // Stop before lift-off.
+    let mut fs = footstep();
+    let mut out = fs.empty_state();
+    let mut ev = TickEvents::default();
+    let c = |id, kind| Command { robot: "r".into(), id, kind };
+    fs.next_tick(&[c(1, CommandKind::Start)], &mut out, &mut ev);
+    fs.next_tick(&[], &mut out, &mut ev);
+    assert_eq!(out.sagittal.state, WalkState::Starting);
+    fs.next_tick(&[c(2, CommandKind::Stop)], &mut out, &mut ev);
+    assert!(matches!(ev.acks[0].outcome, AckOutcome::Accepted { .. }));
+    assert_eq!(out.sagittal.state, WalkState::Idle);
+    assert_eq!(out.sagittal.support, Support::Double);
+    // The feet distance command changes the gait.
+    let r = run(&[(4, CommandKind::FeetDistance { distance: 0.3 })], None, 600);
+    let n = r.landings.len();
+    let (a, b) = (r.landings[n - 2].pose, r.landings[n - 1].pose);
+    let lateral = ((b.x - a.x) * (-b.yaw.sin()) + (b.y - a.y) * b.yaw.cos()).abs();
+    assert!((lateral - 0.3).abs() < 1e-9, "{lateral}");
+    let early = (r.landings[2].pose.y - r.landings[1].pose.y).abs();
+    assert!((early - 0.2063).abs() < 1e-9);
+}
+
+#[test]
+fn commands_for_another_robot_or_in_the_wrong_state_are_refused() {
+    let mut fs = footstep();
+    let mut out = fs.empty_state();
+    let mut ev = TickEvents::default();
+    let other = Command { robot: "x".into(), id: 1, kind: CommandKind::Start };
+    fs.next_tick(&[other], &mut out, &mut ev);
+    assert!(
+        matches!(&ev.acks[0].outcome, AckOutcome::Refused { reason } if reason.contains("\"x\""))
+    );
+    assert_eq!(out.sagittal.state, WalkState::Idle);
+    let steer = Command { robot: "r".into(), id: 2, kind: CommandKind::Steer { phi: 0.1 } };
+    let stop = Command { robot: "r".into(), id: 3, kind: CommandKind::Stop };
+    fs.next_tick(&[steer, stop], &mut out, &mut ev);
+    assert!(ev.acks.iter().all(|a| matches!(a.outcome, AckOutcome::Refused { .. })));
+}
