@@ -1,0 +1,145 @@
+//! The controller against an independent solution of eq. 11: every tick, the finite-horizon
+//! problem is solved as a DENSE condensed least-squares problem and its first input applied.
+
+use nalgebra::{DMatrix, DVector, Matrix3, RowVector3, Vector3};
+use wpg_common::config::LateralParams;
+use wpg_common::msgs::{PreviewWindow, ZmpSegment};
+use wpg_lateral::{Lipm, PreviewController, ResolvingController};
+
+const N: usize = 200;
+const DT: f64 = 0.01;
+const H_COM: f64 = 0.887;
+const PARAMS: LateralParams =
+    LateralParams { horizon: N as u32, q_zmp: 1e5, r_jerk: 1.0, gravity: 9.8 };
+
+/// The ZMP reference at tick k [m]: 0 until 0.5 s, then +0.1, −0.1, … alternating every 0.4 s.
+fn zmp_at(k: usize) -> f64 {
+    if k < 50 {
+        0.0
+    } else if ((k - 50) / 40) % 2 == 0 {
+        0.1
+    } else {
+        -0.1
+    }
+}
+
+/// The window at tick t: Y[i] = reference at tick t + 1 + i, run-length encoded into segments.
+fn window_at(t: usize) -> PreviewWindow {
+    let mut segments: Vec<ZmpSegment> = Vec::new();
+    for i in 0..N {
+        let zmp = zmp_at(t + 1 + i);
+        match segments.last_mut() {
+            Some(s) if s.zmp == zmp => s.ticks += 1,
+            _ => segments.push(ZmpSegment { zmp, ticks: 1 }),
+        }
+    }
+    PreviewWindow { segments, horizon: N as u32 }
+}
+
+/// Condensed form of eq. 11: X = Φ·x_t + Γ·U, minimise ‖√Q(C̄·X − Y)‖² + ‖√R·U‖², i.e. the
+/// stacked least-squares problem [√Q·C̄Γ; √R·I]·U ≈ [√Q(Y − C̄Φ·x_t); 0], solved by a dense
+/// Householder QR (nalgebra). The matrix does not depend on x_t or Y: it is factored once and
+/// the least-squares problem is solved for each tick's right-hand side.
+struct DenseLeastSquares {
+    a: Matrix3<f64>,
+    b: Vector3<f64>,
+    /// C̄·Φ (N×3): row i = C·A^{i+1}.
+    c_phi: DMatrix<f64>,
+    /// Thin Q (2N×N) and R (N×N) of the stacked matrix.
+    q: DMatrix<f64>,
+    r: DMatrix<f64>,
+    sqrt_q: f64,
+}
+
+impl DenseLeastSquares {
+    fn new() -> Self {
+        let lipm = Lipm { dt: DT, h_com: H_COM, gravity: PARAMS.gravity };
+        let (a, b, c): (Matrix3<f64>, Vector3<f64>, RowVector3<f64>) =
+            (lipm.a(), lipm.b(), lipm.c());
+        // C·A^k for k = 0..=N.
+        let mut c_pow = vec![c];
+        for k in 0..N {
+            c_pow.push(c_pow[k] * a);
+        }
+        let mut c_phi = DMatrix::zeros(N, 3);
+        for i in 0..N {
+            for j in 0..3 {
+                c_phi[(i, j)] = c_pow[i + 1][j];
+            }
+        }
+        let sqrt_q = PARAMS.q_zmp.sqrt();
+        let mut m = DMatrix::zeros(2 * N, N);
+        for i in 0..N {
+            // x_{t+1+i} = A^{i+1} x_t + Σ_{j≤i} A^{i−j} B u_{t+j}.
+            for j in 0..=i {
+                m[(i, j)] = sqrt_q * (c_pow[i - j] * b)[0];
+            }
+            m[(N + i, i)] = PARAMS.r_jerk.sqrt();
+        }
+        let qr = m.qr();
+        Self { a, b, c_phi, q: qr.q(), r: qr.r(), sqrt_q }
+    }
+
+    /// u_t of the finite-horizon problem for state `x` and window samples `y`.
+    fn first_input(&self, x: &Vector3<f64>, y: &[f64]) -> f64 {
+        let x_t = DVector::from_column_slice(x.as_slice());
+        let free = &self.c_phi * x_t;
+        let mut rhs = DVector::zeros(2 * N);
+        for i in 0..N {
+            rhs[i] = self.sqrt_q * (y[i] - free[i]);
+        }
+        let qt_rhs = self.q.transpose() * rhs;
+        let u = self.r.solve_upper_triangular(&qt_rhs).expect("R is non-singular (R > 0)");
+        u[0]
+    }
+}
+
+#[test]
+fn controller_equals_receding_horizon_dense_least_squares() {
+    let dense = DenseLeastSquares::new();
+    let mut controller = PreviewController::new(&PARAMS, DT, H_COM, 0.0).unwrap();
+    let mut x = Vector3::zeros();
+    let (mut worst, mut worst_u): (f64, f64) = (0.0, 0.0);
+    let (mut y_min, mut y_max) = (f64::MAX, f64::MIN);
+    for t in 0..400 {
+        let window = window_at(t);
+        let u = dense.first_input(&x, &window.samples());
+        x = dense.a * x + dense.b * u;
+        let s = controller.update(&window).unwrap();
+        worst = worst.max((s.y - x[0]).abs());
+        worst_u = worst_u.max((s.jerk - u).abs());
+        assert!((s.y - x[0]).abs() < 1e-9, "tick {t}: y {} vs dense {}", s.y, x[0]);
+        assert!((s.jerk - u).abs() < 1e-9, "tick {t}: u {} vs {u}", s.jerk);
+        y_min = y_min.min(s.y);
+        y_max = y_max.max(s.y);
+    }
+    // The CoM swings between the footholds, well inside ±0.1 m (a physical sanity check).
+    assert!(y_max > 0.01 && y_max < 0.1 && y_min < -0.01 && y_min > -0.1, "{y_min} … {y_max}");
+    println!("worst |Δy| = {worst:e} m, |Δu| = {worst_u:e} m/s³, swing {y_min:.4} … {y_max:.4} m");
+}
+
+#[test]
+fn resolving_baseline_equals_the_controller() {
+    let mut controller = PreviewController::new(&PARAMS, DT, H_COM, 0.0).unwrap();
+    let mut baseline = ResolvingController::new(&PARAMS, DT, H_COM, 0.0).unwrap();
+    let mut worst: f64 = 0.0;
+    for t in 0..150 {
+        let window = window_at(t);
+        let a = controller.update(&window).unwrap();
+        let b = baseline.update(&window).unwrap();
+        assert!((a.y - b.y).abs() < 1e-12, "tick {t}: {} vs {}", a.y, b.y);
+        worst = worst.max((a.jerk_fb - b.jerk_fb).abs()).max((a.jerk_ff - b.jerk_ff).abs());
+        assert!((a.jerk_fb - b.jerk_fb).abs() < 1e-9, "tick {t}: {a:?} vs {b:?}");
+        assert!((a.jerk_ff - b.jerk_ff).abs() < 1e-9, "tick {t}: {a:?} vs {b:?}");
+        assert_eq!(a.zmp_ref, b.zmp_ref);
+    }
+    println!("worst |Δu_fb|, |Δu_ff| = {worst:e} m/s³");
+    for (a, b) in controller.state().iter().zip(baseline.state()) {
+        assert!((a - b).abs() < 1e-12, "{:?} vs {:?}", controller.state(), baseline.state());
+    }
+    let bad =
+        PreviewWindow { segments: vec![ZmpSegment { zmp: 0.0, ticks: 10 }], horizon: N as u32 };
+    let before = baseline.state();
+    assert!(baseline.update(&bad).is_err());
+    assert_eq!(baseline.state(), before);
+}
