@@ -162,7 +162,7 @@ pub struct LimitsConfig {
 }
 
 /// Gait parameters in ticks and SI units, validated.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, Deserialize)]
 pub struct GaitParams {
     /// Tick period [s].
     pub dt: f64,
@@ -480,16 +480,71 @@ pub struct ScriptCommand {
     pub kind: CommandKind,
 }
 
+/// The configuration every service of one robot shares: robot, gait and lateral files,
+/// read and checked.
+#[derive(Clone, Debug)]
+pub struct Stack {
+    pub robot_path: PathBuf,
+    pub robot: RobotConfig,
+    pub gait: GaitParams,
+    pub lateral: LateralParams,
+}
+
+impl Stack {
+    /// Read the three files, applying `gait_overrides` / `lateral_overrides` (same layout as
+    /// the files) on top; `origin` names the file the overrides come from, for errors.
+    pub fn load_with_overrides(
+        robot_path: &Path,
+        gait_path: &Path,
+        lateral_path: &Path,
+        gait_overrides: toml::Table,
+        lateral_overrides: toml::Table,
+        origin: Option<&Path>,
+    ) -> Result<Stack, ConfigError> {
+        let robot: RobotConfig = load(robot_path)?;
+        robot.validate(robot_path)?;
+        let after = |e: ConfigError| match origin {
+            Some(o) => ConfigError {
+                message: format!("{} (after the overrides of {})", e.message, o.display()),
+                ..e
+            },
+            None => e,
+        };
+        let mut gait_table = read_table(gait_path)?;
+        merge_tables(&mut gait_table, gait_overrides);
+        let gait_config: GaitConfig = from_table(gait_path, gait_table).map_err(after)?;
+        let gait = gait_config.params(gait_path).map_err(after)?;
+        let mut lateral_table = read_table(lateral_path)?;
+        merge_tables(&mut lateral_table, lateral_overrides);
+        let lateral_config: LateralConfig =
+            from_table(lateral_path, lateral_table).map_err(after)?;
+        let lateral = lateral_config.params(lateral_path, gait.dt).map_err(after)?;
+        Ok(Stack { robot_path: robot_path.to_owned(), robot, gait, lateral })
+    }
+
+    /// Read the three files as they are.
+    pub fn load(
+        robot_path: &Path,
+        gait_path: &Path,
+        lateral_path: &Path,
+    ) -> Result<Stack, ConfigError> {
+        Self::load_with_overrides(
+            robot_path,
+            gait_path,
+            lateral_path,
+            toml::Table::new(),
+            toml::Table::new(),
+            None,
+        )
+    }
+}
+
 /// A loaded scenario with its files read and checked.
 #[derive(Clone, Debug)]
 pub struct Scenario {
     pub path: PathBuf,
     pub description: String,
-    pub robot_path: PathBuf,
-    pub robot: RobotConfig,
-    pub gait: GaitParams,
-    pub gait_config: GaitConfig,
-    pub lateral: LateralParams,
+    pub stack: Stack,
     pub script: Vec<ScriptCommand>,
     /// Idle time after the last command before the run ends [ticks].
     pub end_idle_ticks: u64,
@@ -502,47 +557,30 @@ impl Scenario {
     pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
         let file: ScenarioFile = load(path)?;
         let dir = path.parent().unwrap_or(Path::new("."));
-        let robot_path = dir.join(&file.robot);
-        let robot: RobotConfig = load(&robot_path)?;
-        robot.validate(&robot_path)?;
-
-        let gait_path = dir.join(&file.gait);
-        let mut gait_table = read_table(&gait_path)?;
-        merge_tables(&mut gait_table, file.gait_overrides.clone());
-        let gait_config: GaitConfig =
-            from_table(&gait_path, gait_table).map_err(|e| ConfigError {
-                message: format!("{} (after gait_overrides of {})", e.message, path.display()),
-                ..e
-            })?;
-        let gait = gait_config.params(&gait_path)?;
-
-        let lateral_path = dir.join(&file.lateral);
-        let mut lateral_table = read_table(&lateral_path)?;
-        merge_tables(&mut lateral_table, file.lateral_overrides.clone());
-        let lateral_config: LateralConfig = from_table(&lateral_path, lateral_table)?;
-        let lateral = lateral_config.params(&lateral_path, gait.dt)?;
-
+        let stack = Stack::load_with_overrides(
+            &dir.join(&file.robot),
+            &dir.join(&file.gait),
+            &dir.join(&file.lateral),
+            file.gait_overrides,
+            file.lateral_overrides,
+            Some(path),
+        )?;
+        let dt = stack.gait.dt;
         finite_in(path, "end.idle_s", file.end.idle_s, 0.0, 3600.0, "s")?;
         finite_in(path, "end.max_s", file.end.max_s, 0.0, 86_400.0, "s")?;
         let script = file
             .script
             .iter()
             .enumerate()
-            .map(|(i, e)| e.validate(path, i, gait.dt))
+            .map(|(i, e)| e.validate(path, i, dt))
             .collect::<Result<Vec<_>, _>>()?;
-        let end_idle_ticks = (file.end.idle_s / gait.dt).round() as u64;
-        let max_ticks = (file.end.max_s / gait.dt).round() as u64;
         Ok(Scenario {
             path: path.to_owned(),
             description: file.description,
-            robot_path,
-            robot,
-            gait,
-            gait_config,
-            lateral,
+            stack,
             script,
-            end_idle_ticks,
-            max_ticks,
+            end_idle_ticks: (file.end.idle_s / dt).round() as u64,
+            max_ticks: (file.end.max_s / dt).round() as u64,
         })
     }
 }

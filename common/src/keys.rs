@@ -97,9 +97,13 @@ pub const JOINTS: Topic = Topic { service: Service::Wbik, name: "joints", messag
 /// Joint names and tick period (wbik, queryable); `RobotInfo`.
 pub const ROBOT_INFO: Topic = Topic { service: Service::Wbik, name: "info", message: "RobotInfo" };
 
+/// Footstep generator state after each tick, to resume after a restart; `Snapshot`.
+pub const SNAPSHOT: Topic =
+    Topic { service: Service::Footstep, name: "snapshot", message: "Snapshot" };
+
 /// Every data topic (the per-service `status` topics and liveliness tokens come on top).
-pub const ALL_TOPICS: [Topic; 8] =
-    [CLOCK, COMMAND, ACK, GAIT_STATE, PREVIEW, REFERENCE, JOINTS, ROBOT_INFO];
+pub const ALL_TOPICS: [Topic; 9] =
+    [CLOCK, COMMAND, ACK, GAIT_STATE, PREVIEW, REFERENCE, JOINTS, ROBOT_INFO, SNAPSHOT];
 
 /// Health report of `service` (about 1 Hz); `ServiceStatus`.
 pub fn status(robot: &str, service: Service) -> String {

@@ -131,6 +131,13 @@ pub struct Pose {
     pub orientation: [f64; 4],
 }
 
+impl Default for Pose {
+    /// The identity.
+    fn default() -> Self {
+        Pose { position: [0.0; 3], orientation: [0.0, 0.0, 0.0, 1.0] }
+    }
+}
+
 /// What the sagittal plane (footstep service) decided for one tick.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SagittalState {
@@ -165,6 +172,9 @@ pub struct SagittalState {
     pub lateral_origin: f64,
     pub lfoot: FootPose,
     pub rfoot: FootPose,
+    /// Commanded stride [m] and feet distance [m] (what the next steps aim for).
+    pub stride_cmd: f64,
+    pub feet_distance_cmd: f64,
 }
 
 /// One piece of the lateral ZMP plan: a constant reference held for `ticks` samples.
@@ -230,8 +240,21 @@ pub struct LateralInput {
     pub plan_version: u64,
 }
 
+impl LateralInput {
+    /// A buffer for `wpg_sync::Sync::preview` to fill, with room for a window of `horizon`.
+    pub fn empty(header: Header, sagittal: SagittalState, horizon: u32) -> Self {
+        LateralInput {
+            header,
+            sagittal,
+            alpha_lat: 0.0,
+            window: PreviewWindow { segments: Vec::with_capacity(16), horizon },
+            plan_version: 0,
+        }
+    }
+}
+
 /// The lateral plane's state after this tick's update (eq. 8, 12), its own frame.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LateralState {
     /// CoM lateral position y [m].
     pub y: f64,
@@ -271,6 +294,23 @@ pub struct CartesianRef {
     pub waist_orientation: [f64; 4],
 }
 
+impl CartesianRef {
+    /// A buffer for `wpg_sync::compose` to fill.
+    pub fn empty(header: Header, sagittal: SagittalState) -> Self {
+        CartesianRef {
+            header,
+            sagittal,
+            alpha_lat: 0.0,
+            lateral: LateralState::default(),
+            com: [0.0; 3],
+            com_vel: [0.0; 3],
+            t_world_lsole: Pose::default(),
+            t_world_rsole: Pose::default(),
+            waist_orientation: [0.0, 0.0, 0.0, 1.0],
+        }
+    }
+}
+
 /// Result of one whole-body IK tick (wbik → robot, `keys::joints`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct JointState {
@@ -289,6 +329,10 @@ pub struct JointState {
     pub at_velocity_limit: Vec<u16>,
     /// How the solve went.
     pub status: IkStatus,
+    /// Solver iterations this tick (active-set steps or QP iterations, over all passes).
+    pub solver_iterations: u32,
+    /// Wall time of the solve [µs] (not reproducible between runs).
+    pub solve_time_us: f64,
 }
 
 /// Norms of each stack level's error after a tick: position parts in m, orientation parts in rad.
@@ -364,7 +408,8 @@ pub struct CommandAck {
     /// Stamp of the tick that took the command.
     pub header: Header,
     pub id: u64,
-    pub requested: CommandKind,
+    /// The command as received; `None` when its bytes did not decode (id is then 0).
+    pub requested: Option<CommandKind>,
     pub outcome: AckOutcome,
     /// Step number the command takes effect on (the step planned at the next impact);
     /// 0 when refused.
@@ -400,10 +445,24 @@ pub struct ServiceStatus {
     pub lost: u64,
     pub duplicated: u64,
     pub reordered: u64,
+    /// Ticks issued later than one period after their deadline (tick sources only).
+    pub late: u64,
     /// Latency from the tick's clock publication to this service's output, median and p99
     /// over the last report period [µs]; NaN until measured.
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
     /// `None` when healthy, else why the service is degraded (e.g. a peer was lost).
     pub degraded: Option<String>,
+}
+
+/// A service's private state, published after every tick so that a restarted instance can
+/// resume exactly where the previous one stopped (`keys::SNAPSHOT`). The bytes are the
+/// service's own bincode encoding of its state, versioned by `format`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Snapshot {
+    pub header: Header,
+    pub service: String,
+    /// Version of the encoding of `state`, owned by the service.
+    pub format: u32,
+    pub state: Vec<u8>,
 }

@@ -18,7 +18,7 @@ use bincode::Options;
 
 use crate::msgs::{
     CartesianRef, Command, CommandAck, GaitState, JointState, LateralInput, RobotInfo,
-    ServiceStatus, Tick,
+    ServiceStatus, Snapshot, Tick,
 };
 
 /// Version of the message schemas. Bump on any change of any body layout.
@@ -82,6 +82,7 @@ messages! {
     JointState = 7,
     RobotInfo = 8,
     ServiceStatus = 9,
+    Snapshot = 10,
 }
 
 /// Why bytes did not decode.

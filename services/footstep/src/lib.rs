@@ -56,6 +56,23 @@ pub fn step_starting_next(s: &SagittalState) -> Option<u32> {
     }
 }
 
+/// The landing a published state shows, if its tick is an impact: how a subscriber (the
+/// network recorder) recovers the footsteps without a message of their own. Agrees with the
+/// `landing` event of the tick.
+pub fn landing_of(header_tick: u64, s: &SagittalState) -> Option<Landing> {
+    match s.support {
+        Support::Single(stance) if s.phase_ticks > 0 && s.phase_tick == s.phase_ticks => {
+            let side = stance.other();
+            let pose = match side {
+                Side::Left => s.lfoot,
+                Side::Right => s.rfoot,
+            };
+            Some(Landing { step: s.step, tick: header_tick, side, pose })
+        }
+        _ => None,
+    }
+}
+
 /// Side effects of one tick besides the gait state.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TickEvents {
@@ -73,10 +90,17 @@ pub enum FootstepError {
     FeetTooClose { initial: f64, min: f64, gap: f64 },
     #[error("robot geometry: {0}")]
     Geometry(String),
+    #[error("snapshot does not decode: {0}")]
+    Snapshot(String),
+    #[error("snapshot was taken with another gait model or robot; refusing to resume from it")]
+    SnapshotMismatch,
 }
 
+/// Version of the [`Footstep::snapshot`] encoding.
+pub const SNAPSHOT_FORMAT: u32 = 1;
+
 /// The current support phase.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 enum Phase {
     /// Standing on both feet (Idle).
     Standing,
@@ -87,7 +111,7 @@ enum Phase {
 }
 
 /// The sagittal-plane generator: model (read-only) and walking state (mutable).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Footstep {
     robot: String,
     model: GaitModel,
@@ -161,6 +185,30 @@ impl Footstep {
         &self.model
     }
 
+    /// The whole walking state, for a restarted service to resume from (format
+    /// [`SNAPSHOT_FORMAT`]). `out` is overwritten.
+    pub fn snapshot(&self, out: &mut Vec<u8>) {
+        out.clear();
+        bincode::serialize_into(&mut *out, self)
+            .expect("serializing plain data into a Vec cannot fail");
+    }
+
+    /// Resume from a snapshot taken by [`Self::snapshot`] with the same robot and model.
+    pub fn restore(bytes: &[u8], robot: &str, model: &GaitModel) -> Result<Self, FootstepError> {
+        let fs: Footstep =
+            bincode::deserialize(bytes).map_err(|e| FootstepError::Snapshot(e.to_string()))?;
+        let same = fs.robot == robot
+            && fs.model.params == model.params
+            && fs.model.geometry == model.geometry
+            && fs.model.gravity == model.gravity;
+        if same { Ok(fs) } else { Err(FootstepError::SnapshotMismatch) }
+    }
+
+    /// The last tick produced.
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
     pub fn state(&self) -> WalkState {
         self.state
     }
@@ -201,6 +249,8 @@ impl Footstep {
                 lateral_origin: 0.0,
                 lfoot: foot,
                 rfoot: foot,
+                stride_cmd: 0.0,
+                feet_distance_cmd: 0.0,
             },
             zmp_plan: ZmpPlan { segments: Vec::with_capacity(8), tail: ZmpTail::Hold },
             plan_version: 0,
@@ -330,7 +380,7 @@ impl Footstep {
         CommandAck {
             header: Header::new(&self.robot, self.tick, self.model.params.dt, 0),
             id: cmd.id,
-            requested: cmd.kind,
+            requested: Some(cmd.kind),
             outcome,
             effective_step,
         }
@@ -568,6 +618,8 @@ impl Footstep {
         let [lfoot, rfoot] = self.feet;
         s.lfoot = lfoot;
         s.rfoot = rfoot;
+        s.stride_cmd = self.stride;
+        s.feet_distance_cmd = self.feet_distance;
         match &self.phase {
             Phase::Standing | Phase::Shift { .. } => {
                 s.support = Support::Double;

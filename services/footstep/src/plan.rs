@@ -12,7 +12,7 @@ use crate::template::{alpha_max_of_stride, alpha_of_offset, stride_of_alpha_max}
 use crate::trajectory::{CubicHermite2, HeadingBlend, SwingTrajectory};
 
 /// The gait's fixed knowledge: parameters, robot geometry and derived constants (read-only).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct GaitModel {
     pub params: GaitParams,
     pub geometry: GaitGeometry,
@@ -79,7 +79,7 @@ impl GaitModel {
 }
 
 /// What kind of step is planned.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum StepKind {
     /// First step from rest (Starting).
     First,
@@ -92,7 +92,7 @@ pub enum StepKind {
 }
 
 /// Why a steering request was reduced at planning.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum SteerLimit {
     /// atan(step / d) towards the swing side (sec. 7).
     Geometric,
@@ -101,7 +101,7 @@ pub enum SteerLimit {
 }
 
 /// What the planner needs at a lift-off.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PlanInput {
     pub kind: StepKind,
     /// The foot that stays on the ground during the step.
@@ -124,7 +124,7 @@ pub struct PlanInput {
 }
 
 /// One planned step: everything needed to answer "where at tick j".
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StepPlan {
     pub kind: StepKind,
     pub stance: Side,

@@ -7,7 +7,7 @@ use wpg_common::geometry::{min_jerk, wrap_angle};
 use wpg_common::msgs::FootPose;
 
 /// Position, velocity and acceleration of a planar point [m, m/s, m/s²].
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Planar {
     pub p: Vector2<f64>,
     pub v: Vector2<f64>,
@@ -17,7 +17,7 @@ pub struct Planar {
 /// Cubic Hermite segment in the ground plane: position and velocity given at both ends.
 /// A straight step with v(0), v(D) along the heading and p(D) − p(0) = (v(0) + v(D))·D/2 is a
 /// constant-acceleration segment.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CubicHermite2 {
     pub p0: Vector2<f64>,
     pub v0: Vector2<f64>,
@@ -54,7 +54,7 @@ impl CubicHermite2 {
 /// Heading of the path frame over a step: ψ(t) = ψ0 + φ·s(t/D), s the minimum-jerk blend,
 /// so the heading rate is zero at lift-off and impact (the CoM velocity never rotates
 /// abruptly, unlike a heading step at impact).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HeadingBlend {
     /// Heading at the step start [rad].
     pub psi0: f64,
@@ -77,7 +77,7 @@ impl HeadingBlend {
 /// velocity and acceleration at lift-off and touch-down.
 /// - xy and yaw: minimum-jerk blend s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ from start to goal;
 /// - z: z0 + clearance·64 τ³(1 − τ)³, apex `clearance` at τ = ½.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SwingTrajectory {
     pub start: FootPose,
     pub goal: FootPose,

@@ -6,7 +6,7 @@ use wpg_common::msgs::{
     AckOutcome, Command, CommandAck, CommandKind, GaitState, Side, Support, WalkState,
 };
 use wpg_common::robot::GaitGeometry;
-use wpg_footstep::{Footstep, GaitModel, Landing, TickEvents, step_starting_next};
+use wpg_footstep::{Footstep, GaitModel, Landing, TickEvents, landing_of, step_starting_next};
 
 /// h = 0.8675 m ankle → CoM: the height at which 0.08 rad pairs with a 0.28 m stride.
 const H_SAG: f64 = 0.8675;
@@ -148,7 +148,8 @@ fn paper_fig10_steering_returns_to_the_initial_heading() {
 #[test]
 fn a_command_given_during_step_k_changes_step_k_plus_1() {
     let r = run(&[(6, CommandKind::Stride { stride: 0.2 })], None, 900);
-    let ack = r.acks.iter().find(|a| matches!(a.requested, CommandKind::Stride { .. })).unwrap();
+    let ack =
+        r.acks.iter().find(|a| matches!(a.requested, Some(CommandKind::Stride { .. }))).unwrap();
     assert_eq!(ack.effective_step, 7);
     // Step 6's CoM advance is unchanged; step 7's is different.
     let advance = |k: u32| {
@@ -173,7 +174,7 @@ fn out_of_range_commands_are_clamped_and_reported() {
     ];
     let r = run(&script, None, 800);
     let ack = |pred: &dyn Fn(&CommandKind) -> bool| {
-        r.acks.iter().find(|a| pred(&a.requested)).unwrap().clone()
+        r.acks.iter().find(|a| a.requested.as_ref().is_some_and(pred)).unwrap().clone()
     };
     let a = ack(&|k| matches!(k, CommandKind::Stride { .. }));
     assert!(matches!(a.outcome, AckOutcome::Clamped { applied, .. } if applied == 0.5), "{a:?}");
@@ -263,4 +264,42 @@ fn commands_for_another_robot_or_in_the_wrong_state_are_refused() {
     let stop = Command { robot: "r".into(), id: 3, kind: CommandKind::Stop };
     fs.next_tick(&[steer, stop], &mut out, &mut ev);
     assert!(ev.acks.iter().all(|a| matches!(a.outcome, AckOutcome::Refused { .. })));
+}
+
+#[test]
+fn landings_read_off_the_published_states_equal_the_events() {
+    let r = run(&[(3, CommandKind::Steer { phi: 0.2 })], Some(8), 1500);
+    let read: Vec<Landing> =
+        r.states.iter().filter_map(|s| landing_of(s.header.tick, &s.sagittal)).collect();
+    assert_eq!(read, r.landings);
+    assert_eq!(read.len(), 9);
+}
+
+#[test]
+fn a_snapshot_resumes_the_walk_exactly() {
+    let mut a = footstep();
+    let mut out_a = a.empty_state();
+    let mut ev = TickEvents::default();
+    let c = |id, kind| Command { robot: "r".into(), id, kind };
+    a.next_tick(&[c(1, CommandKind::Start)], &mut out_a, &mut ev);
+    for i in 0..230 {
+        let cmds = if i == 150 { vec![c(2, CommandKind::Steer { phi: -0.3 })] } else { vec![] };
+        a.next_tick(&cmds, &mut out_a, &mut ev);
+    }
+    let mut bytes = Vec::new();
+    a.snapshot(&mut bytes);
+    let mut b = Footstep::restore(&bytes, "r", a.model()).unwrap();
+    let mut out_b = b.empty_state();
+    for _ in 0..400 {
+        a.next_tick(&[], &mut out_a, &mut ev);
+        b.next_tick(&[], &mut out_b, &mut ev);
+        assert_eq!(out_a, out_b);
+    }
+    let other = GaitModel::new(
+        GaitParams { step_ticks: 50, ..params() },
+        GaitGeometry::coman_like(0.9365),
+        9.81,
+    );
+    assert!(Footstep::restore(&bytes, "r", &other).is_err());
+    assert!(Footstep::restore(&bytes[..10], "r", a.model()).is_err());
 }

@@ -170,6 +170,8 @@ mod tests {
             lateral_origin: 0.0,
             lfoot: foot,
             rfoot: FootPose { y: -0.1, ..foot },
+            stride_cmd: 0.28,
+            feet_distance_cmd: 0.2,
         }
     }
 

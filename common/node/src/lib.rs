@@ -1,0 +1,459 @@
+//! The Zenoh runtime every hybrid-wpg process shares: opening a session from the same
+//! endpoint options everywhere, typed publishers/subscribers over the one wire codec,
+//! liveliness tokens and peer watching, the last-value cache that lets a restarted service
+//! resume, and the periodic health report.
+//!
+//! The gait and IK algorithms never see this crate: each service's `main.rs` uses it to wire
+//! its library to the network.
+
+use std::collections::BTreeSet;
+use std::marker::PhantomData;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, anyhow};
+use tokio::sync::watch;
+use wpg_common::keys::{self, Service};
+use wpg_common::msgs::{Header, ServiceStatus};
+use wpg_common::seq::{Continuity, SequenceMonitor};
+use wpg_common::wire::{self, Message, WireError};
+use zenoh::Session;
+use zenoh::bytes::Encoding;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::{Sample, SampleKind};
+
+pub use zenoh;
+
+/// Zenoh connection options, the same flags on every binary.
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct NodeArgs {
+    /// Zenoh configuration file (JSON5); the flags below override it.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Session mode: peer, client or router.
+    #[arg(long, value_name = "MODE")]
+    pub mode: Option<String>,
+    /// Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on (repeatable).
+    #[arg(long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Enable multicast scouting (off by default so separate runs on one host never meet).
+    #[arg(long)]
+    pub multicast: bool,
+}
+
+/// Default router endpoint of `wpg up`.
+pub const DEFAULT_ROUTER: &str = "tcp/127.0.0.1:7447";
+
+impl NodeArgs {
+    /// Connect to `endpoint` in peer mode (how the launcher starts its services).
+    pub fn peer_of(endpoint: &str) -> Self {
+        NodeArgs { connect: vec![endpoint.to_owned()], ..Default::default() }
+    }
+
+    /// The session configuration these options describe.
+    pub fn config(&self) -> Result<zenoh::Config> {
+        let mut config = match &self.zenoh_config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| anyhow!("zenoh config {}: {e}", path.display()))?,
+            None => zenoh::Config::default(),
+        };
+        let set = |config: &mut zenoh::Config, key: &str, value: String| {
+            config
+                .insert_json5(key, &value)
+                .map_err(|e| anyhow!("zenoh config {key} = {value}: {e}"))
+        };
+        if let Some(mode) = &self.mode {
+            set(&mut config, "mode", serde_json::to_string(mode)?)?;
+        }
+        let connect = if self.connect.is_empty() && self.zenoh_config.is_none() {
+            vec![DEFAULT_ROUTER.to_owned()]
+        } else {
+            self.connect.clone()
+        };
+        if !connect.is_empty() {
+            set(&mut config, "connect/endpoints", serde_json::to_string(&connect)?)?;
+        }
+        if !self.listen.is_empty() {
+            set(&mut config, "listen/endpoints", serde_json::to_string(&self.listen)?)?;
+        }
+        if self.zenoh_config.is_none() || self.multicast {
+            set(&mut config, "scouting/multicast/enabled", self.multicast.to_string())?;
+        }
+        Ok(config)
+    }
+
+    /// Open a session with these options.
+    pub async fn open(&self) -> Result<Session> {
+        let config = self.config()?;
+        zenoh::open(config).await.map_err(|e| anyhow!("opening the zenoh session: {e}"))
+    }
+}
+
+/// Wall-clock time [ns since the UNIX epoch].
+pub fn now_ns() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// A publisher of one message type, reusing its encode buffer.
+pub struct Pub<M: Message> {
+    publisher: Publisher<'static>,
+    buf: Vec<u8>,
+    _m: PhantomData<M>,
+}
+
+impl<M: Message> Pub<M> {
+    /// Declare a publisher on `key`. Per-tick data uses blocking congestion control (the drop
+    /// default loses messages under load) and express delivery (no batching delay).
+    pub async fn declare(session: &Session, key: String) -> Result<Self> {
+        let publisher = session
+            .declare_publisher(key.clone())
+            .encoding(Encoding::from(wire::encoding::<M>()))
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::RealTime)
+            .express(true)
+            .await
+            .map_err(|e| anyhow!("declaring a publisher on {key}: {e}"))?;
+        Ok(Pub { publisher, buf: Vec::with_capacity(1024), _m: PhantomData })
+    }
+
+    pub async fn put(&mut self, msg: &M) -> Result<()> {
+        wire::encode_into(msg, &mut self.buf);
+        self.publisher
+            .put(self.buf.as_slice())
+            .await
+            .map_err(|e| anyhow!("publishing {} on {}: {e}", M::NAME, self.publisher.key_expr()))
+    }
+
+    /// The encoded bytes of the last message put.
+    pub fn last_payload(&self) -> &[u8] {
+        &self.buf
+    }
+}
+
+/// A subscriber of one message type; received samples queue in a FIFO.
+pub struct Sub<M: Message> {
+    subscriber: Subscriber<zenoh::handlers::FifoChannelHandler<Sample>>,
+    _m: PhantomData<M>,
+}
+
+impl<M: Message> Sub<M> {
+    pub async fn declare(session: &Session, key: String) -> Result<Self> {
+        let subscriber = session
+            .declare_subscriber(key.clone())
+            .with(zenoh::handlers::FifoChannel::new(4096))
+            .await
+            .map_err(|e| anyhow!("declaring a subscriber on {key}: {e}"))?;
+        Ok(Sub { subscriber, _m: PhantomData })
+    }
+
+    /// Next message; `Err(WireError)` for bytes that do not decode (the caller reports them
+    /// and goes on). `None` when the session closed.
+    pub async fn recv(&self) -> Option<Result<M, WireError>> {
+        let sample = self.subscriber.recv_async().await.ok()?;
+        Some(wire::decode::<M>(&sample.payload().to_bytes()))
+    }
+
+    /// A message already queued, without waiting.
+    pub fn try_recv(&self) -> Option<Result<M, WireError>> {
+        let sample = self.subscriber.try_recv().ok()??;
+        Some(wire::decode::<M>(&sample.payload().to_bytes()))
+    }
+}
+
+/// Announce `service` of `robot` with a liveliness token (held until dropped).
+pub async fn announce(session: &Session, robot: &str, service: Service) -> Result<LivelinessToken> {
+    let key = keys::alive(robot, service);
+    session
+        .liveliness()
+        .declare_token(key.clone())
+        .await
+        .map_err(|e| anyhow!("declaring liveliness token {key}: {e}"))
+}
+
+/// The set of `robot`'s services currently alive, kept up to date from liveliness tokens.
+pub struct PeerWatch {
+    rx: watch::Receiver<BTreeSet<Service>>,
+    _subscriber: Subscriber<()>,
+}
+
+impl PeerWatch {
+    pub async fn start(session: &Session, robot: &str) -> Result<Self> {
+        let (tx, rx) = watch::channel(BTreeSet::new());
+        let tx = Arc::new(tx);
+        let key = keys::alive_all(robot);
+        let tx2 = tx.clone();
+        let subscriber = session
+            .liveliness()
+            .declare_subscriber(key.clone())
+            .history(true)
+            .callback(move |sample: Sample| {
+                if let Some(service) = keys::service_of_alive_key(sample.key_expr().as_str()) {
+                    tx2.send_modify(|set| {
+                        match sample.kind() {
+                            SampleKind::Put => set.insert(service),
+                            SampleKind::Delete => set.remove(&service),
+                        };
+                    });
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("watching liveliness {key}: {e}"))?;
+        Ok(PeerWatch { rx, _subscriber: subscriber })
+    }
+
+    /// Services alive now.
+    pub fn alive(&self) -> BTreeSet<Service> {
+        self.rx.borrow().clone()
+    }
+
+    /// Which of `needed` are missing.
+    pub fn missing(&self, needed: &[Service]) -> Vec<Service> {
+        let alive = self.rx.borrow();
+        needed.iter().copied().filter(|s| !alive.contains(s)).collect()
+    }
+
+    /// Wait until the alive set changes.
+    pub async fn changed(&mut self) {
+        let _ = self.rx.changed().await;
+    }
+}
+
+/// The last message published on a key, fetched from the launcher's last-value cache (or
+/// any queryable answering on that key). `None` when nobody answers within `timeout`.
+pub async fn last_value<M: Message>(
+    session: &Session,
+    key: &str,
+    timeout: Duration,
+) -> Result<Option<M>> {
+    let replies = session
+        .get(key)
+        .timeout(timeout)
+        .await
+        .map_err(|e| anyhow!("querying the last value of {key}: {e}"))?;
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            let msg = wire::decode::<M>(&sample.payload().to_bytes())
+                .with_context(|| format!("last value of {key}"))?;
+            return Ok(Some(msg));
+        }
+    }
+    Ok(None)
+}
+
+/// Prefix of the keys the last-value cache answers for.
+pub fn cache_selector() -> String {
+    format!("{}/**", keys::ROOT)
+}
+
+/// Keeps the last sample of every `wpg/**` key and answers queries with it, like a latched
+/// topic: a restarted service asks it for its own last output to resume where it stopped.
+/// The launcher's router process runs one.
+pub struct LastValueCache {
+    _subscriber: Subscriber<()>,
+    _queryable: zenoh::query::Queryable<()>,
+}
+
+impl LastValueCache {
+    pub async fn start(session: &Session) -> Result<Self> {
+        type Store = Arc<Mutex<std::collections::HashMap<String, (Vec<u8>, Encoding)>>>;
+        let store: Store = Arc::default();
+        let s2 = store.clone();
+        let subscriber = session
+            .declare_subscriber(cache_selector())
+            .callback(move |sample: Sample| {
+                let mut map = s2.lock().unwrap_or_else(|p| p.into_inner());
+                map.insert(
+                    sample.key_expr().to_string(),
+                    (sample.payload().to_bytes().into_owned(), sample.encoding().clone()),
+                );
+            })
+            .await
+            .map_err(|e| anyhow!("cache subscriber: {e}"))?;
+        let s3 = store.clone();
+        let queryable = session
+            .declare_queryable(cache_selector())
+            .callback(move |query| {
+                let wanted = query.key_expr().clone();
+                let hits: Vec<(String, Vec<u8>, Encoding)> = {
+                    let map = s3.lock().unwrap_or_else(|p| p.into_inner());
+                    map.iter()
+                        .filter(|(k, _)| {
+                            zenoh::key_expr::KeyExpr::try_from(k.as_str())
+                                .is_ok_and(|k| wanted.intersects(&k))
+                        })
+                        .map(|(k, (v, e))| (k.clone(), v.clone(), e.clone()))
+                        .collect()
+                };
+                tokio::spawn(async move {
+                    for (k, v, e) in hits {
+                        let _ = query.reply(k, v).encoding(e).await;
+                    }
+                });
+            })
+            .await
+            .map_err(|e| anyhow!("cache queryable: {e}"))?;
+        Ok(LastValueCache { _subscriber: subscriber, _queryable: queryable })
+    }
+}
+
+/// Tick continuity and latency bookkeeping of one service, published about once per second
+/// as a `ServiceStatus`.
+pub struct Health {
+    robot: String,
+    service: Service,
+    dt: f64,
+    pub seq: SequenceMonitor,
+    /// Ticks issued later than one period after their deadline.
+    pub late: u64,
+    latencies_us: Vec<f64>,
+    period_start: Instant,
+    period_ticks: u64,
+    degraded: Option<String>,
+    publisher: Pub<ServiceStatus>,
+}
+
+impl Health {
+    pub async fn new(session: &Session, robot: &str, service: Service, dt: f64) -> Result<Self> {
+        Ok(Health {
+            robot: robot.to_owned(),
+            service,
+            dt,
+            seq: SequenceMonitor::default(),
+            late: 0,
+            latencies_us: Vec::with_capacity(2048),
+            period_start: Instant::now(),
+            period_ticks: 0,
+            degraded: None,
+            publisher: Pub::declare(session, keys::status(robot, service)).await?,
+        })
+    }
+
+    /// Record an input tick; returns its continuity and logs a gap, duplicate or reordering.
+    pub fn observe(&mut self, header: &Header) -> Continuity {
+        let c = self.seq.observe(header.tick);
+        match c {
+            Continuity::InOrder => {}
+            other => eprintln!("[{}] input tick {}: {other:?}", self.service, header.tick),
+        }
+        self.period_ticks += 1;
+        c
+    }
+
+    /// Record the latency of this tick's output, measured from the tick's origin stamp.
+    pub fn output(&mut self, header: &Header) {
+        if header.origin_ns != 0 {
+            let us = now_ns().saturating_sub(header.origin_ns) as f64 / 1e3;
+            if self.latencies_us.len() < self.latencies_us.capacity() {
+                self.latencies_us.push(us);
+            }
+        }
+    }
+
+    /// Set or clear the degraded reason (logged when it changes).
+    pub fn set_degraded(&mut self, reason: Option<String>) {
+        if reason != self.degraded {
+            match &reason {
+                Some(r) => eprintln!("[{}] degraded: {r}", self.service),
+                None => eprintln!("[{}] healthy again", self.service),
+            }
+            self.degraded = reason;
+        }
+    }
+
+    pub fn degraded(&self) -> Option<&str> {
+        self.degraded.as_deref()
+    }
+
+    /// Publish the report if a second has passed since the last one.
+    pub async fn maybe_report(&mut self) -> Result<()> {
+        let elapsed = self.period_start.elapsed();
+        if elapsed < Duration::from_secs(1) {
+            return Ok(());
+        }
+        let mut lat = std::mem::take(&mut self.latencies_us);
+        lat.sort_by(f64::total_cmp);
+        let pct = |p: f64| {
+            if lat.is_empty() {
+                f64::NAN
+            } else {
+                lat[((lat.len() - 1) as f64 * p).round() as usize]
+            }
+        };
+        let last_tick = self.seq.last().unwrap_or(0);
+        let status = ServiceStatus {
+            header: Header::new(&self.robot, last_tick, self.dt, now_ns()),
+            service: self.service.name().to_owned(),
+            rate_hz: self.period_ticks as f64 / elapsed.as_secs_f64(),
+            last_tick,
+            lost: self.seq.lost,
+            duplicated: self.seq.duplicated,
+            reordered: self.seq.reordered,
+            late: self.late,
+            latency_p50_us: pct(0.5),
+            latency_p99_us: pct(0.99),
+            degraded: self.degraded.clone(),
+        };
+        lat.clear();
+        self.latencies_us = lat;
+        self.period_start = Instant::now();
+        self.period_ticks = 0;
+        self.publisher.put(&status).await
+    }
+}
+
+/// Wait for Ctrl-C or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => s,
+                Err(_) => {
+                    let _ = ctrl_c.await;
+                    return;
+                }
+            };
+        tokio::select! {
+            _ = ctrl_c => {},
+            _ = term.recv() => {},
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+}
+
+/// Which configuration a service runs with: a scenario (its robot, gait and lateral files and
+/// overrides), or the three files directly.
+#[derive(Clone, Debug, clap::Args)]
+pub struct StackArgs {
+    /// Scenario file whose robot, gait and lateral settings to use.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["robot", "gait", "lateral"])]
+    pub scenario: Option<PathBuf>,
+    /// Robot config (config/robots/*.toml).
+    #[arg(long, value_name = "FILE", default_value = "config/robots/humanoid28.toml")]
+    pub robot: PathBuf,
+    /// Gait config.
+    #[arg(long, value_name = "FILE", default_value = "config/gait.toml")]
+    pub gait: PathBuf,
+    /// Lateral preview-control config.
+    #[arg(long, value_name = "FILE", default_value = "config/lateral.toml")]
+    pub lateral: PathBuf,
+}
+
+impl StackArgs {
+    pub fn load(&self) -> Result<wpg_common::config::Stack> {
+        match &self.scenario {
+            Some(path) => Ok(wpg_common::config::Scenario::load(path)?.stack),
+            None => Ok(wpg_common::config::Stack::load(&self.robot, &self.gait, &self.lateral)?),
+        }
+    }
+}
