@@ -1,1 +1,17 @@
-//! wpg
+//! The `wpg` command line's library: the offline pipeline ([`offline`]), scenario runs
+//! ([`sim`]) and their files ([`record`], [`plots`]), the command script player
+//! ([`script`]), the robot body over the whole-body IK ([`robot`]), the launcher
+//! ([`compose`], [`launcher`]) and its networked walks ([`walk`]), teleop ([`teleop`]) and
+//! introspection ([`introspect`]).
+
+pub mod compose;
+pub mod introspect;
+pub mod launcher;
+pub mod offline;
+pub mod plots;
+pub mod record;
+pub mod robot;
+pub mod script;
+pub mod sim;
+pub mod teleop;
+pub mod walk;

@@ -211,7 +211,11 @@ impl PreviewController {
     /// A non-finite state is refused and the current one kept.
     pub fn set_state(&mut self, x: [f64; 3]) -> Result<(), LateralError> {
         if let Some(&value) = x.iter().find(|v| !v.is_finite()) {
-            return Err(LateralError::InvalidParameter { name: "state", value, requirement: "finite" });
+            return Err(LateralError::InvalidParameter {
+                name: "state",
+                value,
+                requirement: "finite",
+            });
         }
         self.x = Vector3::from(x);
         Ok(())

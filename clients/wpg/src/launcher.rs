@@ -1,0 +1,315 @@
+//! `wpg up`: a compose-like launcher. Starts a Zenoh router (a session in router mode with
+//! the last-value cache), then each service of this host as its own OS process in dependency
+//! order, prefixes their logs, restarts crashed services by their policy, and stops
+//! everything on Ctrl-C or SIGTERM.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow, bail};
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::{Child, Command};
+use tokio::sync::watch;
+use wpg_common::keys::Service;
+use wpg_node::{LastValueCache, PeerWatch};
+
+use crate::compose::{Compose, Restart, ServiceConfig};
+
+/// How long a dependency may take to announce itself [s] (model loading, the N = 2000 KKT).
+const DEPENDENCY_TIMEOUT: Duration = Duration::from_secs(60);
+/// Grace period between SIGTERM and SIGKILL when stopping a service.
+const STOP_GRACE: Duration = Duration::from_secs(5);
+
+/// What to bring up.
+#[derive(Clone, Debug)]
+pub struct UpOptions {
+    pub compose: PathBuf,
+    /// Run only this host's share; `None` runs every service here.
+    pub host: Option<String>,
+    /// Start every service with this scenario's stack instead of the compose file's.
+    pub scenario: Option<PathBuf>,
+    /// Start the footstep service on the external clock.
+    pub external_clock: bool,
+    /// Replace the compose file's router endpoint (listen and every host's) with this one:
+    /// several stacks on one machine, tests.
+    pub router: Option<String>,
+}
+
+/// A running set of services.
+pub struct Up {
+    pub compose: Compose,
+    /// The router session when this host runs the router, else a peer session on it.
+    pub session: zenoh::Session,
+    pub robot: String,
+    shutdown: watch::Sender<bool>,
+    supervisors: Vec<(String, tokio::task::JoinHandle<()>)>,
+    _cache: Option<LastValueCache>,
+}
+
+/// The program of a service: next to this executable if it is there, else as given.
+fn program_path(program: &str) -> PathBuf {
+    if program.contains('/') {
+        return PathBuf::from(program);
+    }
+    std::env::current_exe()
+        .ok()
+        .and_then(|exe| exe.parent().map(|d| d.join(program)))
+        .filter(|p| p.exists())
+        .unwrap_or_else(|| PathBuf::from(program))
+}
+
+fn absolute(p: &Path) -> PathBuf {
+    std::fs::canonicalize(p).unwrap_or_else(|_| p.to_owned())
+}
+
+impl Up {
+    /// Start the router (if this host runs it) and this host's services.
+    pub async fn start(opts: &UpOptions) -> Result<Up> {
+        let mut compose = Compose::load(&opts.compose)?;
+        if let Some(endpoint) = &opts.router {
+            compose.file.router.listen = vec![endpoint.clone()];
+            for h in compose.file.hosts.values_mut() {
+                h.router = endpoint.clone();
+            }
+        }
+        if let Some(h) = &opts.host {
+            if !compose.file.hosts.contains_key(h) {
+                bail!(
+                    "{}: no host {h:?} (hosts: {})",
+                    opts.compose.display(),
+                    compose.file.hosts.keys().cloned().collect::<Vec<_>>().join(", ")
+                );
+            }
+        }
+        let here = |host: &str| opts.host.as_deref().is_none_or(|h| h == host);
+        let stack_args: Vec<String> = match &opts.scenario {
+            Some(s) => vec!["--scenario".into(), absolute(s).display().to_string()],
+            None => {
+                let f = &compose.file.stack;
+                vec![
+                    "--robot".into(),
+                    absolute(&compose.resolve(&f.robot)).display().to_string(),
+                    "--gait".into(),
+                    absolute(&compose.resolve(&f.gait)).display().to_string(),
+                    "--lateral".into(),
+                    absolute(&compose.resolve(&f.lateral)).display().to_string(),
+                ]
+            }
+        };
+        let stack = match &opts.scenario {
+            Some(s) => wpg_common::config::Scenario::load(s)?.stack,
+            None => {
+                let f = &compose.file.stack;
+                wpg_common::config::Stack::load(
+                    &compose.resolve(&f.robot),
+                    &compose.resolve(&f.gait),
+                    &compose.resolve(&f.lateral),
+                )?
+            }
+        };
+        let robot = stack.robot.name.clone();
+
+        let router_here = here(&compose.file.router.host);
+        let (session, cache) = if router_here {
+            let mut config = zenoh::Config::default();
+            let set = |c: &mut zenoh::Config, k: &str, v: String| {
+                c.insert_json5(k, &v).map_err(|e| anyhow!("router config {k}: {e}"))
+            };
+            set(&mut config, "mode", "\"router\"".into())?;
+            set(
+                &mut config,
+                "listen/endpoints",
+                serde_json::to_string(&compose.file.router.listen)?,
+            )?;
+            set(&mut config, "scouting/multicast/enabled", "false".into())?;
+            let session = zenoh::open(config).await.map_err(|e| {
+                anyhow!("starting the router on {:?}: {e}", compose.file.router.listen)
+            })?;
+            eprintln!("{:>9} │ listening on {}", "router", compose.file.router.listen.join(", "));
+            let cache = LastValueCache::start(&session).await?;
+            (session, Some(cache))
+        } else {
+            let host = opts.host.as_deref().unwrap_or(&compose.file.router.host);
+            let endpoint = compose
+                .router_for(host)
+                .ok_or_else(|| anyhow!("no router endpoint for host {host}"))?;
+            (wpg_node::NodeArgs::peer_of(endpoint).open().await?, None)
+        };
+        let peers = PeerWatch::start(&session, &robot).await?;
+        let (shutdown, _) = watch::channel(false);
+        let mut up =
+            Up { compose, session, robot, shutdown, supervisors: Vec::new(), _cache: cache };
+
+        for name in up.compose.order.clone() {
+            let cfg = up.compose.file.services[&name].clone();
+            if !here(&cfg.host) {
+                continue;
+            }
+            for dep in &cfg.depends_on {
+                let service = Service::from_name(dep);
+                wait_alive(&peers, service, dep, DEPENDENCY_TIMEOUT).await?;
+            }
+            let endpoint = up
+                .compose
+                .router_for(&cfg.host)
+                .unwrap_or(crate::launcher::DEFAULT_ENDPOINT)
+                .to_owned();
+            let mut args = cfg.args.clone();
+            args.extend(stack_args.iter().cloned());
+            args.extend(["--connect".into(), endpoint]);
+            if opts.external_clock && name == "footstep" {
+                args.extend(["--clock".into(), "external".into()]);
+            }
+            let handle = tokio::spawn(supervise(name.clone(), cfg, args, up.shutdown.subscribe()));
+            up.supervisors.push((name, handle));
+        }
+        // Everything this host runs must be up before we report ready.
+        for (name, _) in &up.supervisors {
+            wait_alive(&peers, Service::from_name(name), name, DEPENDENCY_TIMEOUT).await?;
+        }
+        Ok(up)
+    }
+
+    /// Stop every service (the tick source first) and close the sessions.
+    pub async fn stop(self) -> Result<()> {
+        let _ = self.shutdown.send(true);
+        for (name, handle) in self.supervisors.into_iter().rev() {
+            if let Err(e) = handle.await {
+                eprintln!("{name:>9} │ supervisor failed: {e}");
+            }
+        }
+        self.session.close().await.map_err(|e| anyhow!("closing the session: {e}"))?;
+        Ok(())
+    }
+}
+
+/// Default endpoint when a host has none.
+pub const DEFAULT_ENDPOINT: &str = wpg_node::DEFAULT_ROUTER;
+
+async fn wait_alive(
+    peers: &PeerWatch,
+    service: Option<Service>,
+    name: &str,
+    timeout: Duration,
+) -> Result<()> {
+    let Some(service) = service else {
+        // Not one of the pipeline services: there is no token to wait for.
+        return Ok(());
+    };
+    let deadline = tokio::time::Instant::now() + timeout;
+    while !peers.alive().contains(&service) {
+        if tokio::time::Instant::now() > deadline {
+            bail!("{name} did not announce itself within {} s", timeout.as_secs());
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    Ok(())
+}
+
+/// Copy a child's output lines to our stderr, prefixed with its name.
+fn prefix_lines(name: Arc<str>, out: impl tokio::io::AsyncRead + Unpin + Send + 'static) {
+    tokio::spawn(async move {
+        let mut lines = BufReader::new(out).lines();
+        while let Ok(Some(line)) = lines.next_line().await {
+            eprintln!("{name:>9} │ {line}");
+        }
+    });
+}
+
+fn spawn(name: &str, cfg: &ServiceConfig, args: &[String]) -> Result<Child> {
+    let program = program_path(&cfg.program);
+    let mut cmd = Command::new(&program);
+    cmd.args(args)
+        .envs(&cfg.env)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true);
+    let mut child = cmd.spawn().with_context(|| {
+        format!(
+            "starting {name}: {} (build the services with `cargo build --release --bins`)",
+            program.display()
+        )
+    })?;
+    let label: Arc<str> = Arc::from(name);
+    if let Some(o) = child.stdout.take() {
+        prefix_lines(label.clone(), o);
+    }
+    if let Some(e) = child.stderr.take() {
+        prefix_lines(label, e);
+    }
+    Ok(child)
+}
+
+/// SIGTERM, then SIGKILL after the grace period.
+async fn terminate(name: &str, child: &mut Child) {
+    if let Some(pid) = child.id() {
+        let _ = nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(pid as i32),
+            nix::sys::signal::Signal::SIGTERM,
+        );
+        match tokio::time::timeout(STOP_GRACE, child.wait()).await {
+            Ok(Ok(status)) => eprintln!("{name:>9} │ stopped ({status})"),
+            _ => {
+                eprintln!("{name:>9} │ did not stop within {} s: killing", STOP_GRACE.as_secs());
+                let _ = child.kill().await;
+            }
+        }
+    }
+}
+
+/// Run one service until shutdown, restarting it by its policy.
+async fn supervise(
+    name: String,
+    cfg: ServiceConfig,
+    args: Vec<String>,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let mut backoff = Duration::from_millis(250);
+    loop {
+        let mut child = match spawn(&name, &cfg, &args) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("{name:>9} │ {e:#}");
+                return;
+            }
+        };
+        eprintln!("{name:>9} │ started (pid {})", child.id().unwrap_or(0));
+        let started = tokio::time::Instant::now();
+        let status = tokio::select! {
+            s = child.wait() => s,
+            _ = shutdown.changed() => {
+                terminate(&name, &mut child).await;
+                return;
+            }
+        };
+        let failed = !status.as_ref().is_ok_and(|s| s.success());
+        eprintln!(
+            "{name:>9} │ exited: {}",
+            status.map_or_else(|e| e.to_string(), |s| s.to_string())
+        );
+        let again = match cfg.restart {
+            Restart::No => false,
+            Restart::OnFailure => failed,
+            Restart::Always => true,
+        };
+        if !again || *shutdown.borrow() {
+            return;
+        }
+        if started.elapsed() > Duration::from_secs(10) {
+            backoff = Duration::from_millis(250);
+        }
+        eprintln!(
+            "{name:>9} │ restarting in {} ms ({:?} policy)",
+            backoff.as_millis(),
+            cfg.restart
+        );
+        tokio::select! {
+            _ = tokio::time::sleep(backoff) => {},
+            _ = shutdown.changed() => return,
+        }
+        backoff = (backoff * 2).min(Duration::from_secs(5));
+    }
+}

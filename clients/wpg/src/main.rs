@@ -1,0 +1,292 @@
+//! `wpg`: run the hybrid walking pattern generator offline, bring the networked services up,
+//! steer them, and look inside.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use wpg_common::config::Scenario;
+use wpg_common::msgs::{AckOutcome, CommandKind};
+use wpg_node::NodeArgs;
+
+#[derive(Parser)]
+#[command(name = "wpg", version, about = "Hybrid walking pattern generator (Ruscelli et al. 2021)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a scenario offline (one process, no network) and write CSV files and plots.
+    Sim {
+        /// Scenario file (config/scenarios/*.toml).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Output directory (created).
+        #[arg(long)]
+        out: PathBuf,
+        /// Also run the whole-body IK and write joints.csv.
+        #[arg(long)]
+        ik: bool,
+        /// Skip the PNG plots.
+        #[arg(long)]
+        no_plots: bool,
+    },
+    /// Start the router and the services of a compose file; with --walk, play a scenario.
+    Up {
+        /// Compose file.
+        #[arg(long, default_value = "deploy/compose.toml")]
+        compose: PathBuf,
+        /// Run only this host's share of the compose file.
+        #[arg(long)]
+        host: Option<String>,
+        /// Play this scenario's commands through the network (the services run with its
+        /// settings), show live progress, and stop everything when it is over.
+        #[arg(long, value_name = "SCENARIO")]
+        walk: Option<PathBuf>,
+        /// Drive the pipeline on an external lockstep clock (the launcher acts as the
+        /// simulator) instead of the footstep service's wall clock.
+        #[arg(long)]
+        external_clock: bool,
+        /// With --walk: write trajectory.csv, footsteps.csv and joints.csv of what the
+        /// pipeline published into this directory.
+        #[arg(long, value_name = "DIR")]
+        record: Option<PathBuf>,
+        /// Use this router endpoint instead of the compose file's (e.g. tcp/127.0.0.1:7500).
+        #[arg(long, value_name = "ENDPOINT")]
+        router: Option<String>,
+    },
+    /// Send gait commands: one-shot with a flag, interactive keyboard mode without.
+    Teleop {
+        /// Robot to steer (default: the only one alive).
+        #[arg(long)]
+        robot: Option<String>,
+        #[arg(long, group = "cmd")]
+        start: bool,
+        #[arg(long, group = "cmd")]
+        stop: bool,
+        /// Heading change for the next step [deg], positive = left.
+        #[arg(long, group = "cmd", value_name = "DEG", allow_negative_numbers = true)]
+        steer: Option<f64>,
+        /// Stride (same-foot travel per step) [m].
+        #[arg(long, group = "cmd", value_name = "M")]
+        stride: Option<f64>,
+        /// Lateral distance between the soles [m].
+        #[arg(long, group = "cmd", value_name = "M")]
+        feet_distance: Option<f64>,
+        /// Interactive mode: steering per arrow key [deg].
+        #[arg(long, default_value_t = 10.0)]
+        steer_step: f64,
+        /// Interactive mode: stride change per arrow key [m].
+        #[arg(long, default_value_t = 0.02)]
+        stride_step: f64,
+        /// Interactive mode: feet-distance change per key [m].
+        #[arg(long, default_value_t = 0.01)]
+        feet_distance_step: f64,
+        #[command(flatten)]
+        node: NodeArgs,
+    },
+    /// Which services are alive, their tick rate, last tick, lost/late ticks and latency.
+    Status {
+        #[arg(long)]
+        robot: Option<String>,
+        /// How long to listen for health reports [s].
+        #[arg(long, default_value_t = 1.5)]
+        listen: f64,
+        #[command(flatten)]
+        node: NodeArgs,
+    },
+    /// Print the messages on a key expression as JSON lines (e.g. 'wpg/humanoid28/**').
+    Echo {
+        key_expr: String,
+        /// Stop after this many messages.
+        #[arg(long)]
+        count: Option<u64>,
+        #[command(flatten)]
+        node: NodeArgs,
+    },
+}
+
+fn sim(scenario: PathBuf, out: PathBuf, ik: bool, no_plots: bool) -> Result<()> {
+    let s = Scenario::load(&scenario)?;
+    let started = std::time::Instant::now();
+    let run = wpg::sim::simulate(&s, ik)?;
+    let elapsed = started.elapsed();
+    let files = wpg::sim::write_outputs(&s, &run, &out, !no_plots)
+        .with_context(|| format!("writing {}", out.display()))?;
+    let ticks = run.references.len();
+    let simulated = ticks as f64 * s.stack.gait.dt;
+    println!("{}: {}", scenario.display(), s.description);
+    println!(
+        "  {ticks} ticks ({simulated:.2} s simulated) in {:.3} s wall, {:.0}x real time; {} steps landed; final state {}",
+        elapsed.as_secs_f64(),
+        simulated / elapsed.as_secs_f64().max(1e-9),
+        run.landings.len(),
+        run.final_state().name()
+    );
+    for a in &run.acks {
+        println!("  {}", wpg::teleop::describe(a));
+    }
+    for f in files.files {
+        println!("  wrote {}", f.display());
+    }
+    Ok(())
+}
+
+async fn up(
+    compose: PathBuf,
+    host: Option<String>,
+    walk: Option<PathBuf>,
+    external_clock: bool,
+    record: Option<PathBuf>,
+    router: Option<String>,
+) -> Result<()> {
+    if record.is_some() && walk.is_none() {
+        bail!("--record needs --walk SCENARIO");
+    }
+    let opts =
+        wpg::launcher::UpOptions { compose, host, scenario: walk.clone(), external_clock, router };
+    let up = wpg::launcher::Up::start(&opts).await?;
+    eprintln!("all services of robot {} are up", up.robot);
+    let result = match &walk {
+        Some(path) => {
+            let scenario = Scenario::load(path)?;
+            eprintln!("walking {}: {}", path.display(), scenario.description);
+            let names =
+                wpg_wbik::RobotModel::load(&scenario.stack.robot, &scenario.stack.robot_path)?
+                    .joint_names()
+                    .to_vec();
+            let r =
+                wpg::walk::walk(&up.session, &scenario, external_clock, record.as_deref(), &names)
+                    .await;
+            if let Ok(s) = &r {
+                eprintln!(
+                    "{} ticks, {} steps landed, {} references and {} joint messages lost",
+                    s.ticks, s.landings, s.lost_references, s.lost_joints
+                );
+                if external_clock {
+                    eprintln!(
+                        "tick → joints latency: p50 {:.0} µs, p99 {:.0} µs",
+                        s.latency_p50_us, s.latency_p99_us
+                    );
+                }
+                for f in &s.files {
+                    eprintln!("wrote {}", f.display());
+                }
+            }
+            r.map(|_| ())
+        }
+        None => {
+            eprintln!("press Ctrl-C to stop; steer from another terminal with `wpg teleop`");
+            wpg_node::shutdown_signal().await;
+            Ok(())
+        }
+    };
+    up.stop().await?;
+    result
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn teleop(
+    robot: Option<String>,
+    kind: Option<CommandKind>,
+    steps: wpg::teleop::Steps,
+    node: NodeArgs,
+) -> Result<ExitCode> {
+    let session = node.open().await?;
+    let robot = wpg::teleop::pick_robot(&session, robot.as_deref()).await?;
+    let code = match kind {
+        Some(kind) => {
+            let mut t = wpg::teleop::Teleop::new(&session, &robot).await?;
+            // Let the acknowledgement subscription reach the footstep service first.
+            tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+            let ack = t.request(kind).await?;
+            println!("{}", wpg::teleop::describe(&ack));
+            if matches!(ack.outcome, AckOutcome::Refused { .. }) {
+                ExitCode::from(1)
+            } else {
+                ExitCode::SUCCESS
+            }
+        }
+        None => {
+            wpg::teleop::interactive(&session, &robot, steps).await?;
+            ExitCode::SUCCESS
+        }
+    };
+    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(code)
+}
+
+async fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Cmd::Sim { scenario, out, ik, no_plots } => {
+            sim(scenario, out, ik, no_plots).map(|()| ExitCode::SUCCESS)
+        }
+        Cmd::Up { compose, host, walk, external_clock, record, router } => {
+            up(compose, host, walk, external_clock, record, router)
+                .await
+                .map(|()| ExitCode::SUCCESS)
+        }
+        Cmd::Teleop {
+            robot,
+            start,
+            stop,
+            steer,
+            stride,
+            feet_distance,
+            steer_step,
+            stride_step,
+            feet_distance_step,
+            node,
+        } => {
+            let kind = if start {
+                Some(CommandKind::Start)
+            } else if stop {
+                Some(CommandKind::Stop)
+            } else if let Some(d) = steer {
+                Some(CommandKind::Steer { phi: d.to_radians() })
+            } else if let Some(m) = stride {
+                Some(CommandKind::Stride { stride: m })
+            } else {
+                feet_distance.map(|m| CommandKind::FeetDistance { distance: m })
+            };
+            let steps = wpg::teleop::Steps {
+                steer_deg: steer_step,
+                stride_m: stride_step,
+                feet_distance_m: feet_distance_step,
+            };
+            teleop(robot, kind, steps, node).await
+        }
+        Cmd::Status { robot, listen, node } => {
+            let session = node.open().await?;
+            let all = wpg::introspect::gather(
+                &session,
+                robot.as_deref(),
+                std::time::Duration::from_secs_f64(listen),
+            )
+            .await?;
+            print!("{}", wpg::introspect::format_status(&all));
+            session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Echo { key_expr, count, node } => {
+            let session = node.open().await?;
+            wpg::introspect::echo(&session, &key_expr, count).await?;
+            session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() -> ExitCode {
+    match run(Cli::parse()).await {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,95 @@
+//! The offline run's files: `trajectory.csv`, `footsteps.csv`, `joints.csv`.
+
+use std::io::{self, Write};
+
+use wpg_common::msgs::{CartesianRef, JointState};
+use wpg_footstep::Landing;
+
+/// Header of `trajectory.csv`, one row per tick (SI units, radians; world frame except the
+/// `*_lat*` columns, which are the lateral controller's own state and ZMP in its frame).
+pub const TRAJECTORY_HEADER: &str = "tick,t,state,step,stance,alpha_sag,alpha_sag_min,alpha_sag_max,alpha_lat,heading,com_x,com_y,com_z,com_vx,com_vy,com_lat,com_lat_vel,com_lat_acc,zmp_lat_ref,zmp_lat,lfoot_x,lfoot_y,lfoot_z,lfoot_yaw,rfoot_x,rfoot_y,rfoot_z,rfoot_yaw";
+
+/// Header of `footsteps.csv`, one row per landing.
+pub const FOOTSTEPS_HEADER: &str = "step,tick,t,side,x,y,yaw";
+
+/// Columns of `joints.csv` after the joint names.
+pub const JOINTS_ERROR_COLUMNS: &str = "err_feet,err_com,err_waist,err_torso,err_posture";
+
+/// One `trajectory.csv` row. Floats are written in Rust's shortest round-trip form, so the
+/// file holds the exact values.
+pub fn write_trajectory_row(w: &mut impl Write, r: &CartesianRef) -> io::Result<()> {
+    let s = &r.sagittal;
+    let l = &r.lateral;
+    writeln!(
+        w,
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        r.header.tick,
+        r.header.t,
+        s.state.name(),
+        s.step,
+        s.support.letter(),
+        s.alpha_sag,
+        s.alpha_sag_min,
+        s.alpha_sag_max,
+        r.alpha_lat,
+        s.heading,
+        r.com[0],
+        r.com[1],
+        r.com[2],
+        r.com_vel[0],
+        r.com_vel[1],
+        l.y,
+        l.y_vel,
+        l.y_acc,
+        l.zmp_ref,
+        l.zmp,
+        s.lfoot.x,
+        s.lfoot.y,
+        s.lfoot.z,
+        s.lfoot.yaw,
+        s.rfoot.x,
+        s.rfoot.y,
+        s.rfoot.z,
+        s.rfoot.yaw,
+    )
+}
+
+/// One `footsteps.csv` row.
+pub fn write_footstep_row(w: &mut impl Write, landing: &Landing, dt: f64) -> io::Result<()> {
+    let p = &landing.pose;
+    writeln!(
+        w,
+        "{},{},{},{},{},{},{}",
+        landing.step,
+        landing.tick,
+        landing.tick as f64 * dt,
+        landing.side.letter(),
+        p.x,
+        p.y,
+        p.yaw
+    )
+}
+
+/// Header of `joints.csv` for the joints `names`.
+pub fn joints_header(names: &[String]) -> String {
+    format!("tick,t,x,y,z,qx,qy,qz,qw,{},{JOINTS_ERROR_COLUMNS}", names.join(","))
+}
+
+/// One `joints.csv` row. `err_feet` is the larger of the soles' position error [m] and
+/// orientation error [rad].
+pub fn write_joints_row(w: &mut impl Write, j: &JointState) -> io::Result<()> {
+    write!(w, "{},{}", j.header.tick, j.header.t)?;
+    for v in j.base.position.iter().chain(j.base.orientation.iter()).chain(j.q.iter()) {
+        write!(w, ",{v}")?;
+    }
+    let e = &j.errors;
+    writeln!(
+        w,
+        ",{},{},{},{},{}",
+        e.feet_position.max(e.feet_orientation),
+        e.com,
+        e.waist,
+        e.torso,
+        e.posture
+    )
+}

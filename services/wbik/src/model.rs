@@ -1,0 +1,631 @@
+//! The robot model: a kinematic tree read from a URDF, with a 6-DoF floating base at the root
+//! link. Read-only after [`RobotModel::load`]; the mutable per-tick state lives in
+//! [`crate::KinematicsData`] and [`crate::WholeBodyIk`] (Pinocchio's model / data split).
+//!
+//! - Bodies: the root link is body 0 (the floating base); every revolute, continuous or
+//!   prismatic joint starts a new body. Fixed joints are merged into their parent body: their
+//!   links stay queryable as frames ([`RobotModel::frame_id`]) and their masses are added to the
+//!   body they are welded to.
+//! - Joint order (the index of `q`): depth-first over the tree from the root, children in
+//!   the order of the URDF's `<joint>` elements. [`RobotModel::joint_names`] lists it.
+//! - Limits: position and velocity limits from the URDF `<limit>`, replaced key by key by
+//!   `RobotConfig::joints`; every movable joint needs a velocity limit, and every revolute or
+//!   prismatic one a position range (continuous joints have none).
+//! - Mimic tags are ignored: such a joint is an independent DoF held by the posture task.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use wpg_common::config::{ConfigError, RobotConfig};
+use wpg_common::msgs::FootPose;
+use wpg_common::robot::GaitGeometry;
+
+use crate::kinematics::KinematicsData;
+use crate::spatial::{log_so3, urdf_pose};
+
+/// Tolerance of the flat-and-level check of the soles at home [rad] and [m].
+const SOLE_LEVEL_TOLERANCE: f64 = 1e-6;
+
+/// A problem with the URDF or the robot config, naming the element concerned.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("{}: cannot read the URDF: {message}", path.display())]
+    Urdf { path: PathBuf, message: String },
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("the URDF has no link")]
+    NoLink,
+    #[error("link `{name}` is defined twice")]
+    DuplicateLink { name: String },
+    #[error("joint `{name}` is defined twice")]
+    DuplicateJoint { name: String },
+    #[error("joint `{joint}` names link `{link}`, which is not defined")]
+    UnknownLink { joint: String, link: String },
+    #[error("link `{link}` is the child of several joints: {joints:?}")]
+    SeveralParents { link: String, joints: Vec<String> },
+    #[error("the kinematic tree is disconnected: it has several roots {roots:?}")]
+    SeveralRoots { roots: Vec<String> },
+    #[error("link `{link}` is not connected to the root link (a kinematic loop)")]
+    Disconnected { link: String },
+    #[error(
+        "joint `{joint}` has unsupported type `{kind}` (revolute, continuous, prismatic, fixed)"
+    )]
+    UnsupportedJoint { joint: String, kind: String },
+    #[error("joint `{joint}` has a zero or non-finite axis")]
+    BadAxis { joint: String },
+    #[error(
+        "joint `{joint}` has no position limits: [{lower}, {upper}] (is <limit> missing? \
+         set them in the robot config `joints.{joint}`)"
+    )]
+    NoPositionLimits { joint: String, lower: f64, upper: f64 },
+    #[error(
+        "joint `{joint}` has no velocity limit: {velocity} rad/s (set `velocity` in its \
+         <limit> or in the robot config `joints.{joint}`)"
+    )]
+    NoVelocityLimit { joint: String, velocity: f64 },
+    #[error("`{section}.{joint}` in the robot config names no movable joint of the URDF")]
+    UnknownJoint { section: &'static str, joint: String },
+    #[error("home posture puts `{joint}` at {value} outside its limits [{lower}, {upper}]")]
+    HomeOutsideLimits { joint: String, value: f64, lower: f64, upper: f64 },
+    #[error("frame `frames.{role}` = `{name}` is not a link of the URDF")]
+    MissingFrame { role: &'static str, name: String },
+    #[error("link `{link}` has an invalid inertial: {reason}")]
+    BadInertial { link: String, reason: String },
+    #[error("the robot has no mass: no link has a positive <inertial> mass")]
+    NoMass,
+    #[error("soles not flat and level at home: {detail}")]
+    SolesNotLevel { detail: String },
+}
+
+/// Index of a frame (a URDF link) of a [`RobotModel`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct FrameId(pub(crate) usize);
+
+/// The six frames named in `RobotConfig::frames`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TaskFrames {
+    pub left_sole: FrameId,
+    pub right_sole: FrameId,
+    pub left_ankle: FrameId,
+    pub right_ankle: FrameId,
+    pub waist: FrameId,
+    pub torso: FrameId,
+}
+
+/// How a movable joint moves its body, about / along a unit axis of the body frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum JointMotion {
+    /// Rotation by q [rad] (revolute and continuous joints).
+    Revolute(Unit<Vector3<f64>>),
+    /// Translation by q [m].
+    Prismatic(Unit<Vector3<f64>>),
+}
+
+/// A rigid body: a link with the links welded to it by fixed joints.
+#[derive(Clone, Debug)]
+pub(crate) struct Body {
+    /// Parent body; `None` for the floating base (body 0).
+    pub parent: Option<usize>,
+    /// Joint frame (= this body's frame at q = 0) in the parent body frame.
+    pub t_parent_joint: Isometry3<f64>,
+    /// `None` for the floating base.
+    pub motion: Option<JointMotion>,
+    /// Mass of the body with its welded links [kg].
+    pub mass: f64,
+    /// Its CoM in the body frame [m].
+    pub com_body: Vector3<f64>,
+    /// Mass of the subtree rooted at this body [kg].
+    pub subtree_mass: f64,
+}
+
+/// A named frame: a URDF link, rigidly attached to a body.
+#[derive(Clone, Debug)]
+pub(crate) struct Frame {
+    pub name: String,
+    pub body: usize,
+    pub t_body_frame: Isometry3<f64>,
+}
+
+/// A humanoid's kinematic tree with limits, home posture and task frames (read-only).
+#[derive(Clone, Debug)]
+pub struct RobotModel {
+    name: String,
+    pub(crate) bodies: Vec<Body>,
+    pub(crate) frames: Vec<Frame>,
+    frame_index: BTreeMap<String, FrameId>,
+    joint_names: Vec<String>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    velocity: Vec<f64>,
+    home: Vec<f64>,
+    task_frames: TaskFrames,
+    sole_length: f64,
+    sole_width: f64,
+    pub(crate) mass: f64,
+    t_world_base_home: Isometry3<f64>,
+}
+
+/// Limits of one joint after the robot config's overrides.
+struct Limits {
+    lower: f64,
+    upper: f64,
+    velocity: f64,
+}
+
+impl RobotModel {
+    /// Read the robot config's URDF (`config.urdf`, relative to `config_path`) and build the
+    /// model: tree, limits with the config's overrides, home posture, task frames, and the base
+    /// placement of [`RobotModel::gait_geometry`]. Validates the config first.
+    pub fn load(config: &RobotConfig, config_path: &Path) -> Result<RobotModel, ModelError> {
+        config.validate(config_path)?;
+        let path = config.urdf_path(config_path);
+        let urdf = urdf_rs::read_file(&path)
+            .map_err(|e| ModelError::Urdf { path: path.clone(), message: e.to_string() })?;
+        Self::from_urdf(&urdf, config)
+    }
+
+    /// Build the model from a parsed URDF (see [`RobotModel::load`]).
+    pub fn from_urdf(
+        urdf: &urdf_rs::Robot,
+        config: &RobotConfig,
+    ) -> Result<RobotModel, ModelError> {
+        let tree = Tree::new(urdf)?;
+        let mut model = tree.build(urdf)?;
+        model.name = config.name.clone();
+        model.apply_limits(urdf, config)?;
+        model.apply_home(config)?;
+        model.task_frames = model.resolve_task_frames(config)?;
+        model.sole_length = config.sole.length_m;
+        model.sole_width = config.sole.width_m;
+        model.t_world_base_home = model.place_base_at_home()?;
+        Ok(model)
+    }
+
+    /// Robot name (`RobotConfig::name`).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Number of actuated joints n (the length of `q`).
+    pub fn nq(&self) -> usize {
+        self.joint_names.len()
+    }
+
+    /// Number of generalised velocities 6 + n (base linear, base angular, joints).
+    pub fn nv(&self) -> usize {
+        6 + self.joint_names.len()
+    }
+
+    /// Joint names in the order of `q`.
+    pub fn joint_names(&self) -> &[String] {
+        &self.joint_names
+    }
+
+    /// Index of a joint in `q`.
+    pub fn joint_index(&self, name: &str) -> Option<usize> {
+        self.joint_names.iter().position(|n| n == name)
+    }
+
+    /// Lower position limits [rad or m] (−∞ for continuous joints).
+    pub fn position_lower(&self) -> &[f64] {
+        &self.lower
+    }
+
+    /// Upper position limits [rad or m] (+∞ for continuous joints).
+    pub fn position_upper(&self) -> &[f64] {
+        &self.upper
+    }
+
+    /// Velocity limits [rad/s or m/s], all finite and positive.
+    pub fn velocity_limit(&self) -> &[f64] {
+        &self.velocity
+    }
+
+    /// The home (walking) posture `RobotConfig::home` [rad or m]; unlisted joints at 0.
+    pub fn home(&self) -> &[f64] {
+        &self.home
+    }
+
+    /// Total mass [kg].
+    pub fn mass(&self) -> f64 {
+        self.mass
+    }
+
+    /// The frame of a URDF link, merged or not.
+    pub fn frame_id(&self, link: &str) -> Option<FrameId> {
+        self.frame_index.get(link).copied()
+    }
+
+    /// The link names of all frames.
+    pub fn frame_names(&self) -> impl Iterator<Item = &str> {
+        self.frames.iter().map(|f| f.name.as_str())
+    }
+
+    /// The soles, ankles, waist and torso frames of `RobotConfig::frames`.
+    pub fn task_frames(&self) -> TaskFrames {
+        self.task_frames
+    }
+
+    /// Floating-base pose at home that puts both soles on the ground plane z = 0, their
+    /// midpoint at the world origin, the sole frames' x axes along world x (yaw 0).
+    pub fn t_world_base_home(&self) -> Isometry3<f64> {
+        self.t_world_base_home
+    }
+
+    /// The gait geometry measured on the model at home with the base at
+    /// [`RobotModel::t_world_base_home`]: CoM, sole poses, ankles in the sole frames, and the
+    /// sole size of `RobotConfig::sole`.
+    pub fn gait_geometry(&self) -> GaitGeometry {
+        let mut data = KinematicsData::new(self);
+        data.update(self, &self.t_world_base_home, &self.home);
+        let f = self.task_frames;
+        let foot = |id: FrameId| {
+            let t = data.t_world_frame(self, id);
+            let yaw = log_so3(&t.rotation).z;
+            let p = t.translation.vector;
+            FootPose { x: p.x, y: p.y, z: p.z, yaw }
+        };
+        let ankle_in_sole = |sole: FrameId, ankle: FrameId| {
+            let t_sole_ankle =
+                data.t_world_frame(self, sole).inverse() * data.t_world_frame(self, ankle);
+            t_sole_ankle.translation.vector.into()
+        };
+        GaitGeometry {
+            home_com: data.com().into(),
+            home_lsole: foot(f.left_sole),
+            home_rsole: foot(f.right_sole),
+            l_ankle_in_sole: ankle_in_sole(f.left_sole, f.left_ankle),
+            r_ankle_in_sole: ankle_in_sole(f.right_sole, f.right_ankle),
+            sole_length: self.sole_length,
+            sole_width: self.sole_width,
+        }
+    }
+
+    fn apply_limits(
+        &mut self,
+        urdf: &urdf_rs::Robot,
+        config: &RobotConfig,
+    ) -> Result<(), ModelError> {
+        for name in config.joints.keys() {
+            if self.joint_index(name).is_none() {
+                return Err(ModelError::UnknownJoint { section: "joints", joint: name.clone() });
+            }
+        }
+        let n = self.nq();
+        self.lower = Vec::with_capacity(n);
+        self.upper = Vec::with_capacity(n);
+        self.velocity = Vec::with_capacity(n);
+        for name in &self.joint_names {
+            let Some(joint) = urdf.joints.iter().find(|j| &j.name == name) else {
+                return Err(ModelError::UnknownJoint { section: "joints", joint: name.clone() });
+            };
+            let limits = joint_limits(joint, config.joints.get(name))?;
+            self.lower.push(limits.lower);
+            self.upper.push(limits.upper);
+            self.velocity.push(limits.velocity);
+        }
+        Ok(())
+    }
+
+    fn apply_home(&mut self, config: &RobotConfig) -> Result<(), ModelError> {
+        self.home = vec![0.0; self.nq()];
+        for (name, &value) in &config.home {
+            let i = self
+                .joint_index(name)
+                .ok_or_else(|| ModelError::UnknownJoint { section: "home", joint: name.clone() })?;
+            self.home[i] = value;
+        }
+        for (i, name) in self.joint_names.iter().enumerate() {
+            let (value, lower, upper) = (self.home[i], self.lower[i], self.upper[i]);
+            if !(lower..=upper).contains(&value) {
+                return Err(ModelError::HomeOutsideLimits {
+                    joint: name.clone(),
+                    value,
+                    lower,
+                    upper,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    fn resolve_task_frames(&self, config: &RobotConfig) -> Result<TaskFrames, ModelError> {
+        let f = &config.frames;
+        let get = |role: &'static str, name: &String| {
+            self.frame_id(name).ok_or_else(|| ModelError::MissingFrame { role, name: name.clone() })
+        };
+        Ok(TaskFrames {
+            left_sole: get("left_sole", &f.left_sole)?,
+            right_sole: get("right_sole", &f.right_sole)?,
+            left_ankle: get("left_ankle", &f.left_ankle)?,
+            right_ankle: get("right_ankle", &f.right_ankle)?,
+            waist: get("waist", &f.waist)?,
+            torso: get("torso", &f.torso)?,
+        })
+    }
+
+    /// The base pose of [`RobotModel::t_world_base_home`], after checking that the soles are
+    /// flat and level at home: same orientation, in one plane, the left one on the left.
+    fn place_base_at_home(&self) -> Result<Isometry3<f64>, ModelError> {
+        let mut data = KinematicsData::new(self);
+        data.update(self, &Isometry3::identity(), &self.home);
+        let t_base_lsole = data.t_world_frame(self, self.task_frames.left_sole);
+        let t_base_rsole = data.t_world_frame(self, self.task_frames.right_sole);
+        let tilt = log_so3(&(t_base_lsole.rotation.inverse() * t_base_rsole.rotation)).norm();
+        if tilt > SOLE_LEVEL_TOLERANCE {
+            return Err(ModelError::SolesNotLevel {
+                detail: format!("the sole frames differ in orientation by {tilt:.3e} rad"),
+            });
+        }
+        let rot_world_base = t_base_lsole.rotation.inverse();
+        let p_l = rot_world_base * t_base_lsole.translation.vector;
+        let p_r = rot_world_base * t_base_rsole.translation.vector;
+        let step = p_l.z - p_r.z;
+        if step.abs() > SOLE_LEVEL_TOLERANCE {
+            return Err(ModelError::SolesNotLevel {
+                detail: format!("the left sole is {step:.3e} m above the right sole's plane"),
+            });
+        }
+        if p_l.y <= p_r.y {
+            return Err(ModelError::SolesNotLevel {
+                detail: format!(
+                    "the left sole is not left of the right one in the sole frames \
+                     (y {:.4} m vs {:.4} m)",
+                    p_l.y, p_r.y
+                ),
+            });
+        }
+        let mid = 0.5 * (p_l + p_r);
+        Ok(Isometry3::from_parts(Translation3::from(-mid), rot_world_base))
+    }
+}
+
+/// Position and velocity limits of a movable joint, the config's override applied key by key.
+fn joint_limits(
+    joint: &urdf_rs::Joint,
+    over: Option<&wpg_common::config::JointOverride>,
+) -> Result<Limits, ModelError> {
+    let continuous = joint.joint_type == urdf_rs::JointType::Continuous;
+    let (urdf_lower, urdf_upper) = if continuous {
+        (f64::NEG_INFINITY, f64::INFINITY)
+    } else {
+        (joint.limit.lower, joint.limit.upper)
+    };
+    let lower = over.and_then(|o| o.lower).unwrap_or(urdf_lower);
+    let upper = over.and_then(|o| o.upper).unwrap_or(urdf_upper);
+    let velocity = over.and_then(|o| o.velocity).unwrap_or(joint.limit.velocity);
+    let name = || joint.name.clone();
+    let range_ok = if continuous && lower == f64::NEG_INFINITY && upper == f64::INFINITY {
+        true
+    } else {
+        lower.is_finite() && upper.is_finite() && lower < upper
+    };
+    if !range_ok {
+        return Err(ModelError::NoPositionLimits { joint: name(), lower, upper });
+    }
+    if !(velocity.is_finite() && velocity > 0.0) {
+        return Err(ModelError::NoVelocityLimit { joint: name(), velocity });
+    }
+    Ok(Limits { lower, upper, velocity })
+}
+
+/// The URDF's links and joints indexed, with the tree checked: one root, one parent per link,
+/// every link reachable from the root.
+struct Tree<'a> {
+    urdf: &'a urdf_rs::Robot,
+    link_index: BTreeMap<&'a str, usize>,
+    /// Joints (URDF indices) whose parent is each link, in URDF order.
+    children: Vec<Vec<usize>>,
+    root: usize,
+}
+
+impl<'a> Tree<'a> {
+    fn new(urdf: &'a urdf_rs::Robot) -> Result<Tree<'a>, ModelError> {
+        if urdf.links.is_empty() {
+            return Err(ModelError::NoLink);
+        }
+        let mut link_index = BTreeMap::new();
+        for (i, link) in urdf.links.iter().enumerate() {
+            if link_index.insert(link.name.as_str(), i).is_some() {
+                return Err(ModelError::DuplicateLink { name: link.name.clone() });
+            }
+        }
+        let mut joint_names = BTreeMap::new();
+        let mut children = vec![Vec::new(); urdf.links.len()];
+        let mut parents: Vec<Vec<&str>> = vec![Vec::new(); urdf.links.len()];
+        for (j, joint) in urdf.joints.iter().enumerate() {
+            if joint_names.insert(joint.name.as_str(), j).is_some() {
+                return Err(ModelError::DuplicateJoint { name: joint.name.clone() });
+            }
+            let find = |link: &str| {
+                link_index.get(link).copied().ok_or_else(|| ModelError::UnknownLink {
+                    joint: joint.name.clone(),
+                    link: link.to_owned(),
+                })
+            };
+            let parent = find(&joint.parent.link)?;
+            let child = find(&joint.child.link)?;
+            children[parent].push(j);
+            parents[child].push(&joint.name);
+        }
+        for (i, p) in parents.iter().enumerate() {
+            if p.len() > 1 {
+                return Err(ModelError::SeveralParents {
+                    link: urdf.links[i].name.clone(),
+                    joints: p.iter().map(|s| s.to_string()).collect(),
+                });
+            }
+        }
+        let roots: Vec<usize> = (0..urdf.links.len()).filter(|&i| parents[i].is_empty()).collect();
+        let root = match roots.as_slice() {
+            [root] => *root,
+            // Every link has a parent: the joints form a loop through all of them.
+            [] => return Err(ModelError::Disconnected { link: urdf.links[0].name.clone() }),
+            _ => {
+                return Err(ModelError::SeveralRoots {
+                    roots: roots.iter().map(|&i| urdf.links[i].name.clone()).collect(),
+                });
+            }
+        };
+        let tree = Tree { urdf, link_index, children, root };
+        let mut reached = vec![false; urdf.links.len()];
+        let mut stack = vec![root];
+        while let Some(link) = stack.pop() {
+            reached[link] = true;
+            stack.extend(tree.children[link].iter().map(|&j| tree.child_of(j)));
+        }
+        if let Some(i) = reached.iter().position(|r| !r) {
+            return Err(ModelError::Disconnected { link: urdf.links[i].name.clone() });
+        }
+        Ok(tree)
+    }
+
+    fn child_of(&self, joint: usize) -> usize {
+        self.link_index[self.urdf.joints[joint].child.link.as_str()]
+    }
+
+    /// Bodies, frames and joint names in depth-first order; limits, home and task frames are
+    /// filled in afterwards by the caller.
+    fn build(&self, urdf: &urdf_rs::Robot) -> Result<RobotModel, ModelError> {
+        let mut model = RobotModel {
+            name: String::new(),
+            bodies: vec![Body {
+                parent: None,
+                t_parent_joint: Isometry3::identity(),
+                motion: None,
+                mass: 0.0,
+                com_body: Vector3::zeros(),
+                subtree_mass: 0.0,
+            }],
+            frames: Vec::new(),
+            frame_index: BTreeMap::new(),
+            joint_names: Vec::new(),
+            lower: Vec::new(),
+            upper: Vec::new(),
+            velocity: Vec::new(),
+            home: Vec::new(),
+            task_frames: TaskFrames {
+                left_sole: FrameId(0),
+                right_sole: FrameId(0),
+                left_ankle: FrameId(0),
+                right_ankle: FrameId(0),
+                waist: FrameId(0),
+                torso: FrameId(0),
+            },
+            sole_length: 0.0,
+            sole_width: 0.0,
+            mass: 0.0,
+            t_world_base_home: Isometry3::identity(),
+        };
+        // Mass moments Σ m·c per body, in the body frame, divided by the mass at the end.
+        let mut moments = vec![Vector3::zeros()];
+        self.visit(urdf, self.root, 0, Isometry3::identity(), &mut model, &mut moments)?;
+        for (body, moment) in model.bodies.iter_mut().zip(&moments) {
+            if body.mass > 0.0 {
+                body.com_body = moment / body.mass;
+            }
+        }
+        for b in (0..model.bodies.len()).rev() {
+            model.bodies[b].subtree_mass += model.bodies[b].mass;
+            if let Some(p) = model.bodies[b].parent {
+                let m = model.bodies[b].subtree_mass;
+                model.bodies[p].subtree_mass += m;
+            }
+        }
+        model.mass = model.bodies[0].subtree_mass;
+        if model.mass.is_nan() || model.mass <= 0.0 {
+            return Err(ModelError::NoMass);
+        }
+        Ok(model)
+    }
+
+    /// Add link `link`, attached to `body` at `t_body_link`, and everything below it.
+    fn visit(
+        &self,
+        urdf: &urdf_rs::Robot,
+        link: usize,
+        body: usize,
+        t_body_link: Isometry3<f64>,
+        model: &mut RobotModel,
+        moments: &mut Vec<Vector3<f64>>,
+    ) -> Result<(), ModelError> {
+        let l = &urdf.links[link];
+        let mass = l.inertial.mass.value;
+        if !(mass.is_finite() && mass >= 0.0) {
+            return Err(ModelError::BadInertial {
+                link: l.name.clone(),
+                reason: format!("mass {mass} kg is not a finite non-negative number"),
+            });
+        }
+        let com = (t_body_link * Point3::from(l.inertial.origin.xyz.0)).coords;
+        if !com.iter().all(|c| c.is_finite()) {
+            return Err(ModelError::BadInertial {
+                link: l.name.clone(),
+                reason: "its origin is not finite".into(),
+            });
+        }
+        model.bodies[body].mass += mass;
+        moments[body] += mass * com;
+        model.frame_index.insert(l.name.clone(), FrameId(model.frames.len()));
+        model.frames.push(Frame { name: l.name.clone(), body, t_body_frame: t_body_link });
+
+        for &j in &self.children[link] {
+            let joint = &urdf.joints[j];
+            let t_body_joint = t_body_link * urdf_pose(&joint.origin);
+            let child = self.child_of(j);
+            let axis = || {
+                let v = Vector3::from(joint.axis.xyz.0);
+                let n = v.norm();
+                if n.is_finite() && n > 1e-9 {
+                    Ok(Unit::new_normalize(v))
+                } else {
+                    Err(ModelError::BadAxis { joint: joint.name.clone() })
+                }
+            };
+            let motion = match joint.joint_type {
+                urdf_rs::JointType::Fixed => {
+                    self.visit(urdf, child, body, t_body_joint, model, moments)?;
+                    continue;
+                }
+                urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
+                    JointMotion::Revolute(axis()?)
+                }
+                urdf_rs::JointType::Prismatic => JointMotion::Prismatic(axis()?),
+                ref other => {
+                    return Err(ModelError::UnsupportedJoint {
+                        joint: joint.name.clone(),
+                        kind: format!("{other:?}").to_lowercase(),
+                    });
+                }
+            };
+            let new_body = model.bodies.len();
+            model.bodies.push(Body {
+                parent: Some(body),
+                t_parent_joint: t_body_joint,
+                motion: Some(motion),
+                mass: 0.0,
+                com_body: Vector3::zeros(),
+                subtree_mass: 0.0,
+            });
+            moments.push(Vector3::zeros());
+            model.joint_names.push(joint.name.clone());
+            self.visit(urdf, child, new_body, Isometry3::identity(), model, moments)?;
+        }
+        Ok(())
+    }
+}
+
+/// Rotation of a revolute joint or translation of a prismatic one at position `q`.
+pub(crate) fn joint_transform(motion: &JointMotion, q: f64) -> Isometry3<f64> {
+    match motion {
+        JointMotion::Revolute(axis) => Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_axis_angle(axis, q),
+        ),
+        JointMotion::Prismatic(axis) => Isometry3::from_parts(
+            Translation3::from(axis.into_inner() * q),
+            UnitQuaternion::identity(),
+        ),
+    }
+}

@@ -1,0 +1,96 @@
+//! Tracking of a synthetic stepping trajectory (DESIGN §3 numbers) on the shipped robots.
+
+mod common;
+
+use common::{Stepping, biped, shipped_robot};
+use wpg_common::config::{IkConfig, IkSolver, RobotConfig};
+use wpg_common::msgs::IkStatus;
+use wpg_wbik::{RobotModel, WholeBodyIk};
+
+/// Largest errors over a run.
+#[derive(Debug, Default)]
+struct Worst {
+    feet_position: f64,
+    feet_orientation: f64,
+    com: f64,
+    degraded: usize,
+}
+
+fn track(model: &RobotModel, ik: &IkConfig, ticks: u64) -> Worst {
+    let dt = 0.01;
+    let traj = Stepping::paper(model.gait_geometry(), dt);
+    let mut solver = WholeBodyIk::new(model, ik).unwrap();
+    let mut worst = Worst::default();
+    let (lower, upper, vmax) =
+        (model.position_lower(), model.position_upper(), model.velocity_limit());
+    for tick in 1..=ticks {
+        let r = solver.solve(model, &traj.reference(tick), dt);
+        let e = &r.errors;
+        worst.feet_position = worst.feet_position.max(e.feet_position);
+        worst.feet_orientation = worst.feet_orientation.max(e.feet_orientation);
+        worst.com = worst.com.max(e.com);
+        if r.status != IkStatus::Ok {
+            worst.degraded += 1;
+        }
+        if tick == 1 {
+            let msg = r.to_joint_state(wpg_common::msgs::Header::new(model.name(), tick, dt, 0));
+            assert_eq!((msg.q.len(), msg.status.clone()), (model.nq(), r.status.clone()));
+        }
+        for j in 0..model.nq() {
+            assert!(lower[j] <= r.q[j] && r.q[j] <= upper[j], "joint {j} outside its limits");
+            assert!(r.q_vel[j].abs() <= vmax[j], "joint {j} too fast");
+        }
+    }
+    worst
+}
+
+fn assert_tracks(
+    name: &str,
+    config: &RobotConfig,
+    model: &RobotModel,
+    solver: IkSolver,
+    ticks: u64,
+) {
+    let ik = IkConfig { solver, ..config.ik.clone() };
+    let w = track(model, &ik, ticks);
+    println!("{name} {solver:?}: {w:?}");
+    assert!(
+        w.feet_position < 1e-4,
+        "{name} {solver:?}: feet position error {:e} m",
+        w.feet_position
+    );
+    assert!(
+        w.feet_orientation < 1e-4,
+        "{name} {solver:?}: feet orientation error {:e} rad",
+        w.feet_orientation
+    );
+    assert!(w.com < 1e-3, "{name} {solver:?}: CoM error {:e} m", w.com);
+    assert_eq!(w.degraded, 0, "{name} {solver:?}: ticks not Ok");
+}
+
+#[test]
+fn humanoid28_tracks_the_stepping_trajectory() {
+    let (config, model) = shipped_robot("humanoid28");
+    assert_tracks("humanoid28", &config, &model, config.ik.solver, 400);
+}
+
+#[test]
+fn strider31_tracks_the_stepping_trajectory() {
+    let (config, model) = shipped_robot("strider31");
+    assert_tracks("strider31", &config, &model, config.ik.solver, 400);
+}
+
+#[test]
+fn every_solver_tracks_on_humanoid28() {
+    let (config, model) = shipped_robot("humanoid28");
+    assert_tracks("humanoid28", &config, &model, IkSolver::Nullspace, 120);
+    assert_tracks("humanoid28", &config, &model, IkSolver::Clarabel, 120);
+    #[cfg(feature = "osqp")]
+    assert_tracks("humanoid28", &config, &model, IkSolver::Osqp, 120);
+}
+
+#[test]
+fn the_biped_fixture_tracks_too() {
+    let (config, model) = biped();
+    assert_tracks("biped", &config, &model, IkSolver::Nullspace, 200);
+}
