@@ -10,7 +10,7 @@
 //!   or reordered tick.
 //!
 //! The byte layout of every type is the bincode 1.x fixed-width little-endian layout described
-//! in `docs/wire.md`; [`crate::wire`] adds a 4-byte prefix (schema version, type id).
+//! in `common/wire.md`; [`crate::wire`] adds a 4-byte prefix (schema version, type id).
 
 use serde::{Deserialize, Serialize};
 

@@ -9,7 +9,7 @@
 //! | 4 | … | body: bincode fixed-width little-endian (u64 lengths, u32 enum tags) |
 //!
 //! The Zenoh encoding of each sample names the type and version too ([`encoding`]), so a
-//! subscriber can route without decoding. `docs/wire.md` gives every body's layout.
+//! subscriber can route without decoding. `common/wire.md` gives every body's layout.
 
 use serde::Serialize;
 use serde::de::DeserializeOwned;

@@ -28,20 +28,17 @@ pub async fn gather(
         .await
         .map_err(|e| anyhow!("subscribing to status: {e}"))?;
     let mut out: BTreeMap<String, RobotStatus> = BTreeMap::new();
-    let replies = session
-        .liveliness()
-        .get(format!("{}/{pattern}/alive/*", keys::ROOT))
-        .timeout(Duration::from_millis(500))
-        .await
-        .map_err(|e| anyhow!("liveliness query: {e}"))?;
-    while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            let key = sample.key_expr().as_str();
-            if let (Some(robot), Some(service)) =
-                (key.split('/').nth(1), keys::service_of_alive_key(key))
-            {
-                out.entry(robot.to_owned()).or_default().alive.insert(service);
-            }
+    let alive = wpg_node::alive_keys(
+        session,
+        &format!("{}/{pattern}/alive/*", keys::ROOT),
+        Duration::from_millis(500),
+    )
+    .await?;
+    for key in &alive {
+        if let (Some(robot), Some(service)) =
+            (key.split('/').nth(1), keys::service_of_alive_key(key))
+        {
+            out.entry(robot.to_owned()).or_default().alive.insert(service);
         }
     }
     let deadline = tokio::time::Instant::now() + window;

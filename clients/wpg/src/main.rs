@@ -44,8 +44,12 @@ enum Cmd {
         host: Option<String>,
         /// Play this scenario's commands through the network (the services run with its
         /// settings), show live progress, and stop everything when it is over.
-        #[arg(long, value_name = "SCENARIO")]
+        #[arg(long, value_name = "SCENARIO", conflicts_with = "scenario")]
         walk: Option<PathBuf>,
+        /// Run the services with this scenario's robot, gait and lateral settings, without
+        /// playing its commands (e.g. the other hosts of a multi-host --walk).
+        #[arg(long, value_name = "SCENARIO")]
+        scenario: Option<PathBuf>,
         /// Drive the pipeline on an external lockstep clock (the launcher acts as the
         /// simulator) instead of the footstep service's wall clock.
         #[arg(long)]
@@ -94,7 +98,7 @@ enum Cmd {
         robot: Option<String>,
         /// How long to listen for health reports [s].
         #[arg(long, default_value_t = 1.5)]
-        listen: f64,
+        window: f64,
         #[command(flatten)]
         node: NodeArgs,
     },
@@ -135,10 +139,12 @@ fn sim(scenario: PathBuf, out: PathBuf, ik: bool, no_plots: bool) -> Result<()> 
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 async fn up(
     compose: PathBuf,
     host: Option<String>,
     walk: Option<PathBuf>,
+    scenario: Option<PathBuf>,
     external_clock: bool,
     record: Option<PathBuf>,
     router: Option<String>,
@@ -146,8 +152,13 @@ async fn up(
     if record.is_some() && walk.is_none() {
         bail!("--record needs --walk SCENARIO");
     }
-    let opts =
-        wpg::launcher::UpOptions { compose, host, scenario: walk.clone(), external_clock, router };
+    let opts = wpg::launcher::UpOptions {
+        compose,
+        host,
+        scenario: walk.clone().or(scenario),
+        external_clock,
+        router,
+    };
     let up = wpg::launcher::Up::start(&opts).await?;
     eprintln!("all services of robot {} are up", up.robot);
     let result = match &walk {
@@ -224,8 +235,8 @@ async fn run(cli: Cli) -> Result<ExitCode> {
         Cmd::Sim { scenario, out, ik, no_plots } => {
             sim(scenario, out, ik, no_plots).map(|()| ExitCode::SUCCESS)
         }
-        Cmd::Up { compose, host, walk, external_clock, record, router } => {
-            up(compose, host, walk, external_clock, record, router)
+        Cmd::Up { compose, host, walk, scenario, external_clock, record, router } => {
+            up(compose, host, walk, scenario, external_clock, record, router)
                 .await
                 .map(|()| ExitCode::SUCCESS)
         }
@@ -259,12 +270,12 @@ async fn run(cli: Cli) -> Result<ExitCode> {
             };
             teleop(robot, kind, steps, node).await
         }
-        Cmd::Status { robot, listen, node } => {
+        Cmd::Status { robot, window, node } => {
             let session = node.open().await?;
             let all = wpg::introspect::gather(
                 &session,
                 robot.as_deref(),
-                std::time::Duration::from_secs_f64(listen),
+                std::time::Duration::from_secs_f64(window),
             )
             .await?;
             print!("{}", wpg::introspect::format_status(&all));

@@ -18,21 +18,9 @@ const ACK_TIMEOUT: Duration = Duration::from_secs(3);
 
 /// Robots with a footstep service alive.
 pub async fn robots_alive(session: &zenoh::Session) -> Result<BTreeSet<String>> {
-    let replies = session
-        .liveliness()
-        .get(format!("{}/*/alive/{}", keys::ROOT, Service::Footstep))
-        .timeout(Duration::from_millis(500))
-        .await
-        .map_err(|e| anyhow!("liveliness query: {e}"))?;
-    let mut robots = BTreeSet::new();
-    while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            if let Some(robot) = sample.key_expr().as_str().split('/').nth(1) {
-                robots.insert(robot.to_owned());
-            }
-        }
-    }
-    Ok(robots)
+    let pattern = format!("{}/*/alive/{}", keys::ROOT, Service::Footstep);
+    let keys = wpg_node::alive_keys(session, &pattern, Duration::from_millis(500)).await?;
+    Ok(keys.iter().filter_map(|k| k.split('/').nth(1)).map(str::to_owned).collect())
 }
 
 /// The robot to talk to: the one named, which must be alive, or the only one alive.

@@ -21,7 +21,10 @@ use crate::record;
 use crate::script::ScriptPlayer;
 
 /// How long a tick may take through the chain before the lockstep driver gives up.
-const TICK_TIMEOUT: Duration = Duration::from_secs(10);
+const TICK_TIMEOUT: Duration = Duration::from_secs(30);
+/// Silence after which the lockstep driver sends a tick (and its commands) again: a
+/// restarted footstep service may have missed them; it takes each tick and command once.
+const TICK_RESEND: Duration = Duration::from_millis(500);
 
 /// The files of a recorded networked run.
 struct Recorder {
@@ -161,9 +164,9 @@ pub async fn walk(
             for c in &commands {
                 cmd_pub.put(c).await?;
             }
-            let origin = now_ns();
-            tick_pub.put(&Tick { header: Header::new(robot, tick, dt, origin) }).await?;
+            tick_pub.put(&Tick { header: Header::new(robot, tick, dt, now_ns()) }).await?;
         }
+        let mut resend_at = tokio::time::Instant::now() + TICK_RESEND;
         // Collect this tick's outputs until its joint positions arrive.
         let mut until = tokio::time::Instant::now() + TICK_TIMEOUT;
         loop {
@@ -236,6 +239,13 @@ pub async fn walk(
                         eprintln!("\r  ack tick {} command {}: {:?}{:30}", a.header.tick, a.id, a.outcome, "");
                         summary.acks.push(a);
                     }
+                }
+                _ = tokio::time::sleep_until(resend_at), if external => {
+                    for c in &commands {
+                        cmd_pub.put(c).await?;
+                    }
+                    tick_pub.put(&Tick { header: Header::new(robot, tick, dt, now_ns()) }).await?;
+                    resend_at = tokio::time::Instant::now() + TICK_RESEND;
                 }
                 _ = tokio::time::sleep_until(until) => {
                     return Err(anyhow!("tick {tick}: no joint positions within {} s", TICK_TIMEOUT.as_secs()));

@@ -224,6 +224,35 @@ impl PeerWatch {
     }
 }
 
+/// Keys of the liveliness tokens matching `key_expr` alive now: a liveliness subscriber with
+/// history, listened to for `window` (a liveliness `get` right after opening a session can
+/// answer before the session has learned the network's declarations).
+pub async fn alive_keys(
+    session: &Session,
+    key_expr: &str,
+    window: Duration,
+) -> Result<BTreeSet<String>> {
+    let found = Arc::new(Mutex::new(BTreeSet::new()));
+    let f2 = found.clone();
+    let subscriber = session
+        .liveliness()
+        .declare_subscriber(key_expr.to_owned())
+        .history(true)
+        .callback(move |sample: Sample| {
+            let mut set = f2.lock().unwrap_or_else(|p| p.into_inner());
+            match sample.kind() {
+                SampleKind::Put => set.insert(sample.key_expr().to_string()),
+                SampleKind::Delete => set.remove(sample.key_expr().as_str()),
+            };
+        })
+        .await
+        .map_err(|e| anyhow!("watching liveliness {key_expr}: {e}"))?;
+    tokio::time::sleep(window).await;
+    drop(subscriber);
+    let set = found.lock().unwrap_or_else(|p| p.into_inner()).clone();
+    Ok(set)
+}
+
 /// The last message published on a key, fetched from the launcher's last-value cache (or
 /// any queryable answering on that key). `None` when nobody answers within `timeout`.
 pub async fn last_value<M: Message>(

@@ -139,7 +139,13 @@ pub struct Footstep {
     plan_version: u64,
     /// Swing phase τ of the previous tick (the swing foot never moves backwards).
     tau_prev: f64,
+    /// Ids of the last commands taken: a command sent again (a client retrying, a clock
+    /// re-driving a tick after a restart) is taken once.
+    recent_ids: std::collections::VecDeque<u64>,
 }
+
+/// How many command ids are remembered for de-duplication.
+const RECENT_IDS: usize = 256;
 
 impl Footstep {
     /// A generator standing at the robot's home posture.
@@ -177,6 +183,7 @@ impl Footstep {
             pending_steer: 0.0,
             plan_version: 0,
             tau_prev: 0.0,
+            recent_ids: std::collections::VecDeque::with_capacity(RECENT_IDS),
             model,
         })
     }
@@ -407,6 +414,14 @@ impl Footstep {
                 format!("command for robot {:?}, this is {:?}", cmd.robot, self.robot),
             );
         }
+        if self.recent_ids.contains(&cmd.id) {
+            let note = format!("command {} was already taken; this copy is ignored", cmd.id);
+            return self.ack(cmd, AckOutcome::Accepted { note }, 0);
+        }
+        if self.recent_ids.len() == RECENT_IDS {
+            self.recent_ids.pop_front();
+        }
+        self.recent_ids.push_back(cmd.id);
         match cmd.kind {
             CommandKind::Start => self.handle_start(cmd),
             CommandKind::Stop => self.handle_stop(cmd),

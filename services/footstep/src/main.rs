@@ -354,7 +354,7 @@ async fn run(args: Args) -> Result<()> {
             },
         };
         if clock.is_none() {
-            node.health.seq.observe(next);
+            node.health.observe(&Header::new(&robot, next, dt, 0));
         }
         node.tick(origin_ns).await?;
         node.health.maybe_report().await?;

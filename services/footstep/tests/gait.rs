@@ -303,3 +303,24 @@ fn a_snapshot_resumes_the_walk_exactly() {
     assert!(Footstep::restore(&bytes, "r", &other).is_err());
     assert!(Footstep::restore(&bytes[..10], "r", a.model()).is_err());
 }
+
+#[test]
+fn a_command_sent_twice_is_taken_once() {
+    let mut fs = footstep();
+    let mut out = fs.empty_state();
+    let mut ev = TickEvents::default();
+    let c = |id, kind| Command { robot: "r".into(), id, kind };
+    fs.next_tick(&[c(1, CommandKind::Start)], &mut out, &mut ev);
+    for _ in 0..100 {
+        fs.next_tick(&[], &mut out, &mut ev);
+    }
+    let steer = c(2, CommandKind::Steer { phi: -0.2 });
+    fs.next_tick(&[steer.clone(), steer], &mut out, &mut ev);
+    assert!(
+        matches!(&ev.acks[1].outcome, AckOutcome::Accepted { note } if note.contains("already taken")),
+        "{:?}",
+        ev.acks
+    );
+    // Only one −0.2 rad is pending: the next step turns by −0.2, not −0.4.
+    assert!((fs.predict_next().unwrap().steer + 0.2).abs() < 1e-12);
+}

@@ -1,0 +1,482 @@
+"""A thin client of a running hybrid-wpg pipeline over Zenoh: watch a robot's streams, send it
+gait commands and wait for their acknowledgements, query its description, drive it on an
+external clock.
+
+The session is opened with the same options as the Rust services (``wpg_node::NodeArgs``):
+peer mode, connecting to the launcher's router at ``tcp/127.0.0.1:7447`` unless told
+otherwise, multicast scouting off unless asked for (so separate runs on one host never meet).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import queue
+import threading
+import time
+from pathlib import Path
+from typing import (
+    Any, Callable, Dict, Generic, Iterator, Optional, Sequence, Set, Tuple, Type, Union,
+)
+
+import zenoh
+
+from . import keys
+from .wire import (
+    Accepted,
+    CartesianRef,
+    Clamped,
+    Command,
+    CommandAck,
+    CommandKind,
+    FeetDistance,
+    GaitState,
+    Header,
+    JointState,
+    LateralInput,
+    M,
+    Refused,
+    RobotInfo,
+    ServiceStatus,
+    Snapshot,
+    Start,
+    Steer,
+    Stop,
+    Stride,
+    Tick,
+    WireError,
+    decode,
+    encode_command,
+    encode_tick,
+    encoding,
+)
+
+log = logging.getLogger("hybrid_wpg")
+
+#: Default router endpoint of ``wpg up``.
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+#: How long to wait for a command's acknowledgement by default [s].
+ACK_TIMEOUT_S = 3.0
+#: How long a publication waits for its first subscriber (e.g. the footstep service) [s].
+MATCH_TIMEOUT_S = 2.0
+
+#: The streams of one robot: name → (key of the robot, message type).
+STREAMS: Dict[str, Tuple[Callable[[str], str], type]] = {
+    "tick": (keys.CLOCK.key, Tick),
+    "command": (keys.COMMAND.key, Command),
+    "ack": (keys.ACK.key, CommandAck),
+    "gait_state": (keys.GAIT_STATE.key, GaitState),
+    "preview": (keys.PREVIEW.key, LateralInput),
+    "reference": (keys.REFERENCE.key, CartesianRef),
+    "joints": (keys.JOINTS.key, JointState),
+    "snapshot": (keys.SNAPSHOT.key, Snapshot),
+    "status": (keys.status_all, ServiceStatus),
+}
+
+
+class ClientError(Exception):
+    """Something the pipeline did not do: no robot, no subscriber, no answer."""
+
+
+class AckTimeoutError(ClientError, TimeoutError):
+    """No acknowledgement of a command arrived in time."""
+
+
+class StreamTimeoutError(ClientError, TimeoutError):
+    """No message arrived on a stream in time."""
+
+
+def session_config(
+    connect: Optional[Sequence[str]] = None,
+    mode: Optional[str] = None,
+    config_file: Optional[Union[str, Path]] = None,
+    multicast: bool = False,
+    listen: Sequence[str] = (),
+) -> zenoh.Config:
+    """The session configuration ``wpg_node::NodeArgs::config`` builds from the same options:
+    the config file (or zenoh's defaults: peer mode), then ``mode``; ``connect`` (default
+    :data:`DEFAULT_ROUTER` when there is no config file); ``listen``; multicast scouting set
+    to ``multicast`` unless a config file decides it."""
+    config = zenoh.Config.from_file(config_file) if config_file is not None else zenoh.Config()
+    if mode is not None:
+        config.insert_json5("mode", json.dumps(mode))
+    endpoints = list(connect) if connect is not None else []
+    if not endpoints and config_file is None:
+        endpoints = [DEFAULT_ROUTER]
+    if endpoints:
+        config.insert_json5("connect/endpoints", json.dumps(endpoints))
+    if listen:
+        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if config_file is None or multicast:
+        config.insert_json5("scouting/multicast/enabled", json.dumps(multicast))
+    return config
+
+
+def _decoding(message_type: Type[M], callback: Callable[[M], Any]) -> Callable[[zenoh.Sample], None]:
+    """A sample callback that decodes ``message_type`` and hands it to ``callback``; bytes that
+    do not decode are logged and skipped, as the Rust services do."""
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(sample.payload.to_bytes(), message_type)
+        except WireError as e:
+            log.warning("skipping a sample on %s: %s", sample.key_expr, e)
+            return
+        try:
+            callback(msg)
+        except Exception:  # a user callback must not silently stop the stream
+            log.exception("callback on %s failed", sample.key_expr)
+
+    return on_sample
+
+
+class Subscription:
+    """A callback subscription to one stream; :meth:`close` ends it."""
+
+    def __init__(self, subscriber: zenoh.Subscriber[None]) -> None:
+        self._subscriber = subscriber
+
+    def close(self) -> None:
+        """Stop receiving."""
+        self._subscriber.undeclare()
+
+
+class Stream(Generic[M]):
+    """The messages of one stream as an iterator; every message received since the stream was
+    opened is kept in arrival order. :meth:`close` (or leaving a ``with`` block) ends it."""
+
+    def __init__(self, session: zenoh.Session, key: str, message_type: Type[M],
+                 timeout: Optional[float]) -> None:
+        self._queue: queue.SimpleQueue[M] = queue.SimpleQueue()
+        self._timeout = timeout
+        self._key = key
+        self._subscriber = session.declare_subscriber(key, _decoding(message_type, self._queue.put))
+
+    def __iter__(self) -> Iterator[M]:
+        return self
+
+    def __next__(self) -> M:
+        return self.next(self._timeout)
+
+    def next(self, timeout: Optional[float]) -> M:
+        """The next message, waiting at most ``timeout`` [s] (``None``: for ever); raises
+        :class:`StreamTimeoutError`."""
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            raise StreamTimeoutError(f"no message on {self._key} within {timeout} s") from None
+
+    def close(self) -> None:
+        """Stop receiving."""
+        self._subscriber.undeclare()
+
+    def __enter__(self) -> Stream[M]:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+
+def describe_ack(ack: CommandAck) -> str:
+    """One line describing an acknowledgement, as ``wpg teleop`` prints it."""
+    kind = ack.requested
+    if kind is None:
+        what = "malformed command"
+    elif isinstance(kind, Steer):
+        what = f"steer {math.degrees(kind.phi):+.1f}°"
+    elif isinstance(kind, Stride):
+        what = f"stride {kind.stride:.3f} m"
+    elif isinstance(kind, FeetDistance):
+        what = f"feet distance {kind.distance:.3f} m"
+    else:
+        what = type(kind).__name__.lower()
+    o = ack.outcome
+    if isinstance(o, Accepted):
+        outcome = f"accepted ({o.note})"
+    elif isinstance(o, Clamped):
+        outcome = f"clamped to {o.applied:.4f}: {o.reason}"
+    elif isinstance(o, Refused):
+        outcome = f"REFUSED: {o.reason}"
+    else:
+        raise TypeError(f"{o!r} is not an AckOutcome variant")
+    at = f", from step {ack.effective_step}" if ack.effective_step > 0 else ""
+    return f"tick {ack.header.tick}: {what} {outcome}{at}"
+
+
+class Client:
+    """A Zenoh session on a hybrid-wpg network, talking to one robot.
+
+    ``robot``: the robot to talk to; ``None`` picks the only robot whose footstep service is
+    alive. ``connect``: endpoints to connect to (default :data:`DEFAULT_ROUTER` unless
+    ``config_file`` is given). ``mode``: ``"peer"`` (zenoh's default), ``"client"`` or
+    ``"router"``; ``None`` keeps the config file's. ``config_file``: a zenoh JSON5 config that
+    the other options override. ``multicast``: enable multicast scouting. ``listen``:
+    endpoints to listen on.
+    """
+
+    def __init__(
+        self,
+        robot: Optional[str] = None,
+        connect: Optional[Sequence[str]] = None,
+        mode: Optional[str] = None,
+        config_file: Optional[Union[str, Path]] = None,
+        multicast: bool = False,
+        listen: Sequence[str] = (),
+    ) -> None:
+        self.session = zenoh.open(session_config(connect, mode, config_file, multicast, listen))
+        try:
+            self.robot = keys.check_robot(robot) if robot is not None else self._only_robot()
+            # Ids of the commands sent and not yet acknowledged; acknowledgements received.
+            self._pending: Set[int] = set()
+            self._acks: Dict[int, CommandAck] = {}
+            self._acks_changed = threading.Condition()
+            self._ack_subscriber = self.session.declare_subscriber(
+                keys.ACK.key(self.robot), _decoding(CommandAck, self._on_ack)
+            )
+            self._command_pub = self._publisher(keys.COMMAND.key(self.robot), Command)
+            self._tick_pub: Optional[zenoh.Publisher] = None
+            self._info: Optional[RobotInfo] = None
+            # Ids unique across clients in practice: microseconds since the epoch.
+            self._next_id = time.time_ns() // 1000
+        except BaseException:
+            self.session.close()
+            raise
+
+    def close(self) -> None:
+        """Close the session (every subscription and stream with it)."""
+        self.session.close()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    # -- who is there -------------------------------------------------------------------------
+
+    def _tokens(self, key: str, window: float) -> Set[str]:
+        """Keys of the liveliness tokens matching ``key``, gathered for ``window`` [s].
+
+        A liveliness subscriber with history rather than a liveliness ``get``: right after
+        ``zenoh.open`` a ``get`` ends at once with no reply until the session has learnt the
+        network's declarations, whereas the subscriber's history is answered by the router.
+        """
+        present: Set[str] = set()
+        lock = threading.Lock()
+
+        def on_token(sample: zenoh.Sample) -> None:
+            with lock:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    present.add(str(sample.key_expr))
+                else:
+                    present.discard(str(sample.key_expr))
+
+        subscriber = self.session.liveliness().declare_subscriber(key, on_token, history=True)
+        time.sleep(window)
+        subscriber.undeclare()
+        with lock:
+            return set(present)
+
+    def robots_alive(self, window: float = 0.3) -> Set[str]:
+        """Robots whose footstep service is alive (liveliness tokens ``wpg/*/alive/footstep``),
+        gathered for ``window`` [s]."""
+        found = {keys.robot_of_key(k) for k in self._tokens(keys.alive("*", "footstep"), window)}
+        return {r for r in found if r is not None}
+
+    def services_alive(self, robot: Optional[str] = None, window: float = 0.3) -> Set[str]:
+        """Services of ``robot`` (default: this client's) whose liveliness token is present,
+        gathered for ``window`` [s]."""
+        key = keys.alive_all(robot if robot is not None else self.robot)
+        found = {keys.service_of_alive_key(k) for k in self._tokens(key, window)}
+        return {s for s in found if s is not None}
+
+    def wait_alive(self, services: Sequence[str] = keys.PIPELINE, timeout: float = 30.0) -> None:
+        """Wait until every one of ``services`` of this robot is alive; raises
+        :class:`ClientError` after ``timeout`` [s] naming the missing ones."""
+        alive: Set[str] = set()
+        changed = threading.Condition()
+
+        def on_token(sample: zenoh.Sample) -> None:
+            service = keys.service_of_alive_key(str(sample.key_expr))
+            if service is None:
+                return
+            with changed:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    alive.add(service)
+                else:
+                    alive.discard(service)
+                changed.notify_all()
+
+        subscriber = self.session.liveliness().declare_subscriber(
+            keys.alive_all(self.robot), on_token, history=True
+        )
+        try:
+            with changed:
+                if not changed.wait_for(lambda: alive.issuperset(services), timeout):
+                    missing = sorted(set(services) - alive)
+                    raise ClientError(
+                        f"{', '.join(missing)} of robot {self.robot} not alive after {timeout} s"
+                    )
+        finally:
+            subscriber.undeclare()
+
+    def _only_robot(self) -> str:
+        alive = sorted(self.robots_alive())
+        if not alive:
+            raise ClientError("no footstep service is alive on this network; start one with `wpg up`")
+        if len(alive) > 1:
+            raise ClientError(f"several robots are walking ({', '.join(alive)}); choose one with robot=")
+        return alive[0]
+
+    # -- streams ------------------------------------------------------------------------------
+
+    def _key(self, stream: str) -> Tuple[str, type]:
+        if stream not in STREAMS:
+            raise ValueError(f"unknown stream {stream!r}; one of {', '.join(STREAMS)}")
+        key_of, message_type = STREAMS[stream]
+        return key_of(self.robot), message_type
+
+    def subscribe(self, stream: str, callback: Callable[[Any], Any]) -> Subscription:
+        """Call ``callback`` with every message of ``stream`` (a name of :data:`STREAMS`), on
+        a Zenoh callback thread, in arrival order."""
+        key, message_type = self._key(stream)
+        return Subscription(self.session.declare_subscriber(key, _decoding(message_type, callback)))
+
+    def stream(self, stream: str, timeout: Optional[float] = None) -> Stream[Any]:
+        """The messages of ``stream`` as an iterator that raises :class:`StreamTimeoutError`
+        when none arrives within ``timeout`` [s] (``None``: wait for ever)."""
+        key, message_type = self._key(stream)
+        return Stream(self.session, key, message_type, timeout)
+
+    def on_reference(self, callback: Callable[[CartesianRef], Any]) -> Subscription:
+        """Every whole-body Cartesian reference (lateral service, once per tick)."""
+        return self.subscribe("reference", callback)
+
+    def on_joints(self, callback: Callable[[JointState], Any]) -> Subscription:
+        """Every IK result: base pose and joint positions (wbik service, once per tick)."""
+        return self.subscribe("joints", callback)
+
+    def on_gait_state(self, callback: Callable[[GaitState], Any]) -> Subscription:
+        """Every sagittal state and ZMP plan (footstep service, once per tick)."""
+        return self.subscribe("gait_state", callback)
+
+    def on_ack(self, callback: Callable[[CommandAck], Any]) -> Subscription:
+        """Every command acknowledgement, whoever sent the command."""
+        return self.subscribe("ack", callback)
+
+    def on_status(self, callback: Callable[[ServiceStatus], Any]) -> Subscription:
+        """Every service's health report (about 1 Hz each)."""
+        return self.subscribe("status", callback)
+
+    # -- commands -----------------------------------------------------------------------------
+
+    def _publisher(self, key: str, message_type: type) -> zenoh.Publisher:
+        # The Rust services' QoS (wpg_node::Pub): commands and ticks share the real-time
+        # lane, so a command put before a tick reaches the footstep service before it.
+        return self.session.declare_publisher(
+            key,
+            encoding=zenoh.Encoding(encoding(message_type)),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
+
+    @staticmethod
+    def _wait_matching(publisher: zenoh.Publisher, timeout: float) -> None:
+        """Wait until a subscriber is known for ``publisher``: a put before that is lost."""
+        deadline = time.monotonic() + timeout
+        # The 1.10.2 stub says `matching_status` is a bool; it is a MatchingStatus object.
+        while not publisher.matching_status.matching:  # type: ignore[attr-defined]
+            if time.monotonic() > deadline:
+                raise ClientError(
+                    f"nobody subscribes to {publisher.key_expr} after {timeout} s; is `wpg up` running?"
+                )
+            time.sleep(0.005)
+
+    def _on_ack(self, ack: CommandAck) -> None:
+        with self._acks_changed:
+            if ack.id in self._pending:
+                self._pending.discard(ack.id)
+                self._acks[ack.id] = ack
+                self._acks_changed.notify_all()
+
+    def send(self, kind: CommandKind) -> int:
+        """Send a command without waiting; returns its id (see :meth:`wait_ack`)."""
+        self._wait_matching(self._command_pub, MATCH_TIMEOUT_S)
+        with self._acks_changed:
+            command_id = self._next_id
+            self._next_id += 1
+            self._pending.add(command_id)
+        self._command_pub.put(encode_command(Command(robot=self.robot, id=command_id, kind=kind)))
+        return command_id
+
+    def wait_ack(self, command_id: int, timeout: float = ACK_TIMEOUT_S) -> CommandAck:
+        """The acknowledgement of command ``command_id`` (an id :meth:`send` returned), waiting
+        at most ``timeout`` [s]; raises :class:`AckTimeoutError`."""
+        with self._acks_changed:
+            if not self._acks_changed.wait_for(lambda: command_id in self._acks, timeout):
+                raise AckTimeoutError(
+                    f"no acknowledgement of command {command_id} within {timeout} s "
+                    "(is the walk held? is the external clock ticking?)"
+                )
+            return self._acks.pop(command_id)
+
+    def request(self, kind: CommandKind, timeout: float = ACK_TIMEOUT_S) -> CommandAck:
+        """Send a command and return its acknowledgement."""
+        return self.wait_ack(self.send(kind), timeout)
+
+    def start(self, timeout: float = ACK_TIMEOUT_S) -> CommandAck:
+        """Start walking."""
+        return self.request(Start(), timeout)
+
+    def stop(self, timeout: float = ACK_TIMEOUT_S) -> CommandAck:
+        """Stop walking: the current step ends, then the closing step."""
+        return self.request(Stop(), timeout)
+
+    def steer(self, deg: float, timeout: float = ACK_TIMEOUT_S) -> CommandAck:
+        """Change the heading of the next step by ``deg`` [deg], positive = left."""
+        return self.request(Steer(phi=math.radians(deg)), timeout)
+
+    def stride(self, m: float, timeout: float = ACK_TIMEOUT_S) -> CommandAck:
+        """Set the stride, the same foot's travel per step [m]."""
+        return self.request(Stride(stride=m), timeout)
+
+    def feet_distance(self, m: float, timeout: float = ACK_TIMEOUT_S) -> CommandAck:
+        """Set the lateral distance between the sole centres [m]."""
+        return self.request(FeetDistance(distance=m), timeout)
+
+    # -- description and clock ----------------------------------------------------------------
+
+    def robot_info(self, timeout: float = 2.0) -> RobotInfo:
+        """The robot's joint names and tick period, asked from the wbik service's queryable
+        (again until ``timeout`` [s]: a query ends at once while the session does not know
+        the queryable yet)."""
+        key = keys.ROBOT_INFO.key(self.robot)
+        deadline = time.monotonic() + timeout
+        while True:
+            remaining = deadline - time.monotonic()
+            for reply in self.session.get(key, timeout=max(remaining, 0.01)):
+                if reply.ok is not None:
+                    self._info = decode(reply.ok.payload.to_bytes(), RobotInfo)
+                    return self._info
+            if time.monotonic() > deadline:
+                raise ClientError(f"no answer on {key} within {timeout} s; is the wbik service running?")
+            time.sleep(0.02)
+
+    @property
+    def dt(self) -> float:
+        """The generator tick period [s] (from :meth:`robot_info`, asked once)."""
+        if self._info is None:
+            self.robot_info()
+        assert self._info is not None
+        return self._info.dt
+
+    def tick(self, k: int) -> None:
+        """Publish external clock tick ``k`` (for a footstep service started on the external
+        clock, ``wpg up --external-clock``), stamped with the wall clock."""
+        if self._tick_pub is None:
+            self._tick_pub = self._publisher(keys.CLOCK.key(self.robot), Tick)
+        self._wait_matching(self._tick_pub, MATCH_TIMEOUT_S)
+        header = Header.new(self.robot, k, self.dt, time.time_ns())
+        self._tick_pub.put(encode_tick(Tick(header=header)))

@@ -1,0 +1,183 @@
+"""Client plumbing over a real Zenoh network without the Rust services: a Python router and a
+Python peer answering as the footstep and wbik services would, with the golden messages."""
+
+from __future__ import annotations
+
+import json
+import logging
+import socket
+import struct
+import threading
+import time
+from pathlib import Path
+from typing import Iterator, List
+
+import pytest
+import zenoh
+
+from conftest import GOLDEN
+from hybrid_wpg import Client, ClientError, keys, wire
+from hybrid_wpg.client import AckTimeoutError, StreamTimeoutError, session_config
+
+ROBOT = "humanoid28"
+#: Offset of `id` in a CommandAck payload: prefix, header (robot "humanoid28", tick, t, origin).
+ACK_ID_AT = 4 + 8 + 10 + 8 + 8 + 8
+
+
+def golden(name: str) -> bytes:
+    return (GOLDEN / f"{name}.bin").read_bytes()
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def test_session_config_mirrors_node_args(tmp_path: Path) -> None:
+    c = session_config()
+    assert json.loads(c.get_json("mode")) is None  # unset: zenoh's default, peer
+    assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+    assert json.loads(c.get_json("scouting/multicast/enabled")) is False
+    c = session_config(connect=["tcp/127.0.0.1:7500"], mode="client", multicast=True,
+                       listen=["tcp/127.0.0.1:7501"])
+    assert json.loads(c.get_json("mode")) == "client"
+    assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7500"]
+    assert json.loads(c.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7501"]
+    assert json.loads(c.get_json("scouting/multicast/enabled")) is True
+    # A config file decides what the options leave open, multicast included.
+    f = tmp_path / "zenoh.json5"
+    f.write_text('{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7600"] },'
+                 ' scouting: { multicast: { enabled: true } } }')
+    c = session_config(config_file=str(f))
+    assert json.loads(c.get_json("mode")) == "client"
+    assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7600"]
+    assert json.loads(c.get_json("scouting/multicast/enabled")) is True
+    c = session_config(config_file=str(f), mode="peer", connect=["tcp/127.0.0.1:7700"])
+    assert json.loads(c.get_json("mode")) == "peer"
+    assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7700"]
+
+
+@pytest.fixture
+def endpoint() -> Iterator[str]:
+    """A Zenoh router on a free loopback port, as `wpg up` runs one."""
+    ep = free_endpoint()
+    config = zenoh.Config()
+    config.insert_json5("mode", '"router"')
+    config.insert_json5("listen/endpoints", json.dumps([ep]))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    router = zenoh.open(config)
+    yield ep
+    router.close()
+
+
+class FakeServices:
+    """A peer playing the footstep and wbik services' parts of the protocol: liveliness token,
+    an acknowledgement per command (the golden ack carrying the command's id), the RobotInfo
+    queryable, and publications of golden references."""
+
+    def __init__(self, endpoint: str) -> None:
+        self.session = zenoh.open(session_config([endpoint]))
+        self.commands: List[wire.Command] = []
+        #: Whether to acknowledge the commands received.
+        self.answer = True
+        self.token = self.session.liveliness().declare_token(keys.alive(ROBOT, "footstep"))
+        self.ack_pub = self.session.declare_publisher(keys.ACK.key(ROBOT))
+        self.ref_pub = self.session.declare_publisher(keys.REFERENCE.key(ROBOT))
+        self.cmd_sub = self.session.declare_subscriber(keys.COMMAND.key(ROBOT), self.on_command)
+        self.info = self.session.declare_queryable(
+            keys.ROBOT_INFO.key(ROBOT), lambda q: q.reply(q.key_expr, golden("RobotInfo"))
+        )
+
+    def on_command(self, sample: zenoh.Sample) -> None:
+        command = wire.decode_command(sample.payload.to_bytes())
+        self.commands.append(command)
+        if not self.answer:
+            return
+        ack = bytearray(golden("CommandAck"))
+        struct.pack_into("<Q", ack, ACK_ID_AT, command.id)
+        self.ack_pub.put(bytes(ack))
+
+    def close(self) -> None:
+        self.session.close()
+
+
+@pytest.fixture
+def services(endpoint: str) -> Iterator[FakeServices]:
+    s = FakeServices(endpoint)
+    yield s
+    s.close()
+
+
+def test_commands_get_their_own_acknowledgement(endpoint: str, services: FakeServices) -> None:
+    with Client(connect=[endpoint]) as c:
+        assert c.robot == ROBOT  # the only robot alive
+        assert c.robots_alive() == {ROBOT}
+        assert c.services_alive() == {"footstep"}
+        ack = c.stride(0.9)
+        assert services.commands[-1] == wire.Command(ROBOT, ack.id, wire.Stride(stride=0.9))
+        assert ack.requested == wire.Stride(stride=0.9)
+        assert ack.outcome == wire.Clamped(applied=0.5, reason="stride range [0, 0.5] m")
+        first = ack.id
+        assert c.steer(10.0).id == first + 1
+        assert services.commands[-1].kind == wire.Steer(phi=0.17453292519943295)
+        # Someone else's acknowledgement does not answer ours.
+        services.answer = False
+        other = bytearray(golden("CommandAck"))
+        struct.pack_into("<Q", other, ACK_ID_AT, first + 100)
+        services.ack_pub.put(bytes(other))
+        with pytest.raises(AckTimeoutError):
+            c.stop(timeout=0.3)
+
+
+def test_robot_info_and_liveliness(endpoint: str, services: FakeServices) -> None:
+    with Client(robot=ROBOT, connect=[endpoint]) as c:
+        assert c.robot_info() == wire.decode_robot_info(golden("RobotInfo"))
+        assert c.dt == 0.01
+        c.wait_alive(["footstep"], timeout=2.0)
+        with pytest.raises(ClientError, match="lateral, wbik"):
+            c.wait_alive(["footstep", "wbik", "lateral"], timeout=0.3)
+
+
+def test_streams_and_callbacks_deliver_in_order(endpoint: str, services: FakeServices,
+                                                caplog: pytest.LogCaptureFixture) -> None:
+    reference = golden("CartesianRef")
+    with Client(robot=ROBOT, connect=[endpoint]) as c:
+        seen: List[wire.CartesianRef] = []
+        done = threading.Event()
+
+        def on_reference(r: wire.CartesianRef) -> None:
+            seen.append(r)
+            if len(seen) == 3:
+                done.set()
+
+        subscription = c.on_reference(on_reference)
+        with c.stream("reference", timeout=0.5) as refs:
+            deadline = time.monotonic() + 2.0
+            while not services.ref_pub.matching_status.matching and time.monotonic() < deadline:  # type: ignore[attr-defined]
+                time.sleep(0.01)
+            time.sleep(0.2)  # both subscriptions known to the publisher
+            with caplog.at_level(logging.WARNING, logger="hybrid_wpg"):
+                services.ref_pub.put(reference)
+                services.ref_pub.put(reference[:-1])  # truncated: skipped and logged
+                services.ref_pub.put(golden("Tick"))  # another type: skipped and logged
+                services.ref_pub.put(reference)
+                services.ref_pub.put(reference)
+                got = [next(refs) for _ in range(3)]
+                with pytest.raises(StreamTimeoutError):
+                    next(refs)
+            assert done.wait(2.0)
+        subscription.close()
+        want = wire.decode_cartesian_ref(reference)
+        assert got == [want] * 3 and seen == [want] * 3
+        warnings = [r.getMessage() for r in caplog.records if r.name == "hybrid_wpg"]
+        assert sum("TruncatedError" in w or "ends early" in w for w in warnings) == 2
+        assert sum("where CartesianRef was expected" in w for w in warnings) == 2
+
+
+def test_a_command_nobody_listens_to_is_an_error(endpoint: str) -> None:
+    with Client(robot="nobody", connect=[endpoint]) as c:
+        with pytest.raises(ClientError, match="nobody subscribes to wpg/nobody/footstep/cmd"):
+            c.start()
+        with pytest.raises(ClientError, match="no footstep service is alive"):
+            Client(connect=[endpoint])

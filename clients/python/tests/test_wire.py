@@ -1,0 +1,273 @@
+"""The Python codec against the Rust golden vectors (common/tests/golden/), and its refusals."""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import replace
+from typing import Any, Dict, List
+
+import pytest
+
+from conftest import GOLDEN
+from hybrid_wpg import wire
+from hybrid_wpg.wire import (
+    BadTagError,
+    Command,
+    CommandKind,
+    FeetDistance,
+    Header,
+    InvalidUtf8Error,
+    SchemaVersionError,
+    Start,
+    Steer,
+    Stop,
+    Stride,
+    Tick,
+    TooShortError,
+    TrailingBytesError,
+    TruncatedError,
+    UnknownTypeError,
+    WrongTypeError,
+)
+
+MESSAGE_NAMES = sorted(cls.__name__ for cls in wire.MESSAGE_TYPES.values())
+
+
+def golden(name: str) -> bytes:
+    return (GOLDEN / f"{name}.bin").read_bytes()
+
+
+def assert_same_json(got: Any, want: Any, path: str = "$") -> None:
+    """Equal values of equal JSON types (int is not float), objects with keys in the same
+    order, floats bit for bit."""
+    assert type(got) is type(want), f"{path}: {type(got).__name__} {got!r} vs {type(want).__name__} {want!r}"
+    if isinstance(want, dict):
+        assert list(got) == list(want), f"{path}: keys {list(got)} vs {list(want)}"
+        for k in want:
+            assert_same_json(got[k], want[k], f"{path}.{k}")
+    elif isinstance(want, list):
+        assert len(got) == len(want), f"{path}: {len(got)} items vs {len(want)}"
+        for i, (g, w) in enumerate(zip(got, want)):
+            assert_same_json(g, w, f"{path}[{i}]")
+    elif isinstance(want, float):
+        assert struct.pack("<d", got) == struct.pack("<d", want), f"{path}: {got!r} vs {want!r}"
+    else:
+        assert got == want, f"{path}: {got!r} vs {want!r}"
+
+
+def test_there_is_a_golden_vector_of_every_message_type() -> None:
+    on_disk = sorted(p.stem for p in GOLDEN.glob("*.json"))
+    assert on_disk == MESSAGE_NAMES
+
+
+@pytest.mark.parametrize("name", MESSAGE_NAMES)
+def test_golden_vector_decodes_to_its_json(name: str) -> None:
+    data = golden(name)
+    cls = next(c for c in wire.MESSAGE_TYPES.values() if c.__name__ == name)
+    msg = wire.decode(data, cls)
+    assert type(msg) is cls
+    want = json.loads((GOLDEN / f"{name}.json").read_text())
+    assert_same_json(wire.to_json(msg), want)
+    assert wire.decode_any(data) == msg
+    per_type = getattr(wire, "decode_" + "".join("_" + c.lower() if c.isupper() else c for c in name).lstrip("_"))
+    assert per_type(data) == msg
+
+
+#: 10° in radians as Rust's f64::to_radians gives it (common/tests/golden.rs).
+STEER_PHI = 0.17453292519943295
+GOLDEN_COMMANDS: Dict[str, CommandKind] = {
+    "start": Start(),
+    "stop": Stop(),
+    "steer": Steer(phi=STEER_PHI),
+    "stride": Stride(stride=0.23),
+    "feet_distance": FeetDistance(distance=0.25),
+}
+
+
+def test_every_command_kind_has_a_golden_vector() -> None:
+    on_disk = sorted(p.stem[len("Command_"):] for p in GOLDEN.glob("Command_*.bin"))
+    assert on_disk == sorted(GOLDEN_COMMANDS)
+    assert len(GOLDEN_COMMANDS) == len(wire._COMMAND_KIND_VARIANTS)
+
+
+@pytest.mark.parametrize("kind", sorted(GOLDEN_COMMANDS))
+def test_python_encodes_commands_as_rust_does(kind: str) -> None:
+    command = Command(robot="humanoid28", id=1000, kind=GOLDEN_COMMANDS[kind])
+    data = golden(f"Command_{kind}")
+    assert wire.encode_command(command) == data
+    assert wire.decode_command(data) == command
+
+
+def test_steer_golden_vector_is_ten_degrees() -> None:
+    # What `Client.steer(10)` sends: math.radians is Rust's f64::to_radians bit for bit.
+    assert math.radians(10.0) == STEER_PHI
+
+
+def test_python_encodes_the_command_and_tick_golden_vectors() -> None:
+    assert wire.encode_command(wire.decode_command(golden("Command"))) == golden("Command")
+    assert wire.encode_tick(wire.decode_tick(golden("Tick"))) == golden("Tick")
+
+
+def test_header_new_computes_t_from_the_tick() -> None:
+    tick = wire.decode_tick(golden("Tick"))
+    h = tick.header
+    assert Header.new(h.robot, h.tick, 0.01, h.origin_ns) == h
+    assert wire.encode_tick(Tick(header=Header.new(h.robot, h.tick, 0.01, h.origin_ns))) == golden("Tick")
+
+
+def test_the_documented_example_layout() -> None:
+    # common/wire.md: Command { robot: "r", id: 7, kind: Steer { phi: -0.5 } }
+    want = bytes.fromhex("01000200" "0100000000000000" "72" "0700000000000000" "02000000" "000000000000e0bf")
+    assert wire.encode_command(Command(robot="r", id=7, kind=Steer(phi=-0.5))) == want
+
+
+def test_encoder_refuses_values_outside_their_range() -> None:
+    with pytest.raises(ValueError, match="id"):
+        wire.encode_command(Command(robot="r", id=-1, kind=Start()))
+    with pytest.raises(ValueError, match="id"):
+        wire.encode_command(Command(robot="r", id=1 << 64, kind=Start()))
+    with pytest.raises(TypeError):
+        wire.encode_command(Command(robot="r", id=1, kind="Start"))  # type: ignore[arg-type]
+
+
+def test_encoding_names_type_and_version() -> None:
+    assert wire.encoding(wire.GaitState) == "application/octet-stream;wpg.GaitState.v1"
+    assert wire.SCHEMA_VERSION == 1
+    assert {c.TYPE_ID: c.__name__ for c in wire.MESSAGE_TYPES.values()} == {
+        1: "Tick", 2: "Command", 3: "CommandAck", 4: "GaitState", 5: "LateralInput",
+        6: "CartesianRef", 7: "JointState", 8: "RobotInfo", 9: "ServiceStatus", 10: "Snapshot",
+    }
+
+
+# -- refusals ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", MESSAGE_NAMES)
+def test_every_truncation_is_refused(name: str) -> None:
+    data = golden(name)
+    cls = type(wire.decode_any(data))
+    for n in range(len(data)):
+        if n < wire.PREFIX_LEN:
+            with pytest.raises(TooShortError) as short:
+                wire.decode(data[:n], cls)
+            assert short.value.length == n
+        else:
+            with pytest.raises(TruncatedError) as truncated:
+                wire.decode(data[:n], cls)
+            assert truncated.value.type_name == name
+            assert truncated.value.available < truncated.value.needed
+        with pytest.raises(TooShortError if n < wire.PREFIX_LEN else TruncatedError):
+            wire.decode_any(data[:n])
+
+
+@pytest.mark.parametrize("name", MESSAGE_NAMES)
+def test_a_trailing_byte_is_refused(name: str) -> None:
+    data = golden(name) + b"\x00"
+    with pytest.raises(TrailingBytesError) as e:
+        wire.decode_any(data)
+    assert (e.value.type_name, e.value.extra) == (name, 1)
+
+
+@pytest.mark.parametrize("name", MESSAGE_NAMES)
+def test_another_schema_version_is_refused(name: str) -> None:
+    data = golden(name)
+    for version in (0, 2, 0x0100, 0xFFFF):
+        bad = struct.pack("<H", version) + data[2:]
+        with pytest.raises(SchemaVersionError) as e:
+            wire.decode_any(bad)
+        assert e.value.found == version
+
+
+@pytest.mark.parametrize("name", MESSAGE_NAMES)
+def test_another_type_id_is_refused(name: str) -> None:
+    data = golden(name)
+    cls = type(wire.decode_any(data))
+    for other in list(wire.MESSAGE_TYPES) + [0, 11, 0xFFFF]:
+        if other == cls.TYPE_ID:
+            continue
+        bad = data[:2] + struct.pack("<H", other) + data[4:]
+        with pytest.raises(WrongTypeError) as e:
+            wire.decode(bad, cls)
+        assert (e.value.expected, e.value.found) == (name, other)
+    for unknown in (0, 11, 0xFFFF):
+        with pytest.raises(UnknownTypeError) as u:
+            wire.decode_any(data[:2] + struct.pack("<H", unknown) + data[4:])
+        assert u.value.type_id == unknown
+
+
+def patched(data: bytes, offset: int, fmt: str, value: int) -> bytes:
+    out = bytearray(data)
+    struct.pack_into(fmt, out, offset, value)
+    return bytes(out)
+
+
+# Offsets in Command.bin: prefix 4, robot length 8 + "humanoid28" 10, id 8, kind tag u32.
+ROBOT_AT = 4 + 8
+KIND_TAG_AT = ROBOT_AT + 10 + 8
+
+
+def test_invalid_utf8_is_refused() -> None:
+    data = bytearray(golden("Command"))
+    data[ROBOT_AT + 3] = 0xFF
+    with pytest.raises(InvalidUtf8Error) as e:
+        wire.decode_command(bytes(data))
+    assert e.value.offset == 4
+
+
+def test_bad_enum_tags_are_refused() -> None:
+    command = golden("Command")
+    with pytest.raises(BadTagError) as e:
+        wire.decode_command(patched(command, KIND_TAG_AT, "<I", 5))
+    assert (e.value.enum_name, e.value.tag, e.value.offset) == ("CommandKind", 5, KIND_TAG_AT)
+
+    # CommandAck: header (4 + 8 + 10 + 8 + 8 + 8), id 8, then the Option tag of `requested`.
+    ack = golden("CommandAck")
+    option_at = 4 + 8 + 10 + 8 + 8 + 8 + 8
+    with pytest.raises(BadTagError) as e:
+        wire.decode_command_ack(patched(ack, option_at, "<B", 2))
+    assert (e.value.enum_name, e.value.tag) == ("Option", 2)
+    outcome_at = option_at + 1 + 4 + 8  # Some, Stride tag, stride
+    with pytest.raises(BadTagError) as e:
+        wire.decode_command_ack(patched(ack, outcome_at, "<I", 3))
+    assert e.value.enum_name == "AckOutcome"
+
+    # GaitState: header, then SagittalState: state tag, step, support tag, side tag.
+    gait = golden("GaitState")
+    state_at = 4 + 8 + 10 + 8 + 8 + 8
+    for offset, enum_name, tag in [(state_at, "WalkState", 5), (state_at + 8, "Support", 2),
+                                   (state_at + 12, "Side", 2)]:
+        with pytest.raises(BadTagError) as e:
+            wire.decode_gait_state(patched(gait, offset, "<I", tag))
+        assert (e.value.enum_name, e.value.tag) == (enum_name, tag)
+
+
+def test_an_absurd_length_is_refused_without_allocating() -> None:
+    data = patched(golden("Command"), 4, "<Q", (1 << 64) - 1)
+    with pytest.raises(TruncatedError) as e:
+        wire.decode_command(data)
+    assert e.value.needed == (1 << 64) - 1
+    joints = golden("JointState")
+    q_len_at = 4 + 8 + 10 + 8 + 8 + 8 + 7 * 8
+    assert struct.unpack_from("<Q", joints, q_len_at)[0] == 4
+    with pytest.raises(TruncatedError):
+        wire.decode_joint_state(patched(joints, q_len_at, "<Q", 1 << 60))
+
+
+def test_json_view_writes_nan_as_null() -> None:
+    status = wire.decode_service_status(golden("ServiceStatus"))
+    unmeasured = replace(status, latency_p50_us=math.nan, degraded=None)
+    view = wire.to_json(unmeasured)
+    assert (view["latency_p50_us"], view["latency_p99_us"], view["degraded"]) == (None, 480.0, None)
+
+
+def test_every_error_is_a_wire_error_and_a_value_error() -> None:
+    errors: List[Exception] = []
+    for bad in (b"", b"\x02\x00\x01\x00", b"\x01\x00\x63\x00", golden("Tick") + b"\x01"):
+        try:
+            wire.decode_any(bad)
+        except wire.WireError as e:
+            errors.append(e)
+    assert len(errors) == 4 and all(isinstance(e, ValueError) for e in errors)
+    assert "shorter than the 4-byte prefix" in str(errors[0])

@@ -1,0 +1,271 @@
+//! The services as separate OS processes on loopback (issue: Zenoh microservices), each test
+//! with its own router port so they never meet. The binaries come from `cargo build --bins`
+//! (tests/run builds them first).
+
+use std::time::Duration;
+
+use wpg_common::keys;
+use wpg_common::msgs::{AckOutcome, Command, CommandAck, CommandKind};
+use wpg_common::wire;
+use wpg_tests::{Proc, assert_same_file, bin, free_endpoint, scratch, service_pid};
+
+const STARTUP: Duration = Duration::from_secs(90);
+
+fn offline(scenario: &str, out: &std::path::Path) {
+    let mut p = Proc::spawn(
+        &bin("wpg"),
+        &["sim", "--scenario", scenario, "--ik", "--no-plots", "--out", out.to_str().unwrap()],
+    );
+    assert!(p.wait(Duration::from_secs(120)).success(), "{}", p.output());
+}
+
+fn same_files(a: &std::path::Path, b: &std::path::Path) {
+    for f in ["trajectory.csv", "footsteps.csv", "joints.csv"] {
+        assert_same_file(&a.join(f), &b.join(f));
+    }
+}
+
+#[test]
+fn networked_run_equals_the_offline_run_bit_for_bit() {
+    // paper_fig10 through the four services on an external lockstep clock, the commands sent
+    // as teleop commands by the launcher's driver, recorded from what the pipeline publishes.
+    let dir = scratch("equal");
+    let endpoint = free_endpoint();
+    let scenario = "config/scenarios/paper_fig10.toml";
+    let net = dir.join("net");
+    let mut up = Proc::spawn(
+        &bin("wpg"),
+        &[
+            "up",
+            "--walk",
+            scenario,
+            "--external-clock",
+            "--record",
+            net.to_str().unwrap(),
+            "--router",
+            &endpoint,
+        ],
+    );
+    let status = up.wait(Duration::from_secs(240));
+    let log = up.output();
+    assert!(status.success(), "{log}");
+    assert!(log.contains("32 steps landed, 0 references and 0 joint messages lost"), "{log}");
+    let off = dir.join("off");
+    offline(scenario, &off);
+    same_files(&off, &net);
+    // Every service stopped cleanly.
+    for s in ["footstep", "sync", "lateral", "wbik"] {
+        assert!(log.contains(&format!("{s} │ stopped (exit status: 0)")), "{s}:\n{log}");
+    }
+}
+
+/// Kill `service` with SIGKILL once the walk is under way, and check that the walk holds,
+/// is reported, resumes when the launcher has restarted it, and still equals the offline run.
+fn kill_and_resume(service: &str) {
+    let dir = scratch(&format!("kill-{service}"));
+    let endpoint = free_endpoint();
+    let scenario = "config/scenarios/hardware_steer10.toml";
+    let net = dir.join("net");
+    let up = Proc::spawn(
+        &bin("wpg"),
+        &[
+            "up",
+            "--walk",
+            scenario,
+            "--external-clock",
+            "--record",
+            net.to_str().unwrap(),
+            "--router",
+            &endpoint,
+        ],
+    );
+    up.wait_for("step 3 landed", STARTUP);
+    let pid = service_pid(&up, service).expect("pid");
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL)
+        .unwrap();
+    up.wait_for(&format!("{service} │ restarting"), Duration::from_secs(10));
+    // The others noticed (liveliness) and the footstep service holds the walk meanwhile —
+    // unless the footstep service itself was killed: then nobody issues ticks.
+    if service != "footstep" {
+        up.wait_for("holding the walk at tick", Duration::from_secs(10));
+        // `wpg status` reports it while it lasts, or the restarted service's fresh counters.
+        let mut status =
+            Proc::spawn(&bin("wpg"), &["status", "--connect", &endpoint, "--window", "1.2"]);
+        assert!(status.wait(Duration::from_secs(20)).success(), "{}", status.output());
+        let table = status.output();
+        assert!(table.contains("robot humanoid28") && table.contains(service), "{table}");
+    }
+    up.wait_for("resuming after tick", Duration::from_secs(30));
+    let mut up = up;
+    assert!(up.wait(Duration::from_secs(120)).success(), "{}", up.output());
+    let log = up.output();
+    assert!(log.contains("10 steps landed, 0 references and 0 joint messages lost"), "{log}");
+    let off = dir.join("off");
+    offline(scenario, &off);
+    same_files(&off, &net);
+}
+
+#[test]
+fn killed_lateral_is_restarted_and_the_walk_resumes_exactly() {
+    kill_and_resume("lateral");
+}
+
+#[test]
+fn killed_wbik_is_restarted_and_the_walk_resumes_exactly() {
+    kill_and_resume("wbik");
+}
+
+#[test]
+fn killed_footstep_resumes_from_its_snapshot() {
+    kill_and_resume("footstep");
+}
+
+#[test]
+fn two_hosts_joined_through_the_router() {
+    // deploy/compose.multihost.toml: host "gait" runs the router, footstep and sync; host
+    // "body" runs lateral and wbik; two launchers, one per host, on loopback.
+    let dir = scratch("multihost");
+    let endpoint = free_endpoint();
+    let scenario = "config/scenarios/hardware_steer10.toml";
+    let net = dir.join("net");
+    let compose = "deploy/compose.multihost.toml";
+    let mut gait = Proc::spawn(
+        &bin("wpg"),
+        &[
+            "up",
+            "--compose",
+            compose,
+            "--host",
+            "gait",
+            "--router",
+            &endpoint,
+            "--walk",
+            scenario,
+            "--external-clock",
+            "--record",
+            net.to_str().unwrap(),
+        ],
+    );
+    gait.wait_for("router │ listening", STARTUP);
+    let mut body = Proc::spawn(
+        &bin("wpg"),
+        &[
+            "up",
+            "--compose",
+            compose,
+            "--host",
+            "body",
+            "--router",
+            &endpoint,
+            "--scenario",
+            scenario,
+        ],
+    );
+    assert!(
+        gait.wait(Duration::from_secs(180)).success(),
+        "gait:\n{}\nbody:\n{}",
+        gait.output(),
+        body.output()
+    );
+    assert!(!gait.output().contains("lateral │ started"), "lateral runs on the body host only");
+    assert!(
+        body.output().contains("lateral │ started") && body.output().contains("wbik │ started"),
+        "{}",
+        body.output()
+    );
+    assert!(body.terminate(Duration::from_secs(20)).success(), "{}", body.output());
+    let off = dir.join("off");
+    offline(scenario, &off);
+    same_files(&off, &net);
+}
+
+#[test]
+fn teleop_status_echo_and_bad_commands() {
+    let endpoint = free_endpoint();
+    let mut up = Proc::spawn(&bin("wpg"), &["up", "--router", &endpoint]);
+    up.wait_for("all services of robot humanoid28 are up", STARTUP);
+    let wpg = |args: &[&str]| {
+        let mut full = args.to_vec();
+        full.extend(["--connect", &endpoint]);
+        let mut p = Proc::spawn(&bin("wpg"), &full);
+        let status = p.wait(Duration::from_secs(30));
+        (status, p.output())
+    };
+    let (s, out) = wpg(&["teleop", "--start"]);
+    assert!(s.success() && out.contains("start accepted"), "{out}");
+    let (s, out) = wpg(&["teleop", "--steer", "50"]);
+    assert!(s.success() && out.contains("clamped to 0.5236"), "{out}");
+    let (s, out) = wpg(&["teleop", "--stride", "0.35"]);
+    assert!(s.success() && out.contains("stride 0.350 m accepted"), "{out}");
+    let (s, out) = wpg(&["teleop", "--robot", "nobody", "--start"]);
+    assert!(
+        !s.success() && out.contains("no footstep service is alive for robot \"nobody\""),
+        "{out}"
+    );
+    let (s, out) = wpg(&["teleop", "--start"]);
+    assert_eq!(s.code(), Some(1), "{out}");
+    assert!(out.contains("REFUSED: already Walking"), "{out}");
+    let (s, out) = wpg(&["status"]);
+    assert!(s.success(), "{out}");
+    for service in ["footstep", "sync", "lateral", "wbik"] {
+        let line = out
+            .lines()
+            .find(|l| l.trim_start().starts_with(service))
+            .unwrap_or_else(|| panic!("{out}"));
+        assert!(line.contains(" yes "), "{line}");
+    }
+
+    // Malformed bytes and a NaN command from a raw Zenoh session: refused with a reason, the
+    // walk goes on.
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let session = wpg_node::NodeArgs::peer_of(&endpoint).open().await.unwrap();
+        let acks = session.declare_subscriber(keys::ACK.key("humanoid28")).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let key = keys::COMMAND.key("humanoid28");
+        session.put(&key, vec![1u8, 0, 2, 0, 9, 9]).await.unwrap();
+        let nan = Command {
+            robot: "humanoid28".into(),
+            id: 4242,
+            kind: CommandKind::Steer { phi: f64::NAN },
+        };
+        session.put(&key, wire::encode(&nan)).await.unwrap();
+        let mut seen = (false, false);
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+        while seen != (true, true) {
+            let sample =
+                tokio::time::timeout_at(deadline, acks.recv_async()).await.expect("acks").unwrap();
+            let ack: CommandAck = wire::decode(&sample.payload().to_bytes()).unwrap();
+            match (&ack.requested, &ack.outcome) {
+                (None, AckOutcome::Refused { reason }) if reason.contains("malformed command") => {
+                    seen.0 = true
+                }
+                (Some(CommandKind::Steer { .. }), AckOutcome::Refused { reason })
+                    if ack.id == 4242 && reason.contains("not finite") =>
+                {
+                    seen.1 = true
+                }
+                _ => {}
+            }
+        }
+        session.close().await.unwrap();
+    });
+    // `wpg echo` prints decoded messages as JSON lines.
+    let (s, out) = wpg(&["echo", "wpg/humanoid28/footstep/state", "--count", "2"]);
+    assert!(s.success(), "{out}");
+    let lines: Vec<_> = out.lines().filter(|l| l.starts_with('{')).collect();
+    assert_eq!(lines.len(), 2, "{out}");
+    assert!(
+        lines[0].contains(r#""type":"GaitState""#) && lines[0].contains(r#""state":"Walking""#),
+        "{}",
+        lines[0]
+    );
+    // Stop, then a clean shutdown on SIGTERM.
+    let (s, out) = wpg(&["teleop", "--stop"]);
+    assert!(s.success() && out.contains("stop accepted"), "{out}");
+    assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
+    let log = up.output();
+    for service in ["footstep", "sync", "lateral", "wbik"] {
+        assert!(log.contains(&format!("{service} │ stopped (exit status: 0)")), "{log}");
+    }
+}
