@@ -27,7 +27,7 @@ fn sagittal() -> SagittalState {
         alpha_sag_max: 0.079_5,
         phase_tick: 12,
         phase_ticks: 40,
-        heading: -0.523_598_775_598_298_8,
+        heading: -0.51,
         heading_rate: -1.25,
         com_sag: [1.234_5, -0.25],
         com_sag_vel: [0.35, -0.02],
@@ -35,7 +35,7 @@ fn sagittal() -> SagittalState {
         com_z: 0.885_8,
         lateral_origin: 0.003,
         lfoot: FootPose { x: 1.3, y: -0.15, z: 0.031_2, yaw: -0.4 },
-        rfoot: FootPose { x: 1.2, y: -0.33, z: 0.0, yaw: -0.523_6 },
+        rfoot: FootPose { x: 1.2, y: -0.33, z: 0.0, yaw: -0.52 },
         stride_cmd: 0.28,
         feet_distance_cmd: 0.206_3,
     }

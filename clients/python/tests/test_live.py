@@ -7,9 +7,7 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 import signal
-import socket
 import subprocess
 import time
 from dataclasses import dataclass, field
@@ -18,7 +16,7 @@ from typing import Dict, Iterator, List, Optional, Tuple
 
 import pytest
 
-from conftest import REPO
+from conftest import BIN_DIR, REPO, free_port, require_binaries
 from hybrid_wpg import Client, ClientError, describe_ack, keys
 from hybrid_wpg.client import AckTimeoutError, StreamTimeoutError
 from hybrid_wpg.gait import landing_of, step_starting_next
@@ -45,8 +43,6 @@ from hybrid_wpg.wire import (
 
 pytestmark = pytest.mark.live
 
-BIN_DIR = Path(os.environ.get("WPG_BIN_DIR", REPO / "target" / "debug"))
-BINARIES = ("wpg", "wpg-footstep", "wpg-sync", "wpg-lateral", "wpg-wbik")
 ROBOT = "humanoid28"
 
 # The script, played the same way here and by `wpg sim`'s script player.
@@ -84,16 +80,6 @@ stop = true
 """
 
 
-def missing_binaries() -> List[str]:
-    return [b for b in BINARIES if not (BIN_DIR / b).is_file()]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @dataclass
 class Pipeline:
     """A running `wpg up` and a client connected to its router."""
@@ -108,10 +94,7 @@ class Pipeline:
 
 @pytest.fixture(scope="module")
 def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Pipeline]:
-    missing = missing_binaries()
-    if missing:
-        pytest.skip(f"Rust binaries not built in {BIN_DIR}: {', '.join(missing)} "
-                    "(run `cargo build --bins` at the repository root)")
+    require_binaries()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     log = tmp_path_factory.mktemp("wpg-up") / "wpg-up.log"
     with open(log, "wb") as out:

@@ -35,7 +35,7 @@ def test_rows_of_the_golden_messages() -> None:
     assert len(row) == len(record.TRAJECTORY_COLUMNS)
     named = dict(zip(record.TRAJECTORY_COLUMNS, row))
     assert (named["tick"], named["state"], named["step"], named["stance"]) == (46, "Walking", 7, "R")
-    assert (named["com_y"], named["zmp_lat_ref"], named["zmp_lat"], named["rfoot_yaw"]) == (-0.24, -0.10315, -0.09, -0.5236)
+    assert (named["com_y"], named["zmp_lat_ref"], named["zmp_lat"], named["rfoot_yaw"]) == (-0.24, -0.10315, -0.09, -0.52)
     j = wire.decode_joint_state((GOLDEN / "JointState.bin").read_bytes())
     row = record.joints_row(j)
     assert len(row) == len(record.joints_columns(["q"] * len(j.q)))

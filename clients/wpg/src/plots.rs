@@ -137,13 +137,11 @@ fn footprints(path: &Path, d: &PlotData) -> Result<()> {
     root.present().map_err(err)
 }
 
+/// A named, coloured series of (t [s], value) points.
+type Series<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+
 /// Several named time series on one chart.
-fn time_series(
-    path: &Path,
-    title: &str,
-    y_desc: &str,
-    series: &[(&str, RGBColor, Vec<(f64, f64)>)],
-) -> Result<()> {
+fn time_series(path: &Path, title: &str, y_desc: &str, series: &[Series]) -> Result<()> {
     let (mut t0, mut t1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for (_, _, pts) in series {
         for &(t, y) in pts {
