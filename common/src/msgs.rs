@@ -466,3 +466,29 @@ pub struct Snapshot {
     pub format: u32,
     pub state: Vec<u8>,
 }
+
+/// A per-tick message: it carries the tick's [`Header`].
+pub trait Stamped {
+    fn header(&self) -> &Header;
+}
+
+macro_rules! stamped {
+    ($($ty:ty),*) => {
+        $(impl Stamped for $ty {
+            fn header(&self) -> &Header {
+                &self.header
+            }
+        })*
+    };
+}
+
+stamped!(
+    Tick,
+    GaitState,
+    LateralInput,
+    CartesianRef,
+    JointState,
+    CommandAck,
+    ServiceStatus,
+    Snapshot
+);

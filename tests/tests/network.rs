@@ -59,6 +59,37 @@ fn networked_run_equals_the_offline_run_bit_for_bit() {
     }
 }
 
+#[test]
+fn networked_run_at_1khz_equals_the_offline_run() {
+    // N = 2000 preview samples, 1 ms ticks, lockstep: the same files as `wpg sim`.
+    let dir = scratch("1khz");
+    let endpoint = free_endpoint();
+    let scenario = "config/scenarios/walk_1khz.toml";
+    let net = dir.join("net");
+    let mut up = Proc::spawn(
+        &bin("wpg"),
+        &[
+            "up",
+            "--walk",
+            scenario,
+            "--external-clock",
+            "--record",
+            net.to_str().unwrap(),
+            "--router",
+            &endpoint,
+        ],
+    );
+    assert!(up.wait(Duration::from_secs(300)).success(), "{}", up.output());
+    assert!(
+        up.output().contains("10 steps landed, 0 references and 0 joint messages lost"),
+        "{}",
+        up.output()
+    );
+    let off = dir.join("off");
+    offline(scenario, &off);
+    same_files(&off, &net);
+}
+
 /// Kill `service` with SIGKILL once the walk is under way, and check that the walk holds,
 /// is reported, resumes when the launcher has restarted it, and still equals the offline run.
 fn kill_and_resume(service: &str) {

@@ -73,7 +73,7 @@ impl Teleop {
     pub async fn send(&mut self, kind: CommandKind) -> Result<u64> {
         let id = self.next_id;
         self.next_id += 1;
-        self.cmd.put(&Command { robot: self.robot.clone(), id, kind }).await?;
+        self.cmd.put(&Command { robot: self.robot.clone(), id, kind })?;
         Ok(id)
     }
 

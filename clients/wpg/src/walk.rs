@@ -162,9 +162,9 @@ pub async fn walk(
             commands.clear();
             player.due(tick, last_gait.as_ref().map(|g| &g.sagittal), &mut commands);
             for c in &commands {
-                cmd_pub.put(c).await?;
+                cmd_pub.put(c)?;
             }
-            tick_pub.put(&Tick { header: Header::new(robot, tick, dt, now_ns()) }).await?;
+            tick_pub.put(&Tick { header: Header::new(robot, tick, dt, now_ns()) })?;
         }
         let mut resend_at = tokio::time::Instant::now() + TICK_RESEND;
         // Collect this tick's outputs until its joint positions arrive.
@@ -178,7 +178,7 @@ pub async fn walk(
                         commands.clear();
                         player.due(g.header.tick + 1 - k0, Some(&g.sagittal), &mut commands);
                         for c in &commands {
-                            cmd_pub.put(c).await?;
+                            cmd_pub.put(c)?;
                         }
                     }
                     last_gait = Some(g);
@@ -242,9 +242,9 @@ pub async fn walk(
                 }
                 _ = tokio::time::sleep_until(resend_at), if external => {
                     for c in &commands {
-                        cmd_pub.put(c).await?;
+                        cmd_pub.put(c)?;
                     }
-                    tick_pub.put(&Tick { header: Header::new(robot, tick, dt, now_ns()) }).await?;
+                    tick_pub.put(&Tick { header: Header::new(robot, tick, dt, now_ns()) })?;
                     resend_at = tokio::time::Instant::now() + TICK_RESEND;
                 }
                 _ = tokio::time::sleep_until(until) => {

@@ -15,15 +15,15 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{Context, Result, anyhow};
 use tokio::sync::watch;
 use wpg_common::keys::{self, Service};
-use wpg_common::msgs::{Header, ServiceStatus};
+use wpg_common::msgs::{Header, ServiceStatus, Stamped};
 use wpg_common::seq::{Continuity, SequenceMonitor};
 use wpg_common::wire::{self, Message, WireError};
-use zenoh::Session;
 use zenoh::bytes::Encoding;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::{Sample, SampleKind};
+use zenoh::{Session, Wait};
 
 pub use zenoh;
 
@@ -122,17 +122,14 @@ impl<M: Message> Pub<M> {
         Ok(Pub { publisher, buf: Vec::with_capacity(1024), _m: PhantomData })
     }
 
-    pub async fn put(&mut self, msg: &M) -> Result<()> {
+    /// Encode and send `msg`. Synchronous (zenoh's `wait`): usable from a subscriber callback,
+    /// which is where the services do their per-tick work.
+    pub fn put(&mut self, msg: &M) -> Result<()> {
         wire::encode_into(msg, &mut self.buf);
         self.publisher
             .put(self.buf.as_slice())
-            .await
+            .wait()
             .map_err(|e| anyhow!("publishing {} on {}: {e}", M::NAME, self.publisher.key_expr()))
-    }
-
-    /// The encoded bytes of the last message put.
-    pub fn last_payload(&self) -> &[u8] {
-        &self.buf
     }
 }
 
@@ -400,7 +397,7 @@ impl Health {
     }
 
     /// Publish the report if a second has passed since the last one.
-    pub async fn maybe_report(&mut self) -> Result<()> {
+    pub fn maybe_report(&mut self) -> Result<()> {
         let elapsed = self.period_start.elapsed();
         if elapsed < Duration::from_secs(1) {
             return Ok(());
@@ -432,8 +429,56 @@ impl Health {
         self.latencies_us = lat;
         self.period_start = Instant::now();
         self.period_ticks = 0;
-        self.publisher.put(&status).await
+        self.publisher.put(&status)
     }
+}
+
+/// One per-tick stage of the pipeline (sync, lateral, wbik): one input message in, at most
+/// one output message out.
+pub trait Stage: Send + 'static {
+    type Input: Message;
+    type Output: Message + Stamped + Send;
+    /// Handle one input; the output to publish, if any. Problems go to `health`.
+    fn handle(&mut self, input: Self::Input, health: &mut Health) -> Option<&Self::Output>;
+}
+
+/// Serve `stage` on every message of `input_key`, publishing its outputs with `output`,
+/// until Ctrl-C or SIGTERM. The work runs inside the subscriber's callback, on the thread
+/// that received the sample, and publishes synchronously — no hand-over to another thread,
+/// as zenoh's own latency examples do.
+pub async fn serve<S: Stage>(
+    session: &Session,
+    input_key: String,
+    output: Pub<S::Output>,
+    health: Health,
+    stage: S,
+) -> Result<()> {
+    let state = Mutex::new((stage, output, health));
+    let subscriber = session
+        .declare_subscriber(input_key.clone())
+        .callback(move |sample: Sample| {
+            let mut guard = state.lock().unwrap_or_else(|p| p.into_inner());
+            let (stage, output, health) = &mut *guard;
+            match wire::decode::<S::Input>(&sample.payload().to_bytes()) {
+                Ok(input) => {
+                    if let Some(out) = stage.handle(input, health) {
+                        if let Err(e) = output.put(out) {
+                            health.set_degraded(Some(format!("{e:#}")));
+                        }
+                        health.output(out.header());
+                    }
+                }
+                Err(e) => health.set_degraded(Some(format!("undecodable input: {e}"))),
+            }
+            if let Err(e) = health.maybe_report() {
+                eprintln!("[{}] health report: {e:#}", health.service);
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("declaring a subscriber on {input_key}: {e}"))?;
+    shutdown_signal().await;
+    drop(subscriber);
+    Ok(())
 }
 
 /// Wait for Ctrl-C or SIGTERM.

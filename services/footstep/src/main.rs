@@ -118,14 +118,14 @@ impl Node {
         self.fs.next_tick(&cmds, &mut self.out, &mut self.events);
         self.out.header.origin_ns = origin_ns;
         let tick = self.out.header.tick;
-        self.state_pub.put(&self.out).await?;
+        self.state_pub.put(&self.out)?;
         self.health.output(&self.out.header);
         for ack in &self.events.acks {
             eprintln!(
                 "[footstep] tick {tick} command {} {:?}: {:?}",
                 ack.id, ack.requested, ack.outcome
             );
-            self.ack_pub.put(ack).await?;
+            self.ack_pub.put(ack)?;
         }
         for e in malformed {
             let ack = CommandAck {
@@ -136,14 +136,14 @@ impl Node {
                 effective_step: 0,
             };
             eprintln!("[footstep] tick {tick}: malformed command refused: {e}");
-            self.ack_pub.put(&ack).await?;
+            self.ack_pub.put(&ack)?;
         }
         if let Some(l) = self.events.landing {
             eprintln!("[footstep] step {} landed ({:?}) at tick {}", l.step, l.side, l.tick);
         }
         self.snapshot.header.clone_from(&self.out.header);
         self.fs.snapshot(&mut self.snapshot.state);
-        self.snapshot_pub.put(&self.snapshot).await?;
+        self.snapshot_pub.put(&self.snapshot)?;
         self.published = Some(tick);
         Ok(())
     }
@@ -151,7 +151,7 @@ impl Node {
     /// Send the last tick's gait state again (a restarted peer picks the chain up from it).
     async fn resend(&mut self) -> Result<()> {
         if self.published.is_some() {
-            self.state_pub.put(&self.out).await?;
+            self.state_pub.put(&self.out)?;
         }
         Ok(())
     }
@@ -271,7 +271,7 @@ async fn run(args: Args) -> Result<()> {
                     _ = tokio::time::sleep(Duration::from_secs(1)) => {},
                     _ = &mut shutdown => break 'ticks,
                 }
-                node.health.maybe_report().await?;
+                node.health.maybe_report()?;
                 if peers.missing(&needed).is_empty() {
                     node.resend().await?;
                 }
@@ -357,7 +357,7 @@ async fn run(args: Args) -> Result<()> {
             node.health.observe(&Header::new(&robot, next, dt, 0));
         }
         node.tick(origin_ns).await?;
-        node.health.maybe_report().await?;
+        node.health.maybe_report()?;
     }
     drop(node);
     session.close().await.map_err(|e| anyhow!("closing the session: {e}"))?;
