@@ -10,6 +10,7 @@
 //! back the last tick is sent again and the walk goes on from where it stopped. A restarted
 //! footstep service resumes from its last snapshot in the launcher's last-value cache.
 
+use std::collections::VecDeque;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -59,9 +60,13 @@ struct Args {
     /// Pipeline output that closes a tick (flow control).
     #[arg(long = "await", value_enum, default_value = "joints")]
     await_output: AwaitOutput,
-    /// Re-send the last tick when the chain has not answered it for this long [ms].
+    /// Re-send the unanswered ticks when the chain has not answered for this long [ms].
     #[arg(long, default_value_t = 200)]
     resend_ms: u64,
+    /// Ticks that may be in the chain at once (≥ 1). One is lockstep; a few keep the tick
+    /// rate when the chain's latency exceeds a tick period (1 kHz on a loaded machine).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=64))]
+    in_flight: u64,
 }
 
 /// The message that closes a tick.
@@ -72,6 +77,20 @@ enum Done {
 }
 
 impl Done {
+    /// Tick of a closing message already received, without waiting.
+    fn try_next(&self) -> Option<u64> {
+        loop {
+            let tick = match self {
+                Done::Joints(s) => s.try_recv()?.map(|m| m.header.tick),
+                Done::Reference(s) => s.try_recv()?.map(|m| m.header.tick),
+                Done::None => return None,
+            };
+            if let Ok(t) = tick {
+                return Some(t);
+            }
+        }
+    }
+
     /// Tick of the next closing message (decode errors are skipped); pending forever for `None`.
     async fn next(&self) -> Option<u64> {
         loop {
@@ -99,9 +118,12 @@ struct Node {
     snapshot: Snapshot,
     commands: Sub<Command>,
     health: Health,
-    /// Last tick whose gait state went out, and whether the chain closed it.
+    /// Whether a tick must be answered by the end of the chain (flow control).
+    awaits: bool,
+    /// Last tick whose gait state went out.
     published: Option<u64>,
-    closed: Option<u64>,
+    /// Gait states sent but not yet answered by the end of the chain, oldest first.
+    unclosed: VecDeque<GaitState>,
 }
 
 impl Node {
@@ -145,13 +167,24 @@ impl Node {
         self.fs.snapshot(&mut self.snapshot.state);
         self.snapshot_pub.put(&self.snapshot)?;
         self.published = Some(tick);
+        if self.awaits {
+            self.unclosed.push_back(self.out.clone());
+        }
         Ok(())
     }
 
-    /// Send the last tick's gait state again (a restarted peer picks the chain up from it).
-    async fn resend(&mut self) -> Result<()> {
-        if self.published.is_some() {
-            self.state_pub.put(&self.out)?;
+    /// The chain answered tick `t`: it and every earlier tick are closed.
+    fn closed(&mut self, t: u64) {
+        while self.unclosed.front().is_some_and(|g| g.header.tick <= t) {
+            self.unclosed.pop_front();
+        }
+    }
+
+    /// Send the unanswered ticks again, in order (a restarted peer picks the chain up from
+    /// them; the others answer what they already did from their last output).
+    fn resend(&mut self) -> Result<()> {
+        for g in &self.unclosed {
+            self.state_pub.put(g)?;
         }
         Ok(())
     }
@@ -186,6 +219,7 @@ async fn run(args: Args) -> Result<()> {
         _ => (Footstep::new(&robot, model)?, None),
     };
     let mut out = fs.empty_state();
+    let mut unclosed = VecDeque::new();
     if resumed.is_some() {
         if let Some(g) = wpg_node::last_value::<GaitState>(
             &session,
@@ -194,6 +228,8 @@ async fn run(args: Args) -> Result<()> {
         )
         .await?
         {
+            // The chain may not have answered it before the restart: it is sent again.
+            unclosed.push_back(g.clone());
             out = g;
         }
     }
@@ -235,7 +271,8 @@ async fn run(args: Args) -> Result<()> {
         commands,
         health: Health::new(&session, &robot, Service::Footstep, dt).await?,
         published: resumed,
-        closed: None,
+        awaits: !matches!(done, Done::None),
+        unclosed,
     };
     let _token = wpg_node::announce(&session, &robot, Service::Footstep).await?;
     eprintln!(
@@ -248,6 +285,7 @@ async fn run(args: Args) -> Result<()> {
     );
 
     let resend = Duration::from_millis(args.resend_ms);
+    let in_flight = args.in_flight;
     let period = Duration::from_secs_f64(dt);
     let mut schedule: Option<(Instant, u64)> = None;
     // Newest external clock tick not yet run: (tick, origin stamp).
@@ -273,31 +311,31 @@ async fn run(args: Args) -> Result<()> {
                 }
                 node.health.maybe_report()?;
                 if peers.missing(&needed).is_empty() {
-                    node.resend().await?;
+                    node.resend()?;
                 }
                 continue;
             }
-            let open = match (node.published, node.closed, &done) {
-                (_, _, Done::None) | (None, _, _) => false,
-                (Some(p), Some(c), _) => c < p,
-                (Some(_), None, _) => true,
-            };
-            if !open {
+            // Answers that already arrived.
+            while let Some(t) = done.try_next() {
+                node.closed(t);
+            }
+            if (node.unclosed.len() as u64) < in_flight {
                 break;
             }
             tokio::select! {
                 t = done.next() => {
                     if let Some(t) = t {
-                        node.closed = Some(node.closed.map_or(t, |c| c.max(t)));
+                        node.closed(t);
                     }
                 }
                 _ = tokio::time::sleep(resend) => {
                     node.health.set_degraded(Some(format!(
-                        "tick {} not closed after {} ms: sent again",
+                        "ticks {}..={} not answered after {} ms: sent again",
+                        node.unclosed.front().map_or(0, |g| g.header.tick),
                         node.published.unwrap_or(0),
                         resend.as_millis()
                     )));
-                    node.resend().await?;
+                    node.resend()?;
                     schedule = None;
                 }
                 _ = peers.changed() => {},
@@ -337,19 +375,39 @@ async fn run(args: Args) -> Result<()> {
                         break origin;
                     }
                 }
-                let tick = tokio::select! {
-                    t = clock.recv() => t,
+                let unanswered = !node.unclosed.is_empty();
+                tokio::select! {
+                    t = clock.recv() => match t {
+                        None => break 'ticks,
+                        Some(Err(e)) => {
+                            node.health.set_degraded(Some(format!("undecodable clock tick: {e}")))
+                        }
+                        Some(Ok(t)) => {
+                            node.health.observe(&t.header);
+                            pending_clock = Some((t.header.tick, t.header.origin_ns));
+                        }
+                    },
+                    t = done.next() => {
+                        if let Some(t) = t {
+                            node.closed(t);
+                        }
+                    }
+                    // The clock may be waiting for an answer a lost peer never gave.
+                    _ = tokio::time::sleep(resend), if unanswered => {
+                        node.health.set_degraded(Some(format!(
+                            "ticks {}..={} not answered after {} ms: sent again",
+                            node.unclosed.front().map_or(0, |g| g.header.tick),
+                            node.published.unwrap_or(0),
+                            resend.as_millis()
+                        )));
+                        node.resend()?;
+                    }
+                    _ = peers.changed() => {
+                        if !peers.missing(&needed).is_empty() {
+                            continue 'ticks;
+                        }
+                    }
                     _ = &mut shutdown => break 'ticks,
-                };
-                match tick {
-                    None => break 'ticks,
-                    Some(Err(e)) => {
-                        node.health.set_degraded(Some(format!("undecodable clock tick: {e}")))
-                    }
-                    Some(Ok(t)) => {
-                        node.health.observe(&t.header);
-                        pending_clock = Some((t.header.tick, t.header.origin_ns));
-                    }
                 }
             },
         };
