@@ -177,6 +177,34 @@ pub struct SagittalState {
     pub feet_distance_cmd: f64,
 }
 
+impl Default for SagittalState {
+    /// Standing: Idle, double support, everything at zero.
+    fn default() -> Self {
+        let foot = FootPose { x: 0.0, y: 0.0, z: 0.0, yaw: 0.0 };
+        SagittalState {
+            state: WalkState::Idle,
+            step: 0,
+            support: Support::Double,
+            alpha_sag: 0.0,
+            alpha_sag_min: 0.0,
+            alpha_sag_max: 0.0,
+            phase_tick: 0,
+            phase_ticks: 0,
+            heading: 0.0,
+            heading_rate: 0.0,
+            com_sag: [0.0; 2],
+            com_sag_vel: [0.0; 2],
+            com_sag_acc: [0.0; 2],
+            com_z: 0.0,
+            lateral_origin: 0.0,
+            lfoot: foot,
+            rfoot: foot,
+            stride_cmd: 0.0,
+            feet_distance_cmd: 0.0,
+        }
+    }
+}
+
 /// One piece of the lateral ZMP plan: a constant reference held for `ticks` samples.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ZmpSegment {

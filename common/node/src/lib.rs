@@ -481,6 +481,17 @@ pub async fn serve<S: Stage>(
     Ok(())
 }
 
+/// The process exit code of a service's run, reporting an error with the service's name.
+pub fn exit_code(service: Service, result: Result<()>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("[{service}] error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// Wait for Ctrl-C or SIGTERM.
 pub async fn shutdown_signal() {
     let ctrl_c = tokio::signal::ctrl_c();

@@ -235,30 +235,9 @@ impl Footstep {
 
     /// A `GaitState` with the right robot name, to be filled by [`Self::next_tick`].
     pub fn empty_state(&self) -> GaitState {
-        let foot = FootPose { x: 0.0, y: 0.0, z: 0.0, yaw: 0.0 };
         GaitState {
             header: Header::new(&self.robot, 0, self.model.params.dt, 0),
-            sagittal: SagittalState {
-                state: WalkState::Idle,
-                step: 0,
-                support: Support::Double,
-                alpha_sag: 0.0,
-                alpha_sag_min: 0.0,
-                alpha_sag_max: 0.0,
-                phase_tick: 0,
-                phase_ticks: 0,
-                heading: 0.0,
-                heading_rate: 0.0,
-                com_sag: [0.0; 2],
-                com_sag_vel: [0.0; 2],
-                com_sag_acc: [0.0; 2],
-                com_z: 0.0,
-                lateral_origin: 0.0,
-                lfoot: foot,
-                rfoot: foot,
-                stride_cmd: 0.0,
-                feet_distance_cmd: 0.0,
-            },
+            sagittal: SagittalState::default(),
             zmp_plan: ZmpPlan { segments: Vec::with_capacity(8), tail: ZmpTail::Hold },
             plan_version: 0,
         }

@@ -180,6 +180,17 @@ impl Node {
         }
     }
 
+    /// The chain has not answered for `waited`: report it and send the unanswered ticks again.
+    fn resend_unanswered(&mut self, waited: Duration) -> Result<()> {
+        self.health.set_degraded(Some(format!(
+            "ticks {}..={} not answered after {} ms: sent again",
+            self.unclosed.front().map_or(0, |g| g.header.tick),
+            self.published.unwrap_or(0),
+            waited.as_millis()
+        )));
+        self.resend()
+    }
+
     /// Send the unanswered ticks again, in order (a restarted peer picks the chain up from
     /// them; the others answer what they already did from their last output).
     fn resend(&mut self) -> Result<()> {
@@ -329,13 +340,7 @@ async fn run(args: Args) -> Result<()> {
                     }
                 }
                 _ = tokio::time::sleep(resend) => {
-                    node.health.set_degraded(Some(format!(
-                        "ticks {}..={} not answered after {} ms: sent again",
-                        node.unclosed.front().map_or(0, |g| g.header.tick),
-                        node.published.unwrap_or(0),
-                        resend.as_millis()
-                    )));
-                    node.resend()?;
+                    node.resend_unanswered(resend)?;
                     schedule = None;
                 }
                 _ = peers.changed() => {},
@@ -393,15 +398,7 @@ async fn run(args: Args) -> Result<()> {
                         }
                     }
                     // The clock may be waiting for an answer a lost peer never gave.
-                    _ = tokio::time::sleep(resend), if unanswered => {
-                        node.health.set_degraded(Some(format!(
-                            "ticks {}..={} not answered after {} ms: sent again",
-                            node.unclosed.front().map_or(0, |g| g.header.tick),
-                            node.published.unwrap_or(0),
-                            resend.as_millis()
-                        )));
-                        node.resend()?;
-                    }
+                    _ = tokio::time::sleep(resend), if unanswered => node.resend_unanswered(resend)?,
                     _ = peers.changed() => {
                         if !peers.missing(&needed).is_empty() {
                             continue 'ticks;
@@ -424,11 +421,5 @@ async fn run(args: Args) -> Result<()> {
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> ExitCode {
-    match run(Args::parse()).await {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("[footstep] error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    wpg_node::exit_code(Service::Footstep, run(Args::parse()).await)
 }

@@ -75,11 +75,5 @@ async fn run(args: Args) -> Result<()> {
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 1)]
 async fn main() -> ExitCode {
-    match run(Args::parse()).await {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("[sync] error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    wpg_node::exit_code(Service::Sync, run(Args::parse()).await)
 }

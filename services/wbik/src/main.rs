@@ -119,11 +119,5 @@ async fn run(args: Args) -> Result<()> {
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 1)]
 async fn main() -> ExitCode {
-    match run(Args::parse()).await {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("[wbik] error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    wpg_node::exit_code(Service::Wbik, run(Args::parse()).await)
 }

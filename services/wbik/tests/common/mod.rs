@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use wpg_common::config::{RobotConfig, load};
 use wpg_common::geometry::min_jerk;
-use wpg_common::msgs::{CartesianRef, Header, Pose, SagittalState, Support, WalkState};
+use wpg_common::msgs::{CartesianRef, Header, Pose, SagittalState};
 use wpg_common::robot::GaitGeometry;
 use wpg_wbik::RobotModel;
 
@@ -87,25 +87,12 @@ fn foot_at(p: [f64; 3]) -> Pose {
 pub fn home_reference(g: &GaitGeometry) -> CartesianRef {
     let foot = |f: &wpg_common::msgs::FootPose| foot_at([f.x, f.y, f.z]);
     let sagittal = SagittalState {
-        state: WalkState::Idle,
-        step: 0,
-        support: Support::Double,
-        alpha_sag: 0.0,
-        alpha_sag_min: 0.0,
-        alpha_sag_max: 0.0,
-        phase_tick: 0,
-        phase_ticks: 0,
-        heading: 0.0,
-        heading_rate: 0.0,
         com_sag: [g.home_com[0], g.home_com[1]],
-        com_sag_vel: [0.0; 2],
-        com_sag_acc: [0.0; 2],
         com_z: g.home_com[2],
-        lateral_origin: 0.0,
         lfoot: g.home_lsole,
         rfoot: g.home_rsole,
-        stride_cmd: 0.0,
         feet_distance_cmd: g.home_feet_distance(),
+        ..SagittalState::default()
     };
     let mut r = CartesianRef::empty(Header::new("test", 0, 0.01, 0), sagittal);
     r.com = g.home_com;
