@@ -406,9 +406,34 @@ pub struct RobotInfo {
 pub struct Command {
     /// Robot the command is meant for; another robot's footstep service refuses it.
     pub robot: String,
-    /// Client-chosen identifier echoed in the acknowledgement.
+    /// Client-chosen identifier echoed in the acknowledgement. The footstep service takes an
+    /// id once and acknowledges later copies as already taken, so a client re-sends the same
+    /// command until it is acknowledged; ids must therefore be unique across clients
+    /// ([`CommandIds`]).
     pub id: u64,
     pub kind: CommandKind,
+}
+
+/// The ids one client gives its commands: its tag in the high 32 bits, a counter from 1 in
+/// the low 32. Interactive clients draw a random tag, so two clients collide with probability
+/// 2⁻³² however close together they start; a scenario's script uses tag 0 (ids 1, 2, …).
+#[derive(Clone, Debug)]
+pub struct CommandIds {
+    tag: u32,
+    counter: u32,
+}
+
+impl CommandIds {
+    pub fn new(tag: u32) -> Self {
+        CommandIds { tag, counter: 0 }
+    }
+
+    /// The next id (the counter wraps after 2³² commands, skipping 0).
+    #[allow(clippy::should_implement_trait)]
+    pub fn next(&mut self) -> u64 {
+        self.counter = self.counter.checked_add(1).unwrap_or(1);
+        (u64::from(self.tag) << 32) | u64::from(self.counter)
+    }
 }
 
 /// What a command asks for (sec. 6.1).

@@ -114,6 +114,25 @@ fn kill_and_resume(service: &str) {
     let pid = service_pid(&up, service).expect("pid");
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL)
         .unwrap();
+    // A teleop command put while the footstep service is down is lost on the wire; the client
+    // re-sends it (same id) until the restarted service takes it. It asks for the feet
+    // distance the walk already has, so the run must still equal the offline one.
+    let resent = (service == "footstep").then(|| {
+        let endpoint = endpoint.clone();
+        let stack = wpg_common::config::Scenario::load(&wpg_tests::root().join(scenario))
+            .expect("scenario")
+            .stack;
+        let distance = stack.gait.feet_distance_initial;
+        std::thread::spawn(move || {
+            tokio::runtime::Runtime::new().unwrap().block_on(async {
+                let session = wpg_node::NodeArgs::peer_of(&endpoint).open().await.unwrap();
+                let mut teleop = wpg::teleop::Teleop::new(&session, "humanoid28").await.unwrap();
+                let ack = teleop.request(CommandKind::FeetDistance { distance }).await;
+                session.close().await.unwrap();
+                ack.map(|a| (a, distance))
+            })
+        })
+    });
     up.wait_for(&format!("{service} │ restarting"), Duration::from_secs(10));
     // The others noticed (liveliness) and the footstep service holds the walk meanwhile —
     // unless the footstep service itself was killed: then nobody issues ticks.
@@ -127,6 +146,14 @@ fn kill_and_resume(service: &str) {
         assert!(table.contains("robot humanoid28") && table.contains(service), "{table}");
     }
     up.wait_for("resuming after tick", Duration::from_secs(30));
+    if let Some(resent) = resent {
+        let (ack, distance) = resent.join().unwrap().expect("acknowledged after the restart");
+        assert!(
+            matches!(ack.outcome, AckOutcome::Accepted { .. })
+                && ack.requested == Some(CommandKind::FeetDistance { distance }),
+            "{ack:?}"
+        );
+    }
     let mut up = up;
     assert!(up.wait(Duration::from_secs(120)).success(), "{}", up.output());
     let log = up.output();

@@ -13,6 +13,7 @@ import json
 import logging
 import math
 import queue
+import secrets
 import threading
 import time
 from pathlib import Path
@@ -56,8 +57,11 @@ log = logging.getLogger("hybrid_wpg")
 
 #: Default router endpoint of ``wpg up``.
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
-#: How long to wait for a command's acknowledgement by default [s].
-ACK_TIMEOUT_S = 3.0
+#: How long to wait for a command's acknowledgement by default [s]: long enough for the
+#: launcher to restart a crashed footstep service, which then takes the re-sent command.
+ACK_TIMEOUT_S = 8.0
+#: :meth:`Client.request` sends an unacknowledged command again (same id) this often [s].
+RESEND_PERIOD_S = 0.25
 #: How long a publication waits for its first subscriber (e.g. the footstep service) [s].
 MATCH_TIMEOUT_S = 2.0
 
@@ -237,8 +241,10 @@ class Client:
             self._command_pub = self._publisher(keys.COMMAND.key(self.robot), Command)
             self._tick_pub: Optional[zenoh.Publisher] = None
             self._info: Optional[RobotInfo] = None
-            # Ids unique across clients in practice: microseconds since the epoch.
-            self._next_id = time.time_ns() // 1000
+            # Command ids: a random 32-bit tag (never 0, the scripts' tag) in the high half, a
+            # counter from 1 in the low half, as `CommandIds` on the Rust side.
+            self._id_tag = max(1, secrets.randbits(32)) << 32
+            self._id_counter = 0
         except BaseException:
             self.session.close()
             raise
@@ -401,14 +407,19 @@ class Client:
                 self._acks[ack.id] = ack
                 self._acks_changed.notify_all()
 
-    def send(self, kind: CommandKind) -> int:
-        """Send a command without waiting; returns its id (see :meth:`wait_ack`)."""
-        self._wait_matching(self._command_pub, MATCH_TIMEOUT_S)
+    def _new_command(self, kind: CommandKind) -> Tuple[int, bytes]:
+        """A fresh id for ``kind``, awaited from now on, and the encoded command."""
         with self._acks_changed:
-            command_id = self._next_id
-            self._next_id += 1
+            self._id_counter = self._id_counter % 0xFFFF_FFFF + 1
+            command_id = self._id_tag | self._id_counter
             self._pending.add(command_id)
-        self._command_pub.put(encode_command(Command(robot=self.robot, id=command_id, kind=kind)))
+        return command_id, encode_command(Command(robot=self.robot, id=command_id, kind=kind))
+
+    def send(self, kind: CommandKind) -> int:
+        """Send a command once, without waiting; returns its id (see :meth:`wait_ack`)."""
+        self._wait_matching(self._command_pub, MATCH_TIMEOUT_S)
+        command_id, payload = self._new_command(kind)
+        self._command_pub.put(payload)
         return command_id
 
     def wait_ack(self, command_id: int, timeout: float = ACK_TIMEOUT_S) -> CommandAck:
@@ -423,8 +434,24 @@ class Client:
             return self._acks.pop(command_id)
 
     def request(self, kind: CommandKind, timeout: float = ACK_TIMEOUT_S) -> CommandAck:
-        """Send a command and return its acknowledgement."""
-        return self.wait_ack(self.send(kind), timeout)
+        """Send a command and return its acknowledgement, sending it again (same id) every
+        :data:`RESEND_PERIOD_S` until one arrives: a command put while no footstep service
+        listens (one being restarted) is otherwise lost. The footstep service takes an id once
+        and answers every copy with the first answer."""
+        self._wait_matching(self._command_pub, MATCH_TIMEOUT_S)
+        command_id, payload = self._new_command(kind)
+        deadline = time.monotonic() + timeout
+        while True:
+            self._command_pub.put(payload)
+            wait = min(RESEND_PERIOD_S, deadline - time.monotonic())
+            try:
+                return self.wait_ack(command_id, max(wait, 0.0))
+            except AckTimeoutError:
+                if time.monotonic() >= deadline:
+                    raise AckTimeoutError(
+                        f"no acknowledgement of command {command_id} within {timeout} s "
+                        "(is the walk held? is the external clock ticking?)"
+                    ) from None
 
     def start(self, timeout: float = ACK_TIMEOUT_S) -> CommandAck:
         """Start walking."""

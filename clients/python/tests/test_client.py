@@ -130,6 +130,21 @@ def test_commands_get_their_own_acknowledgement(endpoint: str, services: FakeSer
             c.stop(timeout=0.3)
 
 
+
+def test_an_unanswered_command_is_sent_again_with_its_id(
+    endpoint: str, services: FakeServices
+) -> None:
+    with Client(connect=[endpoint]) as c, Client(connect=[endpoint]) as other:
+        # Two clients draw different tags: their ids never meet, however close they start.
+        assert c.stride(0.2).id >> 32 != other.stride(0.2).id >> 32
+        services.answer = False
+        threading.Timer(0.6, lambda: setattr(services, "answer", True)).start()
+        ack = c.request(wire.Stop(), timeout=3.0)
+        copies = [cmd for cmd in services.commands if cmd.id == ack.id]
+        # Unanswered for 0.6 s at one copy per RESEND_PERIOD_S (0.25 s): 3 or 4 copies.
+        assert 3 <= len(copies) <= 4, copies
+        assert all(cmd.kind == wire.Stop() for cmd in copies)
+
 def test_robot_info_and_liveliness(endpoint: str, services: FakeServices) -> None:
     with Client(robot=ROBOT, connect=[endpoint]) as c:
         assert c.robot_info() == wire.decode_robot_info(golden("RobotInfo"))

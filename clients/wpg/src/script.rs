@@ -2,7 +2,7 @@
 //! driver both use this, so the same script sends the same commands at the same ticks.
 
 use wpg_common::config::{ScriptCommand, Trigger};
-use wpg_common::msgs::{Command, SagittalState};
+use wpg_common::msgs::{Command, CommandIds, SagittalState};
 use wpg_footstep::step_starting_next;
 
 /// Sends each scripted command once, at its tick or at the first tick of its step.
@@ -11,7 +11,7 @@ pub struct ScriptPlayer {
     robot: String,
     script: Vec<ScriptCommand>,
     sent: Vec<bool>,
-    next_id: u64,
+    ids: CommandIds,
     last_sent_tick: Option<u64>,
 }
 
@@ -21,7 +21,7 @@ impl ScriptPlayer {
             robot: robot.to_owned(),
             script: script.to_vec(),
             sent: vec![false; script.len()],
-            next_id: 1,
+            ids: CommandIds::new(0),
             last_sent_tick: None,
         }
     }
@@ -40,8 +40,11 @@ impl ScriptPlayer {
             };
             if now {
                 *sent = true;
-                out.push(Command { robot: self.robot.clone(), id: self.next_id, kind: entry.kind });
-                self.next_id += 1;
+                out.push(Command {
+                    robot: self.robot.clone(),
+                    id: self.ids.next(),
+                    kind: entry.kind,
+                });
                 self.last_sent_tick = Some(tick);
             }
         }

@@ -6,15 +6,19 @@ use std::collections::BTreeSet;
 use std::io::Write;
 use std::time::{Duration, Instant};
 
-use anyhow::{Result, anyhow, bail};
+use anyhow::{Result, bail};
 use crossterm::event::{self, Event, KeyCode, KeyEvent, KeyModifiers};
 use crossterm::{cursor, execute, terminal};
 use wpg_common::keys::{self, Service};
-use wpg_common::msgs::{AckOutcome, Command, CommandAck, CommandKind, GaitState};
+use wpg_common::msgs::{AckOutcome, Command, CommandAck, CommandIds, CommandKind, GaitState};
 use wpg_node::{Pub, Sub};
 
-/// How long to wait for an acknowledgement.
-const ACK_TIMEOUT: Duration = Duration::from_secs(3);
+/// How long to wait for an acknowledgement [s]: long enough for the launcher to restart a
+/// crashed footstep service, which then takes the re-sent command.
+const ACK_TIMEOUT: Duration = Duration::from_secs(8);
+/// An unacknowledged command is sent again (same id) this often [s]: a command put while no
+/// footstep service is subscribed is otherwise lost.
+const RESEND_PERIOD: Duration = Duration::from_millis(250);
 
 /// Robots with a footstep service alive.
 pub async fn robots_alive(session: &zenoh::Session) -> Result<BTreeSet<String>> {
@@ -57,41 +61,48 @@ pub struct Teleop {
     robot: String,
     cmd: Pub<Command>,
     acks: Sub<CommandAck>,
-    next_id: u64,
+    ids: CommandIds,
 }
 
 impl Teleop {
     pub async fn new(session: &zenoh::Session, robot: &str) -> Result<Self> {
         let cmd = Pub::declare(session, keys::COMMAND.key(robot)).await?;
         let acks = Sub::declare(session, keys::ACK.key(robot)).await?;
-        // Ids unique across clients in practice: microseconds since the epoch.
-        let next_id = wpg_node::now_ns() / 1000;
-        Ok(Teleop { robot: robot.to_owned(), cmd, acks, next_id })
+        // A random tag (never 0, the scripts' tag): ids unique across clients.
+        let ids = CommandIds::new(rand::random::<u32>().max(1));
+        Ok(Teleop { robot: robot.to_owned(), cmd, acks, ids })
     }
 
-    /// Send `kind` and return its id.
+    /// Send `kind` once and return its id.
     pub async fn send(&mut self, kind: CommandKind) -> Result<u64> {
-        let id = self.next_id;
-        self.next_id += 1;
-        self.cmd.put(&Command { robot: self.robot.clone(), id, kind })?;
-        Ok(id)
+        let command = Command { robot: self.robot.clone(), id: self.ids.next(), kind };
+        self.cmd.put(&command)?;
+        Ok(command.id)
     }
 
-    /// Send `kind` and wait for its acknowledgement.
+    /// Send `kind` and wait for its acknowledgement, sending it again every
+    /// [`RESEND_PERIOD`] until one arrives (the footstep service takes an id once).
     pub async fn request(&mut self, kind: CommandKind) -> Result<CommandAck> {
-        let id = self.send(kind).await?;
+        let command = Command { robot: self.robot.clone(), id: self.ids.next(), kind };
         let deadline = tokio::time::Instant::now() + ACK_TIMEOUT;
         loop {
-            let ack = tokio::time::timeout_at(deadline, self.acks.recv()).await.map_err(|_| {
-                anyhow!(
-                    "no acknowledgement within {} s (is the walk held? see `wpg status`)",
-                    ACK_TIMEOUT.as_secs()
-                )
-            })?;
-            match ack {
-                Some(Ok(a)) if a.id == id => return Ok(a),
-                Some(_) => continue,
-                None => bail!("session closed"),
+            self.cmd.put(&command)?;
+            let resend = (tokio::time::Instant::now() + RESEND_PERIOD).min(deadline);
+            loop {
+                match tokio::time::timeout_at(resend, self.acks.recv()).await {
+                    Ok(Some(Ok(a))) if a.id == command.id => return Ok(a),
+                    Ok(Some(_)) => continue,
+                    Ok(None) => bail!("session closed"),
+                    Err(_) => break,
+                }
+            }
+            if tokio::time::Instant::now() >= deadline {
+                bail!(
+                    "no acknowledgement within {} s (is a footstep service running for {}? \
+                     see `wpg status`)",
+                    ACK_TIMEOUT.as_secs(),
+                    self.robot
+                );
             }
         }
     }

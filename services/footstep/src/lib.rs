@@ -97,7 +97,7 @@ pub enum FootstepError {
 }
 
 /// Version of the [`Footstep::snapshot`] encoding.
-pub const SNAPSHOT_FORMAT: u32 = 1;
+pub const SNAPSHOT_FORMAT: u32 = 2;
 
 /// The current support phase.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -139,13 +139,23 @@ pub struct Footstep {
     plan_version: u64,
     /// Swing phase τ of the previous tick (the swing foot never moves backwards).
     tau_prev: f64,
-    /// Ids of the last commands taken: a command sent again (a client retrying, a clock
-    /// re-driving a tick after a restart) is taken once.
-    recent_ids: std::collections::VecDeque<u64>,
+    /// The last commands taken, by id, with what was answered: a command sent again (a
+    /// client retrying until acknowledged, a clock re-driving a tick after a restart) is
+    /// taken once, and every copy gets the first answer.
+    recent: std::collections::VecDeque<Taken>,
 }
 
-/// How many command ids are remembered for de-duplication.
-const RECENT_IDS: usize = 256;
+/// A command already taken and its answer.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct Taken {
+    id: u64,
+    outcome: AckOutcome,
+    effective_step: u32,
+}
+
+/// How many commands are remembered for de-duplication: a client re-sends for at most a few
+/// seconds, and the snapshot carries them every tick, so a few dozen suffice.
+const RECENT_COMMANDS: usize = 64;
 
 impl Footstep {
     /// A generator standing at the robot's home posture.
@@ -183,7 +193,7 @@ impl Footstep {
             pending_steer: 0.0,
             plan_version: 0,
             tau_prev: 0.0,
-            recent_ids: std::collections::VecDeque::with_capacity(RECENT_IDS),
+            recent: std::collections::VecDeque::with_capacity(RECENT_COMMANDS),
             model,
         })
     }
@@ -393,21 +403,25 @@ impl Footstep {
                 format!("command for robot {:?}, this is {:?}", cmd.robot, self.robot),
             );
         }
-        if self.recent_ids.contains(&cmd.id) {
-            let note = format!("command {} was already taken; this copy is ignored", cmd.id);
-            return self.ack(cmd, AckOutcome::Accepted { note }, 0);
+        if let Some(t) = self.recent.iter().find(|t| t.id == cmd.id) {
+            return self.ack(cmd, t.outcome.clone(), t.effective_step);
         }
-        if self.recent_ids.len() == RECENT_IDS {
-            self.recent_ids.pop_front();
-        }
-        self.recent_ids.push_back(cmd.id);
-        match cmd.kind {
+        let ack = match cmd.kind {
             CommandKind::Start => self.handle_start(cmd),
             CommandKind::Stop => self.handle_stop(cmd),
             CommandKind::Steer { phi } => self.handle_steer(cmd, phi),
             CommandKind::Stride { stride } => self.handle_stride(cmd, stride),
             CommandKind::FeetDistance { distance } => self.handle_feet_distance(cmd, distance),
+        };
+        if self.recent.len() == RECENT_COMMANDS {
+            self.recent.pop_front();
         }
+        self.recent.push_back(Taken {
+            id: cmd.id,
+            outcome: ack.outcome.clone(),
+            effective_step: ack.effective_step,
+        });
+        ack
     }
 
     fn handle_start(&mut self, cmd: &Command) -> CommandAck {

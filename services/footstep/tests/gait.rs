@@ -315,11 +315,18 @@ fn a_command_sent_twice_is_taken_once() {
         fs.next_tick(&[], &mut out, &mut ev);
     }
     let steer = c(2, CommandKind::Steer { phi: -0.2 });
-    fs.next_tick(&[steer.clone(), steer], &mut out, &mut ev);
-    assert!(
-        matches!(&ev.acks[1].outcome, AckOutcome::Accepted { note } if note.contains("already taken")),
-        "{:?}",
-        ev.acks
+    fs.next_tick(&[steer.clone(), steer.clone()], &mut out, &mut ev);
+    // Every copy gets the first answer, later ones too (a client re-sending until it hears).
+    let first = ev.acks[0].clone();
+    assert!(matches!(first.outcome, AckOutcome::Accepted { .. }), "{first:?}");
+    assert_eq!(
+        (&ev.acks[1].outcome, ev.acks[1].effective_step),
+        (&first.outcome, first.effective_step)
+    );
+    fs.next_tick(&[steer], &mut out, &mut ev);
+    assert_eq!(
+        (&ev.acks[0].outcome, ev.acks[0].effective_step),
+        (&first.outcome, first.effective_step)
     );
     // Only one −0.2 rad is pending: the next step turns by −0.2, not −0.4.
     assert!((fs.predict_next().unwrap().steer + 0.2).abs() < 1e-12);
