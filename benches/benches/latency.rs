@@ -2,7 +2,10 @@
 //! four processes, a router) over loopback at 100 Hz and at 1 kHz, beside a bare Zenoh
 //! ping-pong between two processes measured in the same run, so the chain's cost reads as a
 //! ratio. The bench drives the external clock itself: tick k is published at its deadline
-//! t0 + k·T (never before the joints of tick k−1 arrived) and timed until its joints arrive.
+//! t0 + k·T (never before the joints of tick k−1 arrived) and timed until its joints arrive;
+//! then, with the pipeline still up, as many pings are paced at the same rate. Columns: `lost`
+//! ticks without joints, `late` ticks issued over a period after their deadline (the one
+//! before was slow), `>T` ticks whose joints took longer than the period T.
 //!
 //! Needs the release binaries: `cargo build --release --bins`, then
 //! `cargo bench -p wpg-benches --bench latency` (add `-- --ticks 2000` for a shorter run).
@@ -66,7 +69,10 @@ struct Run {
     chain: Stats,
     ping: Stats,
     lost: u64,
+    /// Ticks issued more than one period after their deadline (the previous one was slow).
     late: u64,
+    /// Ticks whose joints took longer than the tick period.
+    over_period: u64,
     /// Each service's last health report: (service, p50, p99 latency from the tick's origin
     /// to its output [µs]).
     hops: Vec<(String, f64, f64)>,
@@ -137,6 +143,7 @@ async fn measure(scenario: &str, ticks: u64) -> Run {
     let (mut chain, mut ping) =
         (Vec::with_capacity(ticks as usize), Vec::with_capacity(ticks as usize));
     let (mut lost, mut late) = (0u64, 0u64);
+    // The chain first, paced at the gait's rate…
     let start = tokio::time::Instant::now();
     for k in 0..ticks {
         let due = start + period * k as u32;
@@ -162,12 +169,17 @@ async fn measure(scenario: &str, ticks: u64) -> Run {
             }
         }
         chain.push(sent.elapsed().as_secs_f64() * 1e6);
-        // One bare round trip in the slack of the same period.
+    }
+    // …then the bare round trip at the same rate, with the pipeline still up (and idle).
+    let start = tokio::time::Instant::now();
+    for k in 0..ticks {
+        tokio::time::sleep_until(start + period * k as u32).await;
         let t = Instant::now();
         ping_pub.put(vec![0u8; 16]).await.unwrap();
         let _ = pong_sub.recv_async().await;
         ping.push(t.elapsed().as_secs_f64() * 1e6);
     }
+    let over_period = chain.iter().filter(|&&us| us > dt * 1e6).count() as u64;
     let mut hops = std::collections::BTreeMap::new();
     while let Some(Ok(st)) = status.try_recv() {
         hops.insert(st.service.clone(), (st.latency_p50_us, st.latency_p99_us));
@@ -184,7 +196,7 @@ async fn measure(scenario: &str, ticks: u64) -> Run {
     let _ = up.wait();
     let _ = pong_child.kill();
     let _ = pong_child.wait();
-    Run { chain: stats(chain), ping: stats(ping), lost, late, hops }
+    Run { chain: stats(chain), ping: stats(ping), lost, late, over_period, hops }
 }
 
 fn main() {
@@ -204,7 +216,7 @@ fn main() {
         "tick → joints latency through the chain (4 services + router, loopback), beside a bare ping round trip; {ticks} ticks each"
     );
     println!(
-        "{:>7} {:>6} | {:>9} {:>9} {:>9} | {:>9} {:>9} {:>9} | {:>11} {:>5} {:>5}",
+        "{:>7} {:>6} | {:>9} {:>9} {:>9} | {:>9} {:>9} {:>9} | {:>11} {:>5} {:>5} {:>6}",
         "rate",
         "N",
         "chain p50",
@@ -215,7 +227,8 @@ fn main() {
         "max",
         "chain/ping",
         "lost",
-        "late"
+        "late",
+        ">T"
     );
     for (rate, scenario) in
         [(100, "config/scenarios/hardware_steer10.toml"), (1000, "config/scenarios/walk_1khz.toml")]
@@ -223,7 +236,7 @@ fn main() {
         let r = rt.block_on(measure(scenario, ticks));
         let n = if rate == 100 { 200 } else { 2000 };
         println!(
-            "{:>5}Hz {:>6} | {:>7.0}µs {:>7.0}µs {:>7.0}µs | {:>7.0}µs {:>7.0}µs {:>7.0}µs | {:>11.2} {:>5} {:>5}",
+            "{:>5}Hz {:>6} | {:>7.0}µs {:>7.0}µs {:>7.0}µs | {:>7.0}µs {:>7.0}µs {:>7.0}µs | {:>11.2} {:>5} {:>5} {:>6}",
             rate,
             n,
             r.chain.p50,
@@ -234,7 +247,8 @@ fn main() {
             r.ping.max,
             r.chain.p50 / r.ping.p50,
             r.lost,
-            r.late
+            r.late,
+            r.over_period
         );
         let hops: Vec<String> =
             r.hops.iter().map(|(s, a, b)| format!("{s} {a:.0}/{b:.0}")).collect();
