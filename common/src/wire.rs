@@ -102,11 +102,9 @@ pub enum WireError {
     Trailing { ty: &'static str, extra: usize },
 }
 
+/// The body layout: bincode 1.x, fixed-width little-endian (common/wire.md).
 fn options() -> impl Options {
-    bincode::DefaultOptions::new()
-        .with_fixint_encoding()
-        .with_little_endian()
-        .with_limit(MAX_PAYLOAD)
+    bincode::DefaultOptions::new().with_fixint_encoding().with_little_endian()
 }
 
 /// Zenoh encoding string of type `M`, e.g. `application/octet-stream;wpg.GaitState.v1`.
@@ -126,8 +124,8 @@ pub fn encode_into<M: Message>(msg: &M, out: &mut Vec<u8>) {
     out.clear();
     out.extend_from_slice(&SCHEMA_VERSION.to_le_bytes());
     out.extend_from_slice(&M::TYPE_ID.to_le_bytes());
-    // Serializing plain data into a Vec cannot fail (no I/O, no unsupported serde types in
-    // our messages); the size limit only applies to decoding.
+    // Serializing plain data into a Vec without a size limit cannot fail (no I/O, no
+    // unsupported serde types in our messages); `MAX_PAYLOAD` only bounds decoding.
     options()
         .serialize_into(&mut *out, msg)
         .expect("bincode serialization of a message into a Vec cannot fail");
@@ -156,6 +154,7 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, WireError> {
     }
     let mut body = &bytes[PREFIX_LEN..];
     let msg = options()
+        .with_limit(MAX_PAYLOAD)
         .deserialize_from(&mut body)
         .map_err(|e| WireError::Malformed { ty: M::NAME, reason: e.to_string() })?;
     if !body.is_empty() {
@@ -230,5 +229,26 @@ mod tests {
             let _ = decode_any(&bytes);
             let _ = decode::<GaitState>(&bytes);
         }
+    }
+
+    /// A body of exactly `MAX_PAYLOAD` bytes decodes, one byte more is refused (the Python
+    /// client's `test_wire` checks the same boundary).
+    #[test]
+    fn bodies_over_max_payload_are_refused() {
+        // Command body: robot (8 + n) + id 8 + kind tag 4 + phi 8.
+        let with_body = |len: usize| Command {
+            robot: "r".repeat(len - 28),
+            id: 1,
+            kind: CommandKind::Steer { phi: 0.1 },
+        };
+        let fits = with_body(MAX_PAYLOAD as usize);
+        assert_eq!(encode(&fits).len() - PREFIX_LEN, MAX_PAYLOAD as usize);
+        assert_eq!(decode::<Command>(&encode(&fits)).unwrap(), fits);
+        let over = encode(&with_body(MAX_PAYLOAD as usize + 1));
+        assert!(
+            matches!(decode::<Command>(&over), Err(WireError::Malformed { .. })),
+            "{:?}",
+            decode::<Command>(&over)
+        );
     }
 }

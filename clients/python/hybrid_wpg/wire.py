@@ -26,6 +26,8 @@ from typing import Any, Callable, ClassVar, Dict, List, Optional, Tuple, Type, T
 SCHEMA_VERSION = 1
 #: Length of the prefix before the body [bytes].
 PREFIX_LEN = 4
+#: Largest body a decoder accepts [bytes] (4 MiB, `MAX_PAYLOAD` of common/src/wire.rs).
+MAX_PAYLOAD = 1 << 22
 
 
 # ---------------------------------------------------------------------------------------------
@@ -105,6 +107,16 @@ class BadTagError(MalformedError):
         self.enum_name = enum_name
         self.tag = tag
         super().__init__(type_name, offset, f"{tag} is not a variant of {enum_name}")
+
+
+class PayloadTooLargeError(MalformedError):
+    """The body is longer than :data:`MAX_PAYLOAD`; the Rust decoder refuses it too."""
+
+    def __init__(self, type_name: str, size: int) -> None:
+        self.size = size
+        super().__init__(
+            type_name, PREFIX_LEN, f"body of {size} bytes is over the {MAX_PAYLOAD}-byte limit"
+        )
 
 
 class TrailingBytesError(WireError):
@@ -956,6 +968,8 @@ def _prefix(data: bytes) -> int:
 
 def _body(data: bytes, type_id: int) -> Message:
     cls, read = _BODIES[type_id]
+    if len(data) - PREFIX_LEN > MAX_PAYLOAD:
+        raise PayloadTooLargeError(cls.__name__, len(data) - PREFIX_LEN)
     r = _Reader(data, cls.__name__)
     msg = read(r)
     r.finish()

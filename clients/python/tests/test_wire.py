@@ -255,6 +255,20 @@ def test_an_absurd_length_is_refused_without_allocating() -> None:
         wire.decode_joint_state(patched(joints, q_len_at, "<Q", 1 << 60))
 
 
+def test_bodies_over_max_payload_are_refused() -> None:
+    # Same boundary as the Rust test `bodies_over_max_payload_are_refused`. Command body:
+    # robot (8 + n) + id 8 + kind tag 4 + phi 8.
+    def with_body(size: int) -> Command:
+        return Command(robot="r" * (size - 28), id=1, kind=Steer(phi=0.1))
+
+    fits = wire.encode_command(with_body(wire.MAX_PAYLOAD))
+    assert len(fits) - wire.PREFIX_LEN == wire.MAX_PAYLOAD
+    assert wire.decode_command(fits) == with_body(wire.MAX_PAYLOAD)
+    with pytest.raises(wire.PayloadTooLargeError) as e:
+        wire.decode_command(wire.encode_command(with_body(wire.MAX_PAYLOAD + 1)))
+    assert e.value.size == wire.MAX_PAYLOAD + 1
+
+
 def test_json_view_writes_nan_as_null() -> None:
     status = wire.decode_service_status(golden("ServiceStatus"))
     unmeasured = replace(status, latency_p50_us=math.nan, degraded=None)
