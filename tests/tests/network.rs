@@ -25,6 +25,15 @@ fn same_files(a: &std::path::Path, b: &std::path::Path) {
     }
 }
 
+/// `wpg up --walk SCENARIO` on the external lockstep clock, recording into `net`.
+fn walk_recorded(scenario: &str, net: &std::path::Path, endpoint: &str) -> Proc {
+    let net = net.to_str().unwrap();
+    Proc::spawn(
+        &bin("wpg"),
+        &["up", "--walk", scenario, "--external-clock", "--record", net, "--router", endpoint],
+    )
+}
+
 #[test]
 fn networked_run_equals_the_offline_run_bit_for_bit() {
     // paper_fig10 through the four services on an external lockstep clock, the commands sent
@@ -33,19 +42,7 @@ fn networked_run_equals_the_offline_run_bit_for_bit() {
     let endpoint = free_endpoint();
     let scenario = "config/scenarios/paper_fig10.toml";
     let net = dir.join("net");
-    let mut up = Proc::spawn(
-        &bin("wpg"),
-        &[
-            "up",
-            "--walk",
-            scenario,
-            "--external-clock",
-            "--record",
-            net.to_str().unwrap(),
-            "--router",
-            &endpoint,
-        ],
-    );
+    let mut up = walk_recorded(scenario, &net, &endpoint);
     let status = up.wait(Duration::from_secs(240));
     let log = up.output();
     assert!(status.success(), "{log}");
@@ -66,19 +63,7 @@ fn networked_run_at_1khz_equals_the_offline_run() {
     let endpoint = free_endpoint();
     let scenario = "config/scenarios/walk_1khz.toml";
     let net = dir.join("net");
-    let mut up = Proc::spawn(
-        &bin("wpg"),
-        &[
-            "up",
-            "--walk",
-            scenario,
-            "--external-clock",
-            "--record",
-            net.to_str().unwrap(),
-            "--router",
-            &endpoint,
-        ],
-    );
+    let mut up = walk_recorded(scenario, &net, &endpoint);
     assert!(up.wait(Duration::from_secs(300)).success(), "{}", up.output());
     assert!(
         up.output().contains("10 steps landed, 0 references and 0 joint messages lost"),
@@ -97,19 +82,7 @@ fn kill_and_resume(service: &str) {
     let endpoint = free_endpoint();
     let scenario = "config/scenarios/hardware_steer10.toml";
     let net = dir.join("net");
-    let up = Proc::spawn(
-        &bin("wpg"),
-        &[
-            "up",
-            "--walk",
-            scenario,
-            "--external-clock",
-            "--record",
-            net.to_str().unwrap(),
-            "--router",
-            &endpoint,
-        ],
-    );
+    let up = walk_recorded(scenario, &net, &endpoint);
     up.wait_for("step 3 landed", STARTUP);
     let pid = service_pid(&up, service).expect("pid");
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL)
