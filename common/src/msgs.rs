@@ -429,8 +429,7 @@ impl CommandIds {
     }
 
     /// The next id (the counter wraps after 2³² commands, skipping 0).
-    #[allow(clippy::should_implement_trait)]
-    pub fn next(&mut self) -> u64 {
+    pub fn next_id(&mut self) -> u64 {
         self.counter = self.counter.checked_add(1).unwrap_or(1);
         (u64::from(self.tag) << 32) | u64::from(self.counter)
     }
@@ -545,3 +544,21 @@ stamped!(
     ServiceStatus,
     Snapshot
 );
+
+#[cfg(test)]
+mod tests {
+    use super::CommandIds;
+
+    #[test]
+    fn command_ids_carry_the_tag_high_and_count_low() {
+        let mut ids = CommandIds::new(0xdead_beef);
+        assert_eq!(ids.next_id(), 0xdead_beef_0000_0001);
+        assert_eq!(ids.next_id(), 0xdead_beef_0000_0002);
+        let mut script = CommandIds::new(0);
+        assert_eq!((script.next_id(), script.next_id()), (1, 2));
+        // The counter wraps to 1, never to 0, and never into the tag.
+        let mut last = CommandIds { tag: 7, counter: u32::MAX - 1 };
+        assert_eq!(last.next_id(), (7 << 32) | u64::from(u32::MAX));
+        assert_eq!(last.next_id(), (7 << 32) | 1);
+    }
+}

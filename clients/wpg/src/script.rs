@@ -42,7 +42,7 @@ impl ScriptPlayer {
                 *sent = true;
                 out.push(Command {
                     robot: self.robot.clone(),
-                    id: self.ids.next(),
+                    id: self.ids.next_id(),
                     kind: entry.kind,
                 });
                 self.last_sent_tick = Some(tick);

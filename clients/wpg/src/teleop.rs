@@ -73,9 +73,14 @@ impl Teleop {
         Ok(Teleop { robot: robot.to_owned(), cmd, acks, ids })
     }
 
+    /// `kind` under a fresh id.
+    fn command(&mut self, kind: CommandKind) -> Command {
+        Command { robot: self.robot.clone(), id: self.ids.next_id(), kind }
+    }
+
     /// Send `kind` once and return its id.
     pub async fn send(&mut self, kind: CommandKind) -> Result<u64> {
-        let command = Command { robot: self.robot.clone(), id: self.ids.next(), kind };
+        let command = self.command(kind);
         self.cmd.put(&command)?;
         Ok(command.id)
     }
@@ -83,7 +88,7 @@ impl Teleop {
     /// Send `kind` and wait for its acknowledgement, sending it again every
     /// [`RESEND_PERIOD`] until one arrives (the footstep service takes an id once).
     pub async fn request(&mut self, kind: CommandKind) -> Result<CommandAck> {
-        let command = Command { robot: self.robot.clone(), id: self.ids.next(), kind };
+        let command = self.command(kind);
         let deadline = tokio::time::Instant::now() + ACK_TIMEOUT;
         loop {
             self.cmd.put(&command)?;
