@@ -1,8 +1,9 @@
 //! Helpers of the end-to-end tests: locating the built binaries, free loopback ports,
 //! launcher processes whose output is captured, and CSV comparison.
 //!
-//! The binaries are those of `cargo build --bins` in the same target directory as the test
-//! executable; the test command (`tests/run`) builds them first.
+//! The binaries are the workspace's, in the same target directory as the test executable:
+//! `cargo test --workspace --no-run` (what the test command `tests/run` does) or
+//! `cargo build --bins` puts them there.
 
 use std::io::{BufRead, BufReader};
 use std::net::TcpListener;
@@ -24,7 +25,7 @@ pub fn bin(name: &str) -> PathBuf {
     let p = dir.join(name);
     assert!(
         p.exists(),
-        "{} is missing: run `cargo build --bins` first (tests/run does)",
+        "{} is missing: run `cargo test --workspace --no-run` first (tests/run does)",
         p.display()
     );
     p
