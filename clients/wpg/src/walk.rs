@@ -25,6 +25,9 @@ const TICK_TIMEOUT: Duration = Duration::from_secs(30);
 /// Silence after which the lockstep driver sends a tick (and its commands) again: a
 /// restarted footstep service may have missed them; it takes each tick and command once.
 const TICK_RESEND: Duration = Duration::from_millis(500);
+/// How long the joints of a tick wait for the same tick's reference [s]: the two come from
+/// different publishers, in either order, and the end of the walk is decided on the reference.
+const REFERENCE_GRACE: Duration = Duration::from_secs(1);
 
 /// The files of a recorded networked run.
 struct Recorder {
@@ -92,6 +95,62 @@ pub struct WalkSummary {
 }
 
 /// One line of live progress.
+/// What the driver keeps of the references it has taken.
+struct References {
+    last_tick: Option<u64>,
+    /// Consecutive Idle ticks since the script finished.
+    idle_ticks: u64,
+    /// Progress line: when it was last shown, references since, the rate then [Hz].
+    shown: Instant,
+    since_shown: u64,
+    rate_hz: f64,
+}
+
+impl References {
+    fn new() -> Self {
+        References {
+            last_tick: None,
+            idle_ticks: 0,
+            shown: Instant::now(),
+            since_shown: 0,
+            rate_hz: 0.0,
+        }
+    }
+
+    /// Take reference `r` (a stale copy is skipped): count, record, show progress.
+    fn take(
+        &mut self,
+        r: &CartesianRef,
+        script_finished: bool,
+        summary: &mut WalkSummary,
+        recorder: Option<&mut Recorder>,
+    ) -> Result<()> {
+        if self.last_tick.is_some_and(|t| r.header.tick <= t) {
+            return Ok(());
+        }
+        if let Some(t) = self.last_tick {
+            summary.lost_references += r.header.tick - t - 1;
+        }
+        self.last_tick = Some(r.header.tick);
+        if let Some(rec) = recorder {
+            rec.reference(r)?;
+        }
+        if landing_of(r.header.tick, &r.sagittal).is_some() {
+            summary.landings += 1;
+        }
+        let idle = r.sagittal.state == WalkState::Idle;
+        self.idle_ticks = if script_finished && idle { self.idle_ticks + 1 } else { 0 };
+        self.since_shown += 1;
+        if self.shown.elapsed() > Duration::from_millis(200) {
+            self.rate_hz = self.since_shown as f64 / self.shown.elapsed().as_secs_f64();
+            self.shown = Instant::now();
+            self.since_shown = 0;
+            progress(r, self.rate_hz);
+        }
+        Ok(())
+    }
+}
+
 fn progress(r: &CartesianRef, rate_hz: f64) {
     let s = &r.sagittal;
     let v = s.com_sag_vel[0].hypot(s.com_sag_vel[1]);
@@ -144,14 +203,10 @@ pub async fn walk(
     let mut summary = WalkSummary::default();
     let mut commands = Vec::new();
     let mut last_gait: Option<GaitState> = None;
-    let mut last_ref_tick: Option<u64> = None;
+    let mut refs = References::new();
     let mut last_joint_tick: Option<u64> = None;
     let mut first_tick: Option<u64> = None;
-    let mut idle_ticks = 0u64;
     let mut latencies = Vec::new();
-    let mut shown = Instant::now();
-    let mut rate_window = (Instant::now(), 0u64);
-    let mut rate_hz = 0.0;
 
     let shutdown = wpg_node::shutdown_signal();
     tokio::pin!(shutdown);
@@ -185,29 +240,7 @@ pub async fn walk(
                 }
                 r = ref_sub.recv() => {
                     let Some(Ok(r)) = r else { continue };
-                    if last_ref_tick.is_some_and(|t| r.header.tick <= t) {
-                        continue;
-                    }
-                    if let Some(t) = last_ref_tick {
-                        summary.lost_references += r.header.tick - t - 1;
-                    }
-                    last_ref_tick = Some(r.header.tick);
-                    if let Some(rec) = recorder.as_mut() {
-                        rec.reference(&r)?;
-                    }
-                    if landing_of(r.header.tick, &r.sagittal).is_some() {
-                        summary.landings += 1;
-                    }
-                    let idle = r.sagittal.state == WalkState::Idle;
-                    idle_ticks = if player.finished() && idle { idle_ticks + 1 } else { 0 };
-                    rate_window.1 += 1;
-                    if shown.elapsed() > Duration::from_millis(200) {
-                        let (since, n) = rate_window;
-                        rate_hz = n as f64 / since.elapsed().as_secs_f64();
-                        rate_window = (Instant::now(), 0);
-                        shown = Instant::now();
-                        progress(&r, rate_hz);
-                    }
+                    refs.take(&r, player.finished(), &mut summary, recorder.as_mut())?;
                 }
                 j = joint_sub.recv() => {
                     let Some(Ok(j)) = j else { continue };
@@ -226,7 +259,17 @@ pub async fn walk(
                     if external && j.header.origin_ns != 0 {
                         latencies.push(now_ns().saturating_sub(j.header.origin_ns) as f64 / 1e3);
                     }
-                    let done = player.finished() && idle_ticks > scenario.end_idle_ticks;
+                    // This tick's reference may trail its joints: take it before deciding.
+                    while refs.last_tick.is_none_or(|t| t < j.header.tick) {
+                        match tokio::time::timeout(REFERENCE_GRACE, ref_sub.recv()).await {
+                            Ok(Some(Ok(r))) => {
+                                refs.take(&r, player.finished(), &mut summary, recorder.as_mut())?
+                            }
+                            Ok(Some(Err(_))) => continue,
+                            Ok(None) | Err(_) => break,
+                        }
+                    }
+                    let done = player.finished() && refs.idle_ticks > scenario.end_idle_ticks;
                     if done || j.header.tick >= scenario.max_ticks {
                         break 'walk;
                     }
@@ -255,7 +298,7 @@ pub async fn walk(
         }
         tick += 1;
     }
-    progress_done(&last_gait, rate_hz);
+    progress_done(&last_gait, refs.rate_hz);
     // Acks may trail the last tick.
     while let Ok(Some(Ok(a))) =
         tokio::time::timeout(Duration::from_millis(100), ack_sub.recv()).await
