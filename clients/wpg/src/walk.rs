@@ -25,9 +25,10 @@ const TICK_TIMEOUT: Duration = Duration::from_secs(30);
 /// Silence after which the lockstep driver sends a tick (and its commands) again: a
 /// restarted footstep service may have missed them; it takes each tick and command once.
 const TICK_RESEND: Duration = Duration::from_millis(500);
-/// How long the joints of a tick wait for the same tick's reference [s]: the two come from
-/// different publishers, in either order, and the end of the walk is decided on the reference.
-const REFERENCE_GRACE: Duration = Duration::from_secs(1);
+/// How long the driver waits for a tick's gait state or reference once its joints are in [s]:
+/// they come from other publishers than the joints and may arrive after them, and the next
+/// tick's commands and the end of the walk are decided on them.
+const TRAILING_GRACE: Duration = Duration::from_secs(1);
 
 /// The files of a recorded networked run.
 struct Recorder {
@@ -214,6 +215,13 @@ pub async fn walk(
     'walk: loop {
         // Commands due at the next tick, from the state of the last one.
         if external {
+            while tick > 0 && last_gait.as_ref().is_none_or(|g| g.header.tick + 1 < tick) {
+                match tokio::time::timeout(TRAILING_GRACE, gait_sub.recv()).await {
+                    Ok(Some(Ok(g))) => last_gait = Some(g),
+                    Ok(Some(Err(_))) => continue,
+                    Ok(None) | Err(_) => break,
+                }
+            }
             commands.clear();
             player.due(tick, last_gait.as_ref().map(|g| &g.sagittal), &mut commands);
             for c in &commands {
@@ -261,7 +269,7 @@ pub async fn walk(
                     }
                     // This tick's reference may trail its joints: take it before deciding.
                     while refs.last_tick.is_none_or(|t| t < j.header.tick) {
-                        match tokio::time::timeout(REFERENCE_GRACE, ref_sub.recv()).await {
+                        match tokio::time::timeout(TRAILING_GRACE, ref_sub.recv()).await {
                             Ok(Some(Ok(r))) => {
                                 refs.take(&r, player.finished(), &mut summary, recorder.as_mut())?
                             }
