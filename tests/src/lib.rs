@@ -2,7 +2,7 @@
 //! launcher processes whose output is captured, and CSV comparison.
 //!
 //! The binaries are the workspace's, in the same target directory as the test executable:
-//! `cargo test --workspace --no-run` (what the test command `tests/run` does) or
+//! `cargo build --workspace --all-targets` (what the test command `tests/run` does) or
 //! `cargo build --bins` puts them there.
 
 use std::io::{BufRead, BufReader};
@@ -25,7 +25,7 @@ pub fn bin(name: &str) -> PathBuf {
     let p = dir.join(name);
     assert!(
         p.exists(),
-        "{} is missing: run `cargo test --workspace --no-run` first (tests/run does)",
+        "{} is missing: run `cargo build --workspace --all-targets` first (tests/run does)",
         p.display()
     );
     p

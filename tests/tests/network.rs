@@ -1,6 +1,6 @@
 //! The services as separate OS processes on loopback (issue: Zenoh microservices), each test
 //! with its own router port so they never meet. The binaries come from the workspace build
-//! (`cargo test --workspace --no-run`, as tests/run does).
+//! (`cargo build --workspace --all-targets`, as tests/run does).
 
 use std::time::Duration;
 
