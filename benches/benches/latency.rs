@@ -32,17 +32,26 @@ fn free_endpoint() -> String {
     format!("tcp/127.0.0.1:{}", l.local_addr().unwrap().port())
 }
 
-/// The pong side of the ping: echo every sample back (run as a child of this bench).
-async fn pong(endpoint: &str) {
-    let session = NodeArgs::peer_of(endpoint).open().await.unwrap();
-    let ping = session.declare_subscriber(PING).await.unwrap();
-    let back = session
-        .declare_publisher(PONG)
+/// A publisher of the ping or the pong, with the QoS of the pipeline's per-tick data
+/// (`wpg_node::Pub`): blocking, real-time priority, express.
+async fn ping_publisher(
+    session: &zenoh::Session,
+    key: &'static str,
+) -> zenoh::pubsub::Publisher<'static> {
+    session
+        .declare_publisher(key)
         .congestion_control(zenoh::qos::CongestionControl::Block)
         .priority(zenoh::qos::Priority::RealTime)
         .express(true)
         .await
-        .unwrap();
+        .unwrap()
+}
+
+/// The pong side of the ping: echo every sample back (run as a child of this bench).
+async fn pong(endpoint: &str) {
+    let session = NodeArgs::peer_of(endpoint).open().await.unwrap();
+    let ping = session.declare_subscriber(PING).await.unwrap();
+    let back = ping_publisher(&session, PONG).await;
     while let Ok(s) = ping.recv_async().await {
         back.put(s.payload().clone()).await.unwrap();
     }
@@ -111,13 +120,7 @@ async fn measure(scenario: &str, ticks: u64) -> Run {
     let mut tick_pub = Pub::<Tick>::declare(&session, keys::CLOCK.key(&robot)).await.unwrap();
     let mut cmd_pub =
         Pub::<GaitCommand>::declare(&session, keys::COMMAND.key(&robot)).await.unwrap();
-    let ping_pub = session
-        .declare_publisher(PING)
-        .congestion_control(zenoh::qos::CongestionControl::Block)
-        .priority(zenoh::qos::Priority::RealTime)
-        .express(true)
-        .await
-        .unwrap();
+    let ping_pub = ping_publisher(&session, PING).await;
     let pong_sub = session.declare_subscriber(PONG).await.unwrap();
     let status =
         Sub::<wpg_common::msgs::ServiceStatus>::declare(&session, keys::status_all(&robot))
