@@ -1,0 +1,529 @@
+"""Settings of the simulated robot, read and validated from the project's TOML files.
+
+Three sources:
+
+- the robot config (``config/robots/<robot>.toml``): ``urdf``, ``[frames]``, ``[sole]``,
+  ``[home]`` (shared with the Rust services, which validate them too) and ``[servo]``, which
+  only this package reads: default ``kp`` [N·m/rad], ``kd`` [N·m·s/rad] and ``armature``
+  [kg·m²] of every joint's position servo, and ``[servo.joints.<URDF joint name>]`` overrides
+  with any of the same keys. Torque limits are the URDF ``effort`` of each joint.
+- the simulation settings (``config/sim.toml``): timestep, integrator, floor, contacts, fall
+  criteria, contact measurement threshold.
+- optionally a scenario (``config/scenarios/*.toml``): its ``robot`` path, an optional
+  ``sim = "path"`` (relative to the scenario file) and ``[[disturbance]]`` pushes with
+  ``at_s`` [s], ``duration_s`` [s], ``force_n`` = [fx, fy, fz] [N, world frame] and ``body``
+  (URDF link name, default the root link). The scenario's other keys belong to the Rust
+  pipeline, which validates them.
+
+Where no sim file is named, the default is ``sim.toml`` in the parent of the robot config's
+directory (``config/robots/humanoid28.toml`` -> ``config/sim.toml``).
+
+Every invalid value raises :class:`ConfigError`, whose message names the file and the dotted
+key, e.g. ``config/robots/humanoid28.toml: servo.joints.LKneeSag.kp: -5 is negative``. Unknown
+keys in the sections this package owns (``[servo]``, the sim file, ``[[disturbance]]``) are
+errors. Only the URDF's XML is read here (joint names, efforts, links); MuJoCo is not needed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "ConfigError",
+    "ContactSettings",
+    "Disturbance",
+    "FallCriteria",
+    "JointServo",
+    "RobotInfo",
+    "SimConfig",
+    "SimSettings",
+    "default_sim_path",
+    "load",
+    "load_robot",
+    "load_scenario",
+    "load_sim_settings",
+]
+
+#: URDF joint types the simulator servos (both become MuJoCo hinges).
+HINGE_TYPES = ("revolute", "continuous")
+#: MuJoCo integrators by their config name.
+INTEGRATORS = ("euler", "rk4", "implicit", "implicitfast")
+#: Friction cones by their config name.
+CONES = ("pyramidal", "elliptic")
+
+
+class ConfigError(Exception):
+    """An invalid or missing setting: ``<file>: <dotted key>: <what is wrong>``.
+
+    ``key`` is ``-`` when the whole file is concerned (unreadable, not TOML).
+    """
+
+    def __init__(self, path: Path | str, key: str, message: str):
+        self.path = _show(path)
+        self.key = key
+        self.message = message
+        super().__init__(f"{self.path}: {key}: {message}")
+
+
+def _show(path: Path | str) -> str:
+    """A path as the user typed it, with `..` segments folded (scenario-relative paths)."""
+    return os.path.normpath(str(path))
+
+
+# ---------------------------------------------------------------------------------------------
+# Settings
+
+
+@dataclass(frozen=True)
+class JointServo:
+    """The position servo of one joint: tau = kp (q_ref - q) + kd (qd_ref - qd), clipped to
+    [-effort, effort]."""
+
+    name: str  # URDF joint name
+    kp: float  # position gain [N·m/rad]
+    kd: float  # gain on the velocity error [N·m·s/rad]
+    armature: float  # rotor inertia reflected at the joint [kg·m²]
+    effort: float  # torque limit, the URDF `effort` [N·m]
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    """What the simulator needs from the robot config and its URDF."""
+
+    path: Path  # the robot config file
+    name: str  # robot name
+    urdf: Path  # URDF file (resolved against the robot config's directory)
+    root_link: str  # the URDF's root link: the free-floating base
+    links: tuple[str, ...]  # every URDF link name
+    joints: tuple[str, ...]  # revolute/continuous joints, URDF element order
+    left_sole: str  # sole frames (URDF links): centre of the sole's bottom face
+    right_sole: str
+    torso: str  # torso frame (URDF link): its tilt is a fall criterion
+    sole_length_m: float  # sole contact rectangle, heel to toe [m]
+    sole_width_m: float  # sole contact rectangle width [m]
+    home: dict[str, float]  # home posture [rad]; joints not listed are at 0
+    servos: dict[str, JointServo]  # joint name -> servo, URDF joint order
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """Contact model of every floor and self contact (MuJoCo soft constraints)."""
+
+    condim: int  # 1 frictionless, 3 sliding friction, 4 + torsional, 6 + rolling
+    cone: str  # "pyramidal" or "elliptic" friction cone
+    timeconst_s: float  # solref[0]: time constant of the contact's spring-damper [s]
+    dampratio: float  # solref[1]: its damping ratio [-]
+    impratio: float  # ratio of frictional to normal impedance (elliptic cones) [-]
+    self_collision: bool  # links collide with each other (MuJoCo skips parent-child pairs)
+
+
+@dataclass(frozen=True)
+class FallCriteria:
+    """When the robot counts as fallen (checked at the end of every step() period)."""
+
+    min_base_height_ratio: float  # base above floor < ratio x its height at reset [-]
+    max_tilt_deg: float  # torso z axis more than this from vertical [deg]
+    non_foot_contact: bool  # any link other than the feet touching the floor
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """The simulation file (``config/sim.toml``)."""
+
+    path: Path
+    timestep_s: float  # physics step [s]
+    integrator: str  # one of INTEGRATORS
+    gravity_mps2: float  # magnitude of gravity, along -z [m/s²]
+    solver_iterations: int  # constraint solver iterations per step [count]
+    floor_friction: tuple[float, float, float]  # sliding [-], torsional [m], rolling [m]
+    contact: ContactSettings
+    fall: FallCriteria
+    cop_min_force_ratio: float  # a foot's CoP is defined above this x body weight [-]
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """A push: ``force_n`` [N, world frame] at the centre of mass of ``body`` for
+    at_s <= t < at_s + duration_s."""
+
+    at_s: float  # start [s, simulation time; 0 = reset]
+    duration_s: float  # length [s]
+    force_n: tuple[float, float, float]  # world-frame force [N]
+    body: str  # URDF link name
+
+    def active(self, t: float) -> bool:
+        return self.at_s <= t < self.at_s + self.duration_s
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything a :class:`wpg_sim.physics.Simulator` is built from."""
+
+    robot: RobotInfo
+    sim: SimSettings
+    disturbances: tuple[Disturbance, ...] = field(default_factory=tuple)
+    scenario: Path | None = None  # the scenario file, when loaded from one
+
+
+# ---------------------------------------------------------------------------------------------
+# Typed access to a TOML table with dotted-key errors
+
+
+_MISSING = object()
+
+
+class _Table:
+    """One TOML table of `path`, under the dotted key `prefix`. Keys read are remembered so
+    that `finish()` can reject the others."""
+
+    def __init__(self, path: Path, table: Any, prefix: str = ""):
+        self.path = path
+        self.prefix = prefix
+        if not isinstance(table, dict):
+            raise ConfigError(path, prefix or "-", f"expected a table, got {_kind(table)}")
+        self.table = table
+        self.used: set[str] = set()
+
+    def key(self, k: str) -> str:
+        return f"{self.prefix}.{k}" if self.prefix else k
+
+    def error(self, k: str, message: str) -> ConfigError:
+        return ConfigError(self.path, self.key(k), message)
+
+    def has(self, k: str) -> bool:
+        return k in self.table
+
+    def raw(self, k: str, default: Any = _MISSING) -> Any:
+        self.used.add(k)
+        if k not in self.table:
+            if default is _MISSING:
+                raise self.error(k, "missing")
+            return default
+        return self.table[k]
+
+    def number(self, k: str, default: Any = _MISSING, *, lo: float | None = None,
+               hi: float | None = None, positive: bool = False, unit: str = "") -> float:
+        """A finite float (TOML integers accepted) within [lo, hi]; `positive` excludes 0."""
+        v = self.raw(k, default)
+        return _number(self, k, v, lo=lo, hi=hi, positive=positive, unit=unit)
+
+    def integer(self, k: str, default: Any = _MISSING, *, lo: int, hi: int) -> int:
+        v = self.raw(k, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.error(k, f"expected an integer, got {_kind(v)}")
+        if not lo <= v <= hi:
+            raise self.error(k, f"{v} is outside [{lo}, {hi}]")
+        return v
+
+    def boolean(self, k: str, default: Any = _MISSING) -> bool:
+        v = self.raw(k, default)
+        if not isinstance(v, bool):
+            raise self.error(k, f"expected true or false, got {_kind(v)}")
+        return v
+
+    def string(self, k: str, default: Any = _MISSING, *, choices: tuple[str, ...] = ()) -> str:
+        v = self.raw(k, default)
+        if not isinstance(v, str):
+            raise self.error(k, f"expected a string, got {_kind(v)}")
+        if choices and v not in choices:
+            raise self.error(k, f"{v!r} is not one of {', '.join(choices)}")
+        return v
+
+    def sub(self, k: str, default: Any = _MISSING) -> "_Table":
+        return _Table(self.path, self.raw(k, default), self.key(k))
+
+    def finish(self) -> None:
+        """Reject the keys nobody read."""
+        unknown = sorted(set(self.table) - self.used)
+        if unknown:
+            raise self.error(unknown[0], "unknown key")
+
+
+def _kind(v: Any) -> str:
+    if isinstance(v, bool):
+        return f"a boolean ({str(v).lower()})"
+    if isinstance(v, (int, float)):
+        return f"a number ({v})"
+    if isinstance(v, str):
+        return f"a string ({v!r})"
+    if isinstance(v, list):
+        return "an array"
+    if isinstance(v, dict):
+        return "a table"
+    return type(v).__name__
+
+
+def _number(t: _Table, k: str, v: Any, *, lo: float | None = None, hi: float | None = None,
+            positive: bool = False, unit: str = "") -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise t.error(k, f"expected a number, got {_kind(v)}")
+    v = float(v)
+    u = f" {unit}" if unit else ""
+    if not math.isfinite(v):
+        raise t.error(k, f"{v} is not finite")
+    if positive and v <= 0.0:
+        raise t.error(k, f"{_fmt(v)}{u} is not positive")
+    if lo is not None and v < lo:
+        raise t.error(k, f"{_fmt(v)}{u} is negative" if lo == 0.0 else
+                      f"{_fmt(v)}{u} is below {_fmt(lo)}{u}")
+    if hi is not None and v > hi:
+        raise t.error(k, f"{_fmt(v)}{u} is above {_fmt(hi)}{u}")
+    return v
+
+
+def _fmt(v: float) -> str:
+    """-5.0 -> "-5", 0.25 -> "0.25"."""
+    return str(int(v)) if v.is_integer() and abs(v) < 1e15 else repr(v)
+
+
+def _read(path: Path) -> dict:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError(path, "-", f"cannot read: {e.strerror or e}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(path, "-", f"not valid TOML: {e}") from None
+
+
+# ---------------------------------------------------------------------------------------------
+# URDF
+
+
+@dataclass(frozen=True)
+class _Urdf:
+    root_link: str
+    links: tuple[str, ...]
+    joints: tuple[str, ...]  # hinge joints in element order
+    efforts: dict[str, float]
+
+
+def _read_urdf(urdf: Path, robot_path: Path) -> _Urdf:
+    """Joint names, efforts and links of the URDF; errors name the robot config's `urdf` key
+    (the file the user can fix) or the URDF element."""
+    try:
+        root = ET.parse(urdf).getroot()
+    except OSError as e:
+        raise ConfigError(robot_path, "urdf", f"cannot read {_show(urdf)}: {e.strerror or e}") \
+            from None
+    except ET.ParseError as e:
+        raise ConfigError(robot_path, "urdf", f"{_show(urdf)} is not valid XML: {e}") from None
+    links = tuple(link.get("name", "") for link in root.findall("link"))
+    children, joints, efforts = set(), [], {}
+    for j in root.findall("joint"):
+        name, kind = j.get("name", ""), j.get("type", "")
+        child = j.find("child")
+        if child is not None:
+            children.add(child.get("link"))
+        if kind in ("fixed",):
+            continue
+        if kind not in HINGE_TYPES:
+            raise ConfigError(urdf, f"joint.{name}",
+                              f"type {kind!r} is not supported by the simulator "
+                              f"({', '.join(HINGE_TYPES)}, fixed)")
+        limit = j.find("limit")
+        effort = None if limit is None else limit.get("effort")
+        try:
+            e = float(effort) if effort is not None else math.nan
+        except ValueError:
+            e = math.nan
+        if not (math.isfinite(e) and e > 0.0):
+            raise ConfigError(urdf, f"joint.{name}.limit.effort",
+                              f"{effort!r}: every servoed joint needs a positive torque limit")
+        joints.append(name)
+        efforts[name] = e
+    roots = [link for link in links if link not in children]
+    if len(roots) != 1:
+        raise ConfigError(urdf, "-", f"expected one root link, found {roots or 'none'}")
+    return _Urdf(roots[0], links, tuple(joints), efforts)
+
+
+# ---------------------------------------------------------------------------------------------
+# Robot config
+
+
+def load_robot(path: Path | str) -> RobotInfo:
+    """Read the robot config `path`, its URDF and its ``[servo]`` section."""
+    path = Path(path)
+    top = _Table(path, _read(path))
+    name = top.string("name")
+    urdf = Path(os.path.normpath(path.parent / top.string("urdf")))
+    info = _read_urdf(urdf, path)
+    frames = top.sub("frames")
+    sole_frames = {k: frames.string(k) for k in ("left_sole", "right_sole", "torso")}
+    for k, link in sole_frames.items():
+        if link not in info.links:
+            raise frames.error(k, f"{link!r} is not a link of {_show(urdf)}")
+    sole = top.sub("sole")
+    length = sole.number("length_m", lo=0.01, hi=1.0, unit="m")
+    width = sole.number("width_m", lo=0.01, hi=1.0, unit="m")
+    home_t = top.sub("home", {})
+    home = {}
+    for joint in home_t.table:
+        if joint not in info.joints:
+            raise home_t.error(joint, f"unknown joint (not a revolute joint of {_show(urdf)})")
+        home[joint] = home_t.number(joint, unit="rad")
+    servos = _servos(top, info, urdf)
+    return RobotInfo(
+        path=path, name=name, urdf=urdf, root_link=info.root_link, links=info.links,
+        joints=info.joints, left_sole=sole_frames["left_sole"],
+        right_sole=sole_frames["right_sole"], torso=sole_frames["torso"], sole_length_m=length,
+        sole_width_m=width, home=home, servos=servos)
+
+
+_SERVO_KEYS = {
+    # key: (unit, meaning) -- every key is >= 0 and finite.
+    "kp": "N·m/rad",
+    "kd": "N·m·s/rad",
+    "armature": "kg·m²",
+}
+
+
+def _servos(top: _Table, info: _Urdf, urdf: Path) -> dict[str, JointServo]:
+    if not top.has("servo"):
+        raise top.error("servo", "missing: the simulator needs the joints' servo gains "
+                                 "(kp [N·m/rad], kd [N·m·s/rad], armature [kg·m²])")
+    servo = top.sub("servo")
+    default = {k: servo.number(k, lo=0.0, unit=u) for k, u in _SERVO_KEYS.items()}
+    overrides = servo.sub("joints", {})
+    per_joint: dict[str, dict[str, float]] = {}
+    for joint in overrides.table:
+        if joint not in info.joints:
+            raise overrides.error(
+                joint, f"unknown joint (the revolute joints of {_show(urdf)} are "
+                       f"{', '.join(info.joints)})")
+        t = overrides.sub(joint)
+        per_joint[joint] = {k: t.number(k, lo=0.0, unit=u)
+                            for k, u in _SERVO_KEYS.items() if t.has(k)}
+        t.finish()
+    overrides.finish()
+    servo.finish()
+    return {
+        j: JointServo(name=j, effort=info.efforts[j], **{**default, **per_joint.get(j, {})})
+        for j in info.joints
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Sim file
+
+
+def default_sim_path(robot_path: Path | str) -> Path:
+    """``sim.toml`` in the parent of the robot config's directory."""
+    return Path(os.path.normpath(Path(robot_path).parent / ".." / "sim.toml"))
+
+
+def load_sim_settings(path: Path | str) -> SimSettings:
+    """Read and validate the simulation file `path` (layout: ``config/sim.toml``)."""
+    path = Path(path)
+    top = _Table(path, _read(path))
+
+    physics = top.sub("physics")
+    timestep = physics.number("timestep_s", positive=True, hi=0.01, unit="s")
+    integrator = physics.string("integrator", choices=INTEGRATORS)
+    gravity = physics.number("gravity_mps2", lo=0.0, hi=100.0, unit="m/s²")
+    iterations = physics.integer("solver_iterations", lo=1, hi=10_000)
+    physics.finish()
+
+    floor = top.sub("floor")
+    friction = (floor.number("friction", positive=True, hi=10.0),
+                floor.number("torsional_friction_m", lo=0.0, hi=1.0, unit="m"),
+                floor.number("rolling_friction_m", lo=0.0, hi=1.0, unit="m"))
+    floor.finish()
+
+    c = top.sub("contact")
+    condim = c.integer("condim", lo=1, hi=6)
+    if condim not in (1, 3, 4, 6):
+        raise c.error("condim", f"{condim} is not one of 1, 3, 4, 6")
+    contact = ContactSettings(
+        condim=condim,
+        cone=c.string("cone", choices=CONES),
+        timeconst_s=c.number("timeconst_s", positive=True, hi=1.0, unit="s"),
+        dampratio=c.number("dampratio", positive=True, hi=10.0),
+        impratio=c.number("impratio", lo=1.0, hi=1000.0),
+        self_collision=c.boolean("self_collision"),
+    )
+    if contact.timeconst_s < 2.0 * timestep:
+        # MuJoCo silently clamps solref[0] to 2 timesteps: say so rather than run another value.
+        raise c.error("timeconst_s", f"{_fmt(contact.timeconst_s)} s is below 2 physics "
+                                     f"timesteps ({_fmt(2.0 * timestep)} s)")
+    c.finish()
+
+    f = top.sub("fall")
+    fall = FallCriteria(
+        min_base_height_ratio=f.number("min_base_height_ratio", lo=0.0, hi=1.0),
+        max_tilt_deg=f.number("max_tilt_deg", positive=True, hi=180.0, unit="deg"),
+        non_foot_contact=f.boolean("non_foot_contact"),
+    )
+    f.finish()
+
+    m = top.sub("measure")
+    cop_ratio = m.number("cop_min_force_ratio", lo=0.0, hi=1.0)
+    m.finish()
+    top.finish()
+    return SimSettings(path=path, timestep_s=timestep, integrator=integrator,
+                       gravity_mps2=gravity, solver_iterations=iterations,
+                       floor_friction=friction, contact=contact, fall=fall,
+                       cop_min_force_ratio=cop_ratio)
+
+
+# ---------------------------------------------------------------------------------------------
+# Disturbances, scenario, whole config
+
+
+def _disturbances(path: Path, entries: Any, robot: RobotInfo) -> tuple[Disturbance, ...]:
+    if not isinstance(entries, list):
+        raise ConfigError(path, "disturbance",
+                          f"expected an array of tables ([[disturbance]]), got {_kind(entries)}")
+    out = []
+    for i, entry in enumerate(entries):
+        t = _Table(path, entry, f"disturbance[{i}]")
+        at = t.number("at_s", lo=0.0, unit="s")
+        duration = t.number("duration_s", positive=True, unit="s")
+        force = t.raw("force_n")
+        if not isinstance(force, list) or len(force) != 3:
+            raise t.error("force_n", f"expected [fx, fy, fz] in N, got {_kind(force)}"
+                          + (f" of {len(force)}" if isinstance(force, list) else ""))
+        fxyz = tuple(_number(t, f"force_n[{k}]", v, unit="N") for k, v in enumerate(force))
+        body = t.string("body", robot.root_link)
+        if body not in robot.links:
+            raise t.error("body", f"{body!r} is not a link of {_show(robot.urdf)}")
+        t.finish()
+        out.append(Disturbance(at_s=at, duration_s=duration, force_n=fxyz, body=body))
+    return tuple(out)
+
+
+def load(robot: Path | str, sim: Path | str | None = None,
+         disturbances: tuple[Disturbance, ...] = ()) -> SimConfig:
+    """The config of the robot file `robot` with the sim file `sim` (default:
+    :func:`default_sim_path`) and the given disturbances."""
+    info = load_robot(robot)
+    settings = load_sim_settings(sim if sim is not None else default_sim_path(robot))
+    for i, d in enumerate(disturbances):
+        if d.body not in info.links:
+            raise ConfigError("<disturbances>", f"disturbance[{i}].body",
+                              f"{d.body!r} is not a link of {_show(info.urdf)}")
+    return SimConfig(robot=info, sim=settings, disturbances=tuple(disturbances))
+
+
+def load_scenario(path: Path | str) -> SimConfig:
+    """The config of a scenario file: its ``robot``, its ``sim`` (relative to the scenario;
+    default :func:`default_sim_path` of the robot) and its ``[[disturbance]]`` entries. The
+    scenario's other keys are the Rust pipeline's and are not checked here."""
+    path = Path(path)
+    top = _Table(path, _read(path))
+    robot_path = Path(os.path.normpath(path.parent / top.string("robot")))
+    sim_key = top.string("sim", None) if top.has("sim") else None
+    sim_path = (Path(os.path.normpath(path.parent / sim_key)) if sim_key is not None
+                else default_sim_path(robot_path))
+    robot = load_robot(robot_path)
+    settings = load_sim_settings(sim_path)
+    pushes = _disturbances(path, top.raw("disturbance", []), robot)
+    return SimConfig(robot=robot, sim=settings, disturbances=pushes, scenario=path)
