@@ -1,0 +1,448 @@
+"""The simulated robot: MuJoCo physics of a URDF humanoid with position servos on its joints.
+
+Model: the robot config's URDF loaded through ``mujoco.MjSpec`` (static links kept as bodies,
+so the sole frames can be read), a free joint on the root link, a floor plane at z = 0, the
+URDF's collision shapes (self collisions as configured; MuJoCo never collides a link with its
+parent), one servo per revolute joint with the configured rotor inertia (armature).
+
+Servo: ``tau = clip(kp (q_ref - q) + kd (qd_ref - qd), -effort, effort)`` with ``effort``
+the URDF limit. It is a MuJoCo *general* actuator per joint: fixed gain 1 on a control
+``u = kp q_ref + kd qd_ref`` [N·m] that :meth:`Simulator.step` sets once per tick, affine bias
+``-kp q - kd qd``, force clamped to ±effort. MuJoCo evaluates the law at every physics step from
+the current q, qd (exact feed-forward and clipping, no per-step Python), and the
+``implicitfast`` integrator treats its ``-kd qd`` term implicitly, which keeps the stiff servos
+on the light wrist links stable. (MuJoCo's ``position`` actuator has no velocity
+feed-forward; computing the torque in Python each physics step would make the damping
+explicit and cost a Python round trip per step.)
+
+Conventions, all SI: positions [m], angles [rad], forces [N], torques [N·m], time [s].
+Quaternions are ``[x, y, z, w]`` (the project's wire convention; MuJoCo stores ``w`` first).
+Vectors are in the world frame (z up, floor at z = 0) unless stated. Joint vectors follow
+:attr:`Simulator.joint_names`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from .config import ConfigError, SimConfig
+
+__all__ = ["FootState", "MeasuredState", "Simulator"]
+
+_INTEGRATORS = {
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+_CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+_HINGE = mujoco.mjtJoint.mjJNT_HINGE
+_NAN2 = np.full(2, np.nan)
+
+
+def xyzw_from_wxyz(q: np.ndarray) -> np.ndarray:
+    return np.array([q[1], q[2], q[3], q[0]])
+
+
+def wxyz_from_xyzw(q: np.ndarray) -> np.ndarray:
+    return np.array([q[3], q[0], q[1], q[2]])
+
+
+@dataclass(frozen=True)
+class FootState:
+    """One foot: its sole frame's pose and the floor's total contact wrench on it."""
+
+    position: np.ndarray  # (3,) sole frame origin (centre of the sole's bottom face) [m]
+    orientation: np.ndarray  # (4,) sole frame orientation, quaternion [x, y, z, w]
+    force: np.ndarray  # (3,) force on the foot, world frame [N]
+    torque: np.ndarray  # (3,) torque about the sole frame origin, world frame [N·m]
+    cop: np.ndarray  # (2,) centre of pressure, world xy on the floor [m]; NaN when unloaded
+
+    @property
+    def normal_force(self) -> float:
+        """Vertical force [N]."""
+        return float(self.force[2])
+
+    @property
+    def yaw(self) -> float:
+        """Heading of the sole's x axis in the floor plane [rad]."""
+        return _yaw(self.orientation)
+
+
+@dataclass(frozen=True)
+class MeasuredState:
+    """The robot's state at one instant, as a robot driver would publish it."""
+
+    time: float  # simulation time since reset [s]
+    base_position: np.ndarray  # (3,) root link origin [m]
+    base_orientation: np.ndarray  # (4,) root link orientation, quaternion [x, y, z, w]
+    base_linear_velocity: np.ndarray  # (3,) velocity of the root link origin [m/s]
+    base_angular_velocity: np.ndarray  # (3,) angular velocity of the root link, world [rad/s]
+    q: np.ndarray  # (n,) joint positions [rad]
+    qd: np.ndarray  # (n,) joint velocities [rad/s]
+    tau: np.ndarray  # (n,) servo torques at this instant, after clipping [N·m]
+    com: np.ndarray  # (3,) whole-body centre of mass [m]
+    com_velocity: np.ndarray  # (3,) its velocity [m/s]
+    left: FootState  # left sole pose and the floor's wrench on the left foot
+    right: FootState  # the same for the right foot
+    cop: np.ndarray  # (2,) CoP (= ZMP on flat ground) of all floor contacts, xy [m]; or NaN
+    tilt: float  # angle of the torso frame's z axis from the vertical [rad]
+    fallen: bool  # sticky fall flag (see config/sim.toml [fall])
+    fall_reason: str | None  # why it fell, once fallen
+
+    @property
+    def base_yaw(self) -> float:
+        """Heading of the root link's x axis in the floor plane [rad]."""
+        return _yaw(self.base_orientation)
+
+
+def _yaw(q: np.ndarray) -> float:
+    """Heading of the x axis of the frame with orientation q = [x, y, z, w] [rad]."""
+    x, y, z, w = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+class Simulator:
+    """MuJoCo simulation of the configured robot on a flat floor.
+
+    >>> sim = Simulator(cfg)
+    >>> sim.reset(base_pose, q0)          # place the robot; soles on z = 0
+    >>> s = sim.step(q_ref, qd_ref, 0.01) # hold the targets for one 10 ms tick
+    """
+
+    def __init__(self, cfg: SimConfig):
+        self.cfg = cfg
+        robot, settings = cfg.robot, cfg.sim
+        spec = mujoco.MjSpec.from_file(str(robot.urdf))
+        spec.compiler.fusestatic = False  # keep the massless frames (soles, ankles) as bodies
+        spec.compiler.discardvisual = True
+        spec.modelname = robot.name
+        root = spec.worldbody.first_body()
+        if root is None or root.name != robot.root_link:
+            raise ConfigError(robot.path, "urdf", f"MuJoCo did not load {robot.root_link!r} as "
+                                                  "the root body")
+        root.add_freejoint(name="base")
+        opt = spec.option
+        opt.timestep = settings.timestep_s
+        opt.integrator = _INTEGRATORS[settings.integrator]
+        opt.gravity = [0.0, 0.0, -settings.gravity_mps2]
+        opt.iterations = settings.solver_iterations
+        opt.cone = _CONES[settings.contact.cone]
+        opt.impratio = settings.contact.impratio
+        c = settings.contact
+        solref = [c.timeconst_s, c.dampratio]
+        for g in spec.geoms:
+            g.condim = c.condim
+            g.solref = solref
+            if not c.self_collision:
+                g.contype, g.conaffinity = 2, 1  # collide with the floor (type 1), not each other
+        floor = spec.worldbody.add_geom(
+            name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 0.05],
+            friction=list(settings.floor_friction), condim=c.condim, solref=solref,
+            priority=1, contype=1, conaffinity=3, material="floor")
+        del floor
+        _add_look(spec)
+        self._add_servos(spec)
+        try:
+            self.model = spec.compile()
+        except ValueError as e:
+            raise ConfigError(robot.urdf, "-", f"MuJoCo cannot compile the model: {e}") from None
+        self.data = mujoco.MjData(self.model)
+        self._index()
+        self._pushes = [(d, self.model.body(d.body).id) for d in cfg.disturbances]
+        self._nsteps = 0  # physics steps since reset
+        self._fallen: str | None = None
+        self._base_height0 = float("nan")
+        self.reset(*self.home_pose())
+
+    # -- model building ------------------------------------------------------------------------
+
+    def _add_servos(self, spec: mujoco.MjSpec) -> None:
+        by_name = {j.name: j for j in spec.joints}
+        for name in self.cfg.robot.joints:
+            s = self.cfg.robot.servos[name]
+            joint = by_name[name]
+            joint.armature = s.armature
+            gain = np.zeros(10)
+            gain[0] = 1.0
+            bias = np.zeros(10)
+            bias[1], bias[2] = -s.kp, -s.kd
+            spec.add_actuator(
+                name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=gain,
+                biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=bias,
+                ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
+                forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                forcerange=[-s.effort, s.effort])
+
+    def _index(self) -> None:
+        m, robot = self.model, self.cfg.robot
+        hinges = [j for j in range(m.njnt) if m.jnt_type[j] == _HINGE]
+        #: URDF revolute joint names in the model's order (depth-first from the root, children
+        #: in URDF element order: the generator's order too). Map CSV columns by name.
+        self.joint_names: tuple[str, ...] = tuple(m.joint(j).name for j in hinges)
+        if set(self.joint_names) != set(robot.joints):
+            raise ConfigError(robot.urdf, "-", "MuJoCo's hinge joints differ from the URDF's "
+                                               "revolute joints")
+        self._qadr = np.array([m.jnt_qposadr[j] for j in hinges])
+        self._vadr = np.array([m.jnt_dofadr[j] for j in hinges])
+        act_of = {m.actuator(a).name: a for a in range(m.nu)}
+        self._act = np.array([act_of[n] for n in self.joint_names])
+        servos = [robot.servos[n] for n in self.joint_names]
+        self.kp = np.array([s.kp for s in servos])
+        self.kd = np.array([s.kd for s in servos])
+        self.effort = np.array([s.effort for s in servos])
+        self._root = m.body(robot.root_link).id
+        self._torso = m.body(robot.torso).id
+        self._soles = (m.body(robot.left_sole).id, m.body(robot.right_sole).id)
+        self._floor = m.geom("floor").id
+        # Feet: the body carrying each sole frame rigidly (up through joint-less bodies to the
+        # first body with a joint) and every joint-less body under it.
+        self._foot_of_geom = np.full(m.ngeom, -1, dtype=int)
+        self.foot_bodies: tuple[frozenset[int], frozenset[int]] = tuple(
+            self._rigid_group(s) for s in self._soles)  # type: ignore[assignment]
+        for side, group in enumerate(self.foot_bodies):
+            for g in range(m.ngeom):
+                if m.geom_bodyid[g] in group:
+                    self._foot_of_geom[g] = side
+        self.total_mass = float(m.body_subtreemass[self._root])
+        self.weight = self.total_mass * self.cfg.sim.gravity_mps2
+        self._f6 = np.zeros(6)
+
+    def _rigid_group(self, body: int) -> frozenset[int]:
+        m = self.model
+        while m.body_jntnum[body] == 0 and m.body_parentid[body] != 0:
+            body = m.body_parentid[body]
+        group = {body}
+        changed = True
+        while changed:
+            changed = False
+            for b in range(1, m.nbody):
+                if b not in group and m.body_parentid[b] in group and m.body_jntnum[b] == 0:
+                    group.add(b)
+                    changed = True
+        return frozenset(group)
+
+    # -- state ---------------------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Simulation time since reset [s] (counted in whole physics steps)."""
+        return self._nsteps * self.model.opt.timestep
+
+    @property
+    def fallen(self) -> str | None:
+        """The fall's reason, or None while upright."""
+        return self._fallen
+
+    def home_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The robot config's home posture standing on the floor: ``(base_pose, q)`` with
+        ``base_pose = [x, y, z, qx, qy, qz, qw]`` (identity orientation, the lower sole at
+        z = 0) and ``q`` in :attr:`joint_names` order."""
+        home = self.cfg.robot.home
+        q = np.array([home.get(n, 0.0) for n in self.joint_names])
+        m, d = self.model, mujoco.MjData(self.model)
+        d.qpos[3] = 1.0
+        d.qpos[self._qadr] = q
+        mujoco.mj_kinematics(m, d)
+        z = -min(d.xpos[s][2] for s in self._soles)
+        return np.array([0.0, 0.0, z, 0.0, 0.0, 0.0, 1.0]), q
+
+    def reset(self, base_pose: np.ndarray, q: np.ndarray) -> MeasuredState:
+        """Place the robot at rest: ``base_pose = [x, y, z, qx, qy, qz, qw]`` of the root link
+        [m, quaternion], ``q`` [rad] in :attr:`joint_names` order. Time restarts at 0, the
+        servos hold ``q``, the fall flag clears. Returns the state at t = 0."""
+        base_pose = np.asarray(base_pose, dtype=float)
+        q = np.asarray(q, dtype=float)
+        if base_pose.shape != (7,) or q.shape != (len(self.joint_names),):
+            raise ValueError(f"reset needs a 7-vector base pose and {len(self.joint_names)} "
+                             f"joint positions, got {base_pose.shape} and {q.shape}")
+        quat = base_pose[3:]
+        norm = np.linalg.norm(quat)
+        if not (np.all(np.isfinite(base_pose)) and np.all(np.isfinite(q)) and norm > 0.5):
+            raise ValueError("reset: non-finite pose or a quaternion far from unit length")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[:3] = base_pose[:3]
+        d.qpos[3:7] = wxyz_from_xyzw(quat / norm)
+        d.qpos[self._qadr] = q
+        self._nsteps = 0
+        self._fallen = None
+        self._set_targets(q, np.zeros_like(q))
+        mujoco.mj_forward(m, d)
+        self._base_height0 = float(d.xpos[self._root][2] - min(d.xpos[s][2] for s in self._soles))
+        return self._measure()
+
+    def _set_targets(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> None:
+        self.data.ctrl[self._act] = self.kp * q_ref + self.kd * qd_ref
+
+    def step(self, q_ref: np.ndarray, qd_ref: np.ndarray, duration_s: float) -> MeasuredState:
+        """Hold the servo targets ``q_ref`` [rad] and ``qd_ref`` [rad/s] (in
+        :attr:`joint_names` order) for ``duration_s`` [s], a whole number of physics steps
+        (one generator tick), applying the disturbances active at each physics step. Returns
+        the state at the end of the period."""
+        n = len(self.joint_names)
+        q_ref = np.asarray(q_ref, dtype=float)
+        qd_ref = np.asarray(qd_ref, dtype=float)
+        if q_ref.shape != (n,) or qd_ref.shape != (n,):
+            raise ValueError(f"step needs {n} joint targets, got {q_ref.shape}, {qd_ref.shape}")
+        if not (np.all(np.isfinite(q_ref)) and np.all(np.isfinite(qd_ref))):
+            raise ValueError("step: non-finite joint targets")
+        dt = self.model.opt.timestep
+        steps = round(duration_s / dt)
+        if steps < 1 or abs(steps * dt - duration_s) > 1e-9 * max(1.0, duration_s):
+            raise ValueError(f"step: {duration_s} s is not a whole number of {dt} s physics "
+                             "steps")
+        m, d = self.model, self.data
+        self._set_targets(q_ref, qd_ref)
+        if not self._pushes:
+            mujoco.mj_step(m, d, nstep=steps)
+            self._nsteps += steps
+        else:
+            for _ in range(steps):
+                t = self.time
+                d.xfrc_applied[:] = 0.0
+                for push, body in self._pushes:
+                    if push.active(t):
+                        d.xfrc_applied[body, :3] += push.force_n
+                mujoco.mj_step(m, d)
+                self._nsteps += 1
+            d.xfrc_applied[:] = 0.0
+        mujoco.mj_forward(m, d)  # kinematics, contacts and servo torques of the final state
+        return self._measure()
+
+    # -- measurement ---------------------------------------------------------------------------
+
+    def _measure(self) -> MeasuredState:
+        m, d = self.model, self.data
+        mujoco.mj_subtreeVel(m, d)
+        root = self._root
+        rot = d.xmat[root].reshape(3, 3)
+        # Free joint velocity: linear of the body origin in world, angular in the body frame.
+        vel = d.qvel[:6]
+        left, right, cop, floor_force = self._contacts()
+        torso_z = d.xmat[self._torso].reshape(3, 3)[:, 2]
+        tilt = math.acos(max(-1.0, min(1.0, float(torso_z[2]))))
+        state = MeasuredState(
+            time=self.time,
+            base_position=d.xpos[root].copy(),
+            base_orientation=xyzw_from_wxyz(d.xquat[root]),
+            base_linear_velocity=vel[:3].copy(),
+            base_angular_velocity=rot @ vel[3:6],
+            q=d.qpos[self._qadr].copy(),
+            qd=d.qvel[self._vadr].copy(),
+            tau=d.actuator_force[self._act].copy(),
+            com=d.subtree_com[root].copy(),
+            com_velocity=d.subtree_linvel[root].copy(),
+            left=left,
+            right=right,
+            cop=cop,
+            tilt=tilt,
+            fallen=False,
+            fall_reason=None,
+        )
+        if self._fallen is None:
+            self._fallen = self._fall_reason(state, floor_force)
+        if self._fallen is not None:
+            state = _replace_fall(state, self._fallen)
+        return state
+
+    def _contacts(self) -> tuple[FootState, FootState, np.ndarray, np.ndarray]:
+        """Per-foot floor wrenches, the overall CoP, and the floor force on other links."""
+        m, d = self.model, self.data
+        force = np.zeros((3, 3))  # rows: left foot, right foot, any other link
+        torque = np.zeros((3, 3))  # about the sole origins (feet) / the world origin (total)
+        origins = [d.xpos[s] for s in self._soles]
+        total_f = np.zeros(3)
+        total_m = np.zeros(3)  # about the world origin
+        f6 = self._f6
+        floor = self._floor
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.geom1 == floor:
+                other, sign = c.geom2, 1.0
+            elif c.geom2 == floor:
+                other, sign = c.geom1, -1.0
+            else:
+                continue  # self contact
+            mujoco.mj_contactForce(m, d, i, f6)
+            frame = c.frame.reshape(3, 3)  # rows: normal (geom1 -> geom2), tangents
+            # f6 is the force of geom1 on geom2 in the contact frame.
+            fw = sign * (frame.T @ f6[:3])
+            tw = sign * (frame.T @ f6[3:])
+            p = c.pos
+            side = self._foot_of_geom[other]
+            row = side if side >= 0 else 2
+            force[row] += fw
+            if side >= 0:
+                torque[side] += np.cross(p - origins[side], fw) + tw
+            total_f += fw
+            total_m += np.cross(p, fw) + tw
+        threshold = self.cfg.sim.cop_min_force_ratio * self.weight
+        feet = []
+        for side in (0, 1):
+            f, t, o = force[side], torque[side], origins[side]
+            feet.append(FootState(position=o.copy(),
+                                  orientation=xyzw_from_wxyz(d.xquat[self._soles[side]]),
+                                  force=f, torque=t, cop=_cop(f, t, o, threshold)))
+        cop = _cop(total_f, total_m, np.zeros(3), threshold)
+        return feet[0], feet[1], cop, force[2]
+
+    def _fall_reason(self, s: MeasuredState, other_force: np.ndarray) -> str | None:
+        fall = self.cfg.sim.fall
+        m, d = self.model, self.data
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))) or \
+                d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
+            return "the simulation diverged (non-finite or huge accelerations)"
+        h = float(s.base_position[2])
+        if h < fall.min_base_height_ratio * self._base_height0:
+            return (f"base {h:.3f} m above the floor, below {fall.min_base_height_ratio:.0%} of "
+                    f"its {self._base_height0:.3f} m at reset")
+        if math.degrees(s.tilt) > fall.max_tilt_deg:
+            return f"torso tilted {math.degrees(s.tilt):.1f} deg (limit {fall.max_tilt_deg:g} deg)"
+        if fall.non_foot_contact:
+            for i in range(d.ncon):
+                c = d.contact[i]
+                if self._floor in (c.geom1, c.geom2):
+                    other = c.geom2 if c.geom1 == self._floor else c.geom1
+                    if self._foot_of_geom[other] < 0:
+                        body = m.body(m.geom_bodyid[other]).name
+                        return (f"{body} touches the floor ({float(other_force[2]):.0f} N on "
+                                "links other than the feet)")
+        return None
+
+
+def _cop(f: np.ndarray, t: np.ndarray, origin: np.ndarray, threshold: float) -> np.ndarray:
+    """Centre of pressure on the floor z = 0 of the wrench (f, t about `origin`), or NaN when
+    the normal force is below `threshold` [N]."""
+    fz = f[2]
+    if not fz > threshold:
+        return _NAN2.copy()
+    rz = origin[2]  # origin height above the floor
+    rx = (t[1] + rz * f[0]) / fz
+    ry = (rz * f[1] - t[0]) / fz
+    return np.array([origin[0] - rx, origin[1] - ry])
+
+
+def _replace_fall(s: MeasuredState, reason: str) -> MeasuredState:
+    from dataclasses import replace
+    return replace(s, fallen=True, fall_reason=reason)
+
+
+def _add_look(spec: mujoco.MjSpec) -> None:
+    """Checker floor, light and sky for the renderer (no effect on the physics)."""
+    spec.add_texture(name="checker", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
+                     rgb1=[0.82, 0.84, 0.86], rgb2=[0.55, 0.58, 0.62])
+    mat = spec.add_material(name="floor", texrepeat=[1.0, 1.0], texuniform=True,
+                            reflectance=0.05)
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "checker"
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=64, height=64,
+                     rgb1=[0.75, 0.82, 0.9], rgb2=[0.3, 0.35, 0.45])
+    spec.worldbody.add_light(name="sun", pos=[0.0, 0.0, 5.0], dir=[0.2, 0.3, -1.0],
+                             diffuse=[0.8, 0.8, 0.8], castshadow=True)
