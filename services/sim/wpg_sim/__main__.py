@@ -1,0 +1,154 @@
+"""``python -m wpg_sim play|render``: the simulated robot from the command line.
+
+    python -m wpg_sim play DIR_OR_JOINTS_CSV [--trajectory trajectory.csv]
+                           [--scenario S.toml | --robot R.toml [--sim sim.toml]] [--out sim.csv]
+    python -m wpg_sim render DIR_OR_JOINTS_CSV --out walk.gif [--width W --height H --fps F
+                           --start S --end E --mp4 walk.mp4] [--scenario ... | --robot ...]
+
+``DIR`` is the ``--out`` directory of ``wpg sim --ik``: its ``joints.csv`` is played and its
+``trajectory.csv``, when present, is the reference. Exit status: 0 upright at the end, 1 fell,
+2 usage or configuration error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_UPRIGHT, EXIT_FELL, EXIT_USAGE = 0, 1, 2
+DEFAULT_ROBOT = Path("config/robots/humanoid28.toml")
+
+
+class UsageError(Exception):
+    pass
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m wpg_sim",
+                                description="MuJoCo playback of the generator's joints.csv")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("joints", type=Path,
+                        help="joints.csv of `wpg sim --ik`, or the directory holding it")
+        sp.add_argument("--trajectory", type=Path,
+                        help="reference trajectory.csv (default: the one beside joints.csv)")
+        sp.add_argument("--scenario", type=Path,
+                        help="scenario file: robot config, sim file and disturbances")
+        sp.add_argument("--robot", type=Path,
+                        help=f"robot config without a scenario (default {DEFAULT_ROBOT})")
+        sp.add_argument("--sim", type=Path,
+                        help="sim file (default: the scenario's, else sim.toml in the parent "
+                             "of the robot config's directory)")
+
+    play = sub.add_parser("play", help="play joints.csv open loop, write sim.csv, print a "
+                                       "verdict (exit 0 upright, 1 fell, 2 usage error)")
+    common(play)
+    play.add_argument("--out", type=Path,
+                      help="sim.csv to write (default: sim.csv beside joints.csv)")
+    play.add_argument("--after-fall", type=float, default=0.0, metavar="S",
+                      help="keep simulating this long after a fall [s] (default 0)")
+
+    render = sub.add_parser("render", help="render the physics playback as an animated GIF")
+    common(render)
+    render.add_argument("--out", type=Path, required=True, help="GIF file to write")
+    render.add_argument("--mp4", type=Path, help="also write an MP4 (needs imageio-ffmpeg)")
+    render.add_argument("--width", type=int, default=480, help="frame width [px] (default 480)")
+    render.add_argument("--height", type=int, default=360,
+                        help="frame height [px] (default 360)")
+    render.add_argument("--fps", type=float, default=25.0,
+                        help="frames per second, rounded to whole ticks (default 25)")
+    render.add_argument("--start", type=float, help="first rendered generator time [s]")
+    render.add_argument("--end", type=float, help="last rendered generator time [s]")
+    render.add_argument("--after-fall", type=float, default=1.0, metavar="S",
+                        help="keep rendering this long after a fall [s] (default 1)")
+    return p
+
+
+def _inputs(args: argparse.Namespace):
+    """Config, simulator-independent inputs: (SimConfig, joints path, trajectory path)."""
+    from . import config
+
+    if args.scenario is not None and args.robot is not None:
+        raise UsageError("give --scenario or --robot, not both")
+    if args.scenario is not None:
+        cfg = config.load_scenario(args.scenario)
+        if args.sim is not None:
+            cfg = config.SimConfig(robot=cfg.robot, sim=config.load_sim_settings(args.sim),
+                                   disturbances=cfg.disturbances, scenario=cfg.scenario)
+    else:
+        robot = args.robot if args.robot is not None else DEFAULT_ROBOT
+        if args.robot is None and not robot.exists():
+            raise UsageError(f"{DEFAULT_ROBOT} not found here: run from the repository root "
+                             "or give --robot or --scenario")
+        cfg = config.load(robot, args.sim)
+    joints = args.joints / "joints.csv" if args.joints.is_dir() else args.joints
+    trajectory = args.trajectory
+    if trajectory is None and (joints.parent / "trajectory.csv").exists():
+        trajectory = joints.parent / "trajectory.csv"
+    return cfg, joints, trajectory
+
+
+def _play(args: argparse.Namespace) -> int:
+    from . import playback
+    from .physics import Simulator
+
+    cfg, joints_path, trajectory = _inputs(args)
+    sim = Simulator(cfg)
+    joints = playback.read_joints(joints_path, sim.joint_names)
+    ref = playback.read_trajectory(trajectory) if trajectory is not None else None
+    out = args.out if args.out is not None else joints_path.parent / "sim.csv"
+    pushes = f", {len(cfg.disturbances)} disturbance(s)" if cfg.disturbances else ""
+    print(f"{joints_path}: {len(joints.tick)} ticks of {joints.period:g} s on {cfg.robot.name} "
+          f"({cfg.sim.path}{pushes})" + (f", reference {trajectory}" if ref else ""))
+    verdict = playback.play(sim, joints, ref, out=out, after_fall_s=args.after_fall)
+    for line in verdict.lines():
+        print(line)
+    print(f"  wrote {out}")
+    return EXIT_FELL if verdict.fallen else EXIT_UPRIGHT
+
+
+def _render(args: argparse.Namespace) -> int:
+    from . import render
+
+    render.ensure_gl()  # before mujoco is imported: MUJOCO_GL is read at import
+    from . import playback
+    from .physics import Simulator
+
+    cfg, joints_path, trajectory = _inputs(args)
+    if not (16 <= args.width <= 4096 and 16 <= args.height <= 4096):
+        raise UsageError("--width and --height must be within 16..4096 px")
+    if not args.fps > 0:
+        raise UsageError("--fps must be positive")
+    sim = Simulator(cfg)
+    joints = playback.read_joints(joints_path, sim.joint_names)
+    ref = playback.read_trajectory(trajectory) if trajectory is not None else None
+    verdict, frames, fps = render.render(
+        sim, joints, args.out, width=args.width, height=args.height, fps=args.fps,
+        start_s=args.start, end_s=args.end, after_fall_s=args.after_fall, reference=ref,
+        mp4=args.mp4)
+    print(f"{joints_path}: rendered {frames} frames of {args.width}x{args.height} at "
+          f"{fps:g} fps to {args.out}" + (f" and {args.mp4}" if args.mp4 else ""))
+    for line in verdict.lines():
+        print(line)
+    return EXIT_FELL if verdict.fallen else EXIT_UPRIGHT
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    from .config import ConfigError
+    from .playback import PlaybackError
+
+    try:
+        return _play(args) if args.command == "play" else _render(args)
+    except (ConfigError, PlaybackError, UsageError) as e:
+        print(f"wpg_sim: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as e:
+        print(f"wpg_sim: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

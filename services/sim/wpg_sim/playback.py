@@ -1,0 +1,325 @@
+"""Open-loop playback of the generator's ``joints.csv`` on the simulated robot.
+
+Input (written by ``wpg sim --ik --out DIR``): ``joints.csv`` with the columns
+``tick,t,x,y,z,qx,qy,qz,qw,<one per joint, URDF names>,err_feet,err_com,err_waist,err_torso,
+err_posture``. The base pose of tick 0 places the robot (the IK puts the soles on z = 0); the
+later base poses are not used. Joint columns are matched to the model by name. Every tick k
+holds the servo targets ``q_ref = q_k`` and ``qd_ref = (q_k - q_{k-1}) / period`` (0 at tick 0)
+for one tick period, the joint velocity the networked IK publishes.
+
+Optional reference, ``trajectory.csv`` (same run): its ``step``, ``heading`` [rad] and
+``com_x, com_y, com_z`` [m] columns give the step number of a fall and the final CoM and heading
+errors.
+
+Output, ``sim.csv``, one row per played tick k, the state measured at the *end* of tick k's
+period (``t = t_k + period``), SI units, world frame:
+
+    tick, t                      tick number, measurement time [s]
+    x, y, z, qx, qy, qz, qw      base (root link) position [m] and orientation quaternion
+    vx, vy, vz, wx, wy, wz       base linear [m/s] and angular [rad/s] velocity, world frame
+    com_x, com_y, com_z          whole-body CoM [m]
+    com_vx, com_vy, com_vz       its velocity [m/s]
+    lfoot_x, lfoot_y, lfoot_z    left sole frame origin [m]
+    lfoot_yaw                    its heading [rad]
+    lfoot_fx, lfoot_fy, lfoot_fz floor force on the left foot [N]
+    lfoot_tx, lfoot_ty, lfoot_tz its torque about the left sole frame origin [N·m]
+    lfoot_cop_x, lfoot_cop_y     left foot CoP on the floor [m] (empty below the threshold)
+    rfoot_...                    the same for the right foot
+    cop_x, cop_y                 CoP of all floor contacts (= ZMP) [m] (empty when airborne)
+    tilt                         torso tilt from the vertical [rad]
+    q_err_max                    largest |q - q_ref| over the joints [rad]
+    fallen                       0 upright, 1 fallen (sticky)
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .physics import MeasuredState, Simulator
+
+__all__ = ["JointsFile", "PlaybackError", "Reference", "SIM_CSV_HEADER", "Verdict",
+           "play", "read_joints", "read_trajectory"]
+
+_FOOT = ("x", "y", "z", "yaw", "fx", "fy", "fz", "tx", "ty", "tz", "cop_x", "cop_y")
+#: Columns of sim.csv.
+SIM_CSV_HEADER: tuple[str, ...] = (
+    "tick", "t", "x", "y", "z", "qx", "qy", "qz", "qw", "vx", "vy", "vz", "wx", "wy", "wz",
+    "com_x", "com_y", "com_z", "com_vx", "com_vy", "com_vz",
+    *(f"lfoot_{c}" for c in _FOOT), *(f"rfoot_{c}" for c in _FOOT),
+    "cop_x", "cop_y", "tilt", "q_err_max", "fallen",
+)
+_JOINTS_LEAD = ("tick", "t", "x", "y", "z", "qx", "qy", "qz", "qw")
+_JOINTS_TAIL = ("err_feet", "err_com", "err_waist", "err_torso", "err_posture")
+
+
+class PlaybackError(Exception):
+    """An unreadable or inconsistent input file."""
+
+
+@dataclass(frozen=True)
+class JointsFile:
+    """``joints.csv``, joints reordered to the simulator's order."""
+
+    path: Path
+    tick: np.ndarray  # (N,) tick numbers
+    t: np.ndarray  # (N,) generator time [s]
+    base: np.ndarray  # (N, 7) base pose [x, y, z, qx, qy, qz, qw]
+    q: np.ndarray  # (N, n) joint positions [rad], Simulator.joint_names order
+    period: float  # tick period [s]
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The columns of ``trajectory.csv`` the verdict compares with, indexed by tick."""
+
+    path: Path
+    step: dict[int, int]  # tick -> step number
+    heading: dict[int, float]  # tick -> heading [rad]
+    com: dict[int, np.ndarray]  # tick -> reference CoM [m]
+
+
+def _rows(path: Path) -> tuple[list[str], list[list[str]]]:
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            rows = list(csv.reader(f))
+    except OSError as e:
+        raise PlaybackError(f"{path}: cannot read: {e.strerror or e}") from None
+    if len(rows) < 2:
+        raise PlaybackError(f"{path}: no data rows")
+    return rows[0], rows[1:]
+
+
+def _floats(path: Path, rows: list[list[str]], cols: list[int], header: list[str]) -> np.ndarray:
+    try:
+        return np.array([[float(r[c]) for c in cols] for r in rows], dtype=float)
+    except (ValueError, IndexError):
+        for i, r in enumerate(rows):
+            for c in cols:
+                try:
+                    float(r[c])
+                except (ValueError, IndexError):
+                    what = repr(r[c]) if c < len(r) else "missing"
+                    raise PlaybackError(f"{path}: row {i + 2}, column {header[c]}: {what} is "
+                                        "not a number") from None
+        raise
+
+
+def read_joints(path: Path | str, joint_names: tuple[str, ...]) -> JointsFile:
+    """Read ``joints.csv``; its joint columns must be exactly `joint_names` (any order)."""
+    path = Path(path)
+    header, rows = _rows(path)
+    if tuple(header[:len(_JOINTS_LEAD)]) != _JOINTS_LEAD:
+        raise PlaybackError(f"{path}: the header must start with {','.join(_JOINTS_LEAD)}")
+    names = [h for h in header[len(_JOINTS_LEAD):] if h not in _JOINTS_TAIL]
+    missing = [n for n in joint_names if n not in names]
+    extra = [n for n in names if n not in joint_names]
+    if missing or extra:
+        raise PlaybackError(
+            f"{path}: its joint columns do not match the robot model"
+            + (f"; missing: {', '.join(missing)}" if missing else "")
+            + (f"; not in the model: {', '.join(extra)}" if extra else ""))
+    col = {h: i for i, h in enumerate(header)}
+    data = _floats(path, rows, [col[h] for h in _JOINTS_LEAD], header)
+    q = _floats(path, rows, [col[n] for n in joint_names], header)
+    tick, t = data[:, 0], data[:, 1]
+    if len(rows) < 2:
+        raise PlaybackError(f"{path}: needs at least two ticks")
+    if np.any(np.diff(tick) != 1):
+        raise PlaybackError(f"{path}: the ticks are not consecutive")
+    period = float(t[1] - t[0])
+    if not period > 0 or np.abs(np.diff(t) - period).max() > 1e-6:
+        raise PlaybackError(f"{path}: the tick times are not evenly spaced")
+    return JointsFile(path=path, tick=tick.astype(int), t=t, base=data[:, 2:9], q=q,
+                      period=period)
+
+
+def read_trajectory(path: Path | str) -> Reference:
+    """Read the reference columns of ``trajectory.csv``."""
+    path = Path(path)
+    header, rows = _rows(path)
+    need = ("tick", "step", "heading", "com_x", "com_y", "com_z")
+    col = {h: i for i, h in enumerate(header)}
+    missing = [h for h in need if h not in col]
+    if missing:
+        raise PlaybackError(f"{path}: missing columns {', '.join(missing)}")
+    v = _floats(path, rows, [col[h] for h in need], header)
+    ticks = v[:, 0].astype(int)
+    return Reference(
+        path=path,
+        step={int(k): int(s) for k, s in zip(ticks, v[:, 1])},
+        heading={int(k): float(h) for k, h in zip(ticks, v[:, 2])},
+        com={int(k): c for k, c in zip(ticks, v[:, 3:6])},
+    )
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What the playback showed."""
+
+    ticks: int  # ticks played
+    period: float  # tick period [s]
+    end_time: float  # time of the last measurement [s]
+    wall_s: float  # wall-clock time of the simulation [s]
+    fallen: bool
+    fall_reason: str | None
+    fall_tick: int | None  # tick whose period ended fallen
+    fall_time: float | None  # [s]
+    fall_step: int | None  # step number of the reference at the fall tick
+    com_error: np.ndarray | None  # (3,) final measured minus reference CoM [m]
+    max_com_error: float | None  # largest horizontal CoM error while upright [m]
+    drift_threshold: float  # horizontal CoM error that counts as leaving the reference [m]
+    drift_time: float | None  # first time the CoM error exceeded it [s]
+    drift_tick: int | None
+    drift_step: int | None
+    heading_error: float | None  # final base yaw minus reference heading [rad], wrapped
+    max_tilt: float  # largest torso tilt while upright [rad]
+    worst_joint_error: float  # largest |q - q_ref| while upright [rad]
+    worst_joint: str  # its joint
+    worst_joint_time: float  # and when [s]
+
+    def lines(self) -> list[str]:
+        """The human-readable verdict."""
+        out = []
+        if self.fallen:
+            step = f", step {self.fall_step}" if self.fall_step is not None else ""
+            out.append(f"FELL at t = {self.fall_time:.2f} s (tick {self.fall_tick}{step}): "
+                       f"{self.fall_reason}")
+        else:
+            out.append(f"UPRIGHT: walked to the end ({self.ticks} ticks, t = "
+                       f"{self.end_time:.2f} s)")
+        if self.com_error is not None:
+            e = self.com_error
+            out.append(f"  final CoM error vs reference: {np.linalg.norm(e):.4f} m (horizontal "
+                       f"{np.linalg.norm(e[:2]):.4f} m, vertical {e[2]:+.4f} m)")
+            out.append(f"  final heading error: {math.degrees(self.heading_error):+.2f} deg")
+            if self.drift_time is not None:
+                out.append(f"  CoM first more than {self.drift_threshold:g} m off the reference "
+                           f"at t = {self.drift_time:.2f} s (tick {self.drift_tick}, step "
+                           f"{self.drift_step})")
+            else:
+                out.append(f"  CoM within {self.drift_threshold:g} m of the reference while "
+                           f"upright (max {self.max_com_error:.4f} m)")
+        else:
+            out.append("  final CoM and heading errors: no reference (--trajectory)")
+        out.append(f"  max torso tilt: {math.degrees(self.max_tilt):.2f} deg")
+        out.append(f"  worst joint tracking error: {math.degrees(self.worst_joint_error):.3f} deg "
+                   f"({self.worst_joint} at t = {self.worst_joint_time:.2f} s)")
+        out.append(f"  simulated {self.end_time:.2f} s in {self.wall_s:.2f} s wall "
+                   f"({self.end_time / max(self.wall_s, 1e-9):.1f}x real time)")
+        return out
+
+
+def _row(tick: int, s: MeasuredState, q_err: float) -> list:
+    def feet(f):
+        return [*f.position, f.yaw, *f.force, *f.torque, *f.cop]
+    vals = [*s.base_position, *s.base_orientation, *s.base_linear_velocity,
+            *s.base_angular_velocity, *s.com, *s.com_velocity, *feet(s.left), *feet(s.right),
+            *s.cop, s.tilt, q_err]
+    return [tick, repr(round(s.time, 9))] + ["" if math.isnan(v) else repr(float(v))
+                                             for v in vals] + [int(s.fallen)]
+
+
+DRIFT_M = 0.05  # default horizontal CoM error that counts as leaving the reference [m]
+
+
+def play(sim: Simulator, joints: JointsFile, reference: Reference | None = None,
+         out: Path | str | None = None, after_fall_s: float = 0.0,
+         start_s: float | None = None, end_s: float | None = None,
+         on_state: Callable[[int, MeasuredState], None] | None = None,
+         drift_m: float = DRIFT_M) -> Verdict:
+    """Play `joints` open loop from a reset at its first tick; write ``sim.csv`` to `out`.
+
+    Stops `after_fall_s` [s] after a fall (0: at the fall) or at the end of the file, or at
+    generator time `end_s`. The ticks before `start_s` are simulated but not written or passed
+    to `on_state(tick, state)`, which is called after every later tick.
+    """
+    f = None
+    writer = None
+    if out is not None:
+        f = open(out, "w", newline="", encoding="utf-8")
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(SIM_CSV_HEADER)
+    try:
+        return _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state,
+                     drift_m)
+    finally:
+        if f is not None:
+            f.close()
+
+
+def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state,
+          drift_m) -> Verdict:
+    names = sim.joint_names
+    dt = joints.period
+    sim.reset(joints.base[0], joints.q[0])
+    t0 = joints.t[0]
+    wall = time.perf_counter()
+    fall_tick = fall_time = None
+    stop_after = None
+    max_tilt = worst = 0.0
+    worst_joint, worst_time = names[0], 0.0
+    q_prev = joints.q[0]
+    ticks = 0
+    s = None
+    max_com = 0.0
+    drift_tick = drift_time = None
+    for k in range(len(joints.tick)):
+        tick, q_ref = int(joints.tick[k]), joints.q[k]
+        if end_s is not None and joints.t[k] >= end_s - 1e-9:
+            break
+        qd_ref = (q_ref - q_prev) / dt if k > 0 else np.zeros_like(q_ref)
+        q_prev = q_ref
+        s = sim.step(q_ref, qd_ref, dt)
+        ticks += 1
+        err = np.abs(s.q - q_ref)
+        j = int(np.argmax(err))
+        if not s.fallen:
+            if err[j] > worst:
+                worst, worst_joint, worst_time = float(err[j]), names[j], t0 + s.time
+            max_tilt = max(max_tilt, s.tilt)
+            if reference is not None and tick in reference.com:
+                e = float(np.hypot(*(s.com[:2] - reference.com[tick][:2])))
+                max_com = max(max_com, e)
+                if e > drift_m and drift_tick is None:
+                    drift_tick, drift_time = tick, t0 + s.time
+        elif fall_tick is None:
+            fall_tick, fall_time = tick, t0 + s.time
+            stop_after = s.time + after_fall_s
+        if start_s is None or joints.t[k] >= start_s - 1e-9:
+            if writer is not None:
+                writer.writerow(_row(tick, s, float(err[j])))
+            if on_state is not None:
+                on_state(tick, s)
+        if stop_after is not None and s.time >= stop_after - 1e-9:
+            break
+    wall = time.perf_counter() - wall
+    if s is None:
+        raise PlaybackError(f"{joints.path}: no tick to play before {end_s} s")
+    com_error = heading_error = None
+    fall_step = None
+    last = int(joints.tick[ticks - 1])
+    if reference is not None:
+        if fall_tick is not None:
+            fall_step = reference.step.get(fall_tick)
+        # Errors at the last measured state (the end of the walk, or where the fall stopped it).
+        if last in reference.com:
+            com_error = s.com - reference.com[last]
+            d = s.base_yaw - reference.heading[last]
+            heading_error = math.atan2(math.sin(d), math.cos(d))
+    return Verdict(
+        ticks=ticks, period=dt, end_time=t0 + s.time, wall_s=wall, fallen=s.fallen,
+        fall_reason=s.fall_reason, fall_tick=fall_tick, fall_time=fall_time,
+        fall_step=fall_step, com_error=com_error, heading_error=heading_error,
+        max_com_error=max_com if reference is not None else None, drift_threshold=drift_m,
+        drift_time=drift_time, drift_tick=drift_tick,
+        drift_step=reference.step.get(drift_tick) if reference and drift_tick is not None
+        else None,
+        max_tilt=max_tilt, worst_joint_error=worst, worst_joint=worst_joint,
+        worst_joint_time=worst_time)
