@@ -139,10 +139,11 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from .config import ConfigError
     from .playback import PlaybackError
+    from .render import GLUnavailable
 
     try:
         return _play(args) if args.command == "play" else _render(args)
-    except (ConfigError, PlaybackError, UsageError) as e:
+    except (ConfigError, PlaybackError, UsageError, GLUnavailable) as e:
         print(f"wpg_sim: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     except OSError as e:

@@ -119,7 +119,7 @@ class Simulator:
         robot, settings = cfg.robot, cfg.sim
         spec = mujoco.MjSpec.from_file(str(robot.urdf))
         spec.compiler.fusestatic = False  # keep the massless frames (soles, ankles) as bodies
-        spec.compiler.discardvisual = True
+        spec.compiler.discardvisual = False  # True would also drop the floor's material
         spec.modelname = robot.name
         root = spec.worldbody.first_body()
         if root is None or root.name != robot.root_link:
@@ -438,11 +438,13 @@ def _add_look(spec: mujoco.MjSpec) -> None:
     spec.add_texture(name="checker", type=mujoco.mjtTexture.mjTEXTURE_2D,
                      builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
                      rgb1=[0.82, 0.84, 0.86], rgb2=[0.55, 0.58, 0.62])
-    mat = spec.add_material(name="floor", texrepeat=[1.0, 1.0], texuniform=True,
-                            reflectance=0.05)
+    # No reflectance: reflections and shadows are what costs in software rendering.
+    mat = spec.add_material(name="floor", texrepeat=[1.0, 1.0], texuniform=True)
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "checker"
     spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
                      builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=64, height=64,
-                     rgb1=[0.75, 0.82, 0.9], rgb2=[0.3, 0.35, 0.45])
+                     rgb1=[0.85, 0.9, 0.96], rgb2=[0.55, 0.62, 0.72])
     spec.worldbody.add_light(name="sun", pos=[0.0, 0.0, 5.0], dir=[0.2, 0.3, -1.0],
-                             diffuse=[0.8, 0.8, 0.8], castshadow=True)
+                             diffuse=[0.6, 0.6, 0.6], castshadow=True)
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    spec.visual.headlight.diffuse = [0.45, 0.45, 0.45]

@@ -38,11 +38,12 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from .physics import MeasuredState, Simulator
+if TYPE_CHECKING:  # no MuJoCo import here: the renderer's GL backend is chosen first
+    from .physics import MeasuredState, Simulator
 
 __all__ = ["JointsFile", "PlaybackError", "Reference", "SIM_CSV_HEADER", "Verdict",
            "play", "read_joints", "read_trajectory"]
@@ -172,13 +173,13 @@ class Verdict:
     fall_tick: int | None  # tick whose period ended fallen
     fall_time: float | None  # [s]
     fall_step: int | None  # step number of the reference at the fall tick
-    com_error: np.ndarray | None  # (3,) final measured minus reference CoM [m]
+    com_error: np.ndarray | None  # (3,) measured minus reference CoM at the end or the fall [m]
     max_com_error: float | None  # largest horizontal CoM error while upright [m]
     drift_threshold: float  # horizontal CoM error that counts as leaving the reference [m]
     drift_time: float | None  # first time the CoM error exceeded it [s]
     drift_tick: int | None
     drift_step: int | None
-    heading_error: float | None  # final base yaw minus reference heading [rad], wrapped
+    heading_error: float | None  # base yaw minus reference heading, same instant [rad], wrapped
     max_tilt: float  # largest torso tilt while upright [rad]
     worst_joint_error: float  # largest |q - q_ref| while upright [rad]
     worst_joint: str  # its joint
@@ -196,9 +197,10 @@ class Verdict:
                        f"{self.end_time:.2f} s)")
         if self.com_error is not None:
             e = self.com_error
-            out.append(f"  final CoM error vs reference: {np.linalg.norm(e):.4f} m (horizontal "
+            when = "at the fall" if self.fallen else "at the end"
+            out.append(f"  CoM error vs reference {when}: {np.linalg.norm(e):.4f} m (horizontal "
                        f"{np.linalg.norm(e[:2]):.4f} m, vertical {e[2]:+.4f} m)")
-            out.append(f"  final heading error: {math.degrees(self.heading_error):+.2f} deg")
+            out.append(f"  heading error {when}: {math.degrees(self.heading_error):+.2f} deg")
             if self.drift_time is not None:
                 out.append(f"  CoM first more than {self.drift_threshold:g} m off the reference "
                            f"at t = {self.drift_time:.2f} s (tick {self.drift_tick}, step "
@@ -270,6 +272,7 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
     s = None
     max_com = 0.0
     drift_tick = drift_time = None
+    at_fall = None
     for k in range(len(joints.tick)):
         tick, q_ref = int(joints.tick[k]), joints.q[k]
         if end_s is not None and joints.t[k] >= end_s - 1e-9:
@@ -290,7 +293,7 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
                 if e > drift_m and drift_tick is None:
                     drift_tick, drift_time = tick, t0 + s.time
         elif fall_tick is None:
-            fall_tick, fall_time = tick, t0 + s.time
+            fall_tick, fall_time, at_fall = tick, t0 + s.time, s
             stop_after = s.time + after_fall_s
         if start_s is None or joints.t[k] >= start_s - 1e-9:
             if writer is not None:
@@ -304,14 +307,14 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
         raise PlaybackError(f"{joints.path}: no tick to play before {end_s} s")
     com_error = heading_error = None
     fall_step = None
-    last = int(joints.tick[ticks - 1])
+    # Errors at the end of the walk, or at the fall.
+    last, at = (int(joints.tick[ticks - 1]), s) if fall_tick is None else (fall_tick, at_fall)
     if reference is not None:
         if fall_tick is not None:
             fall_step = reference.step.get(fall_tick)
-        # Errors at the last measured state (the end of the walk, or where the fall stopped it).
         if last in reference.com:
-            com_error = s.com - reference.com[last]
-            d = s.base_yaw - reference.heading[last]
+            com_error = at.com - reference.com[last]
+            d = at.base_yaw - reference.heading[last]
             heading_error = math.atan2(math.sin(d), math.cos(d))
     return Verdict(
         ticks=ticks, period=dt, end_time=t0 + s.time, wall_s=wall, fallen=s.fallen,
