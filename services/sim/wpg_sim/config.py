@@ -104,7 +104,6 @@ class RobotInfo:
     joints: tuple[str, ...]  # revolute/continuous joints, URDF element order
     left_sole: str  # sole frames (URDF links): centre of the sole's bottom face
     right_sole: str
-    torso: str  # torso frame (URDF link): its tilt is a fall criterion
     sole_length_m: float  # sole contact rectangle, heel to toe [m]
     sole_width_m: float  # sole contact rectangle width [m]
     home: dict[str, float]  # home posture [rad]; joints not listed are at 0
@@ -128,7 +127,7 @@ class FallCriteria:
     """When the robot counts as fallen (checked at the end of every step() period)."""
 
     min_base_height_ratio: float  # base above floor < ratio x its height at reset [-]
-    max_tilt_deg: float  # torso z axis more than this from vertical [deg]
+    max_tilt_deg: float  # base (root link) z axis more than this from vertical [deg]
     non_foot_contact: bool  # any link other than the feet touching the floor
 
 
@@ -357,7 +356,7 @@ def load_robot(path: Path | str) -> RobotInfo:
     urdf = Path(os.path.normpath(path.parent / top.string("urdf")))
     info = _read_urdf(urdf, path)
     frames = top.sub("frames")
-    sole_frames = {k: frames.string(k) for k in ("left_sole", "right_sole", "torso")}
+    sole_frames = {k: frames.string(k) for k in ("left_sole", "right_sole")}
     for k, link in sole_frames.items():
         if link not in info.links:
             raise frames.error(k, f"{link!r} is not a link of {_show(urdf)}")
@@ -374,7 +373,7 @@ def load_robot(path: Path | str) -> RobotInfo:
     return RobotInfo(
         path=path, name=name, urdf=urdf, root_link=info.root_link, links=info.links,
         joints=info.joints, left_sole=sole_frames["left_sole"],
-        right_sole=sole_frames["right_sole"], torso=sole_frames["torso"], sole_length_m=length,
+        right_sole=sole_frames["right_sole"], sole_length_m=length,
         sole_width_m=width, home=home, servos=servos)
 
 

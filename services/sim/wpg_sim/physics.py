@@ -90,7 +90,7 @@ class MeasuredState:
     left: FootState  # left sole pose and the floor's wrench on the left foot
     right: FootState  # the same for the right foot
     cop: np.ndarray  # (2,) CoP (= ZMP on flat ground) of all floor contacts, xy [m]; or NaN
-    tilt: float  # angle of the torso frame's z axis from the vertical [rad]
+    tilt: float  # angle of the base (root link) z axis from the vertical [rad]
     fallen: bool  # sticky fall flag (see config/sim.toml [fall])
     fall_reason: str | None  # why it fell, once fallen
 
@@ -197,7 +197,6 @@ class Simulator:
         self.kd = np.array([s.kd for s in servos])
         self.effort = np.array([s.effort for s in servos])
         self._root = m.body(robot.root_link).id
-        self._torso = m.body(robot.torso).id
         self._soles = (m.body(robot.left_sole).id, m.body(robot.right_sole).id)
         self._floor = m.geom("floor").id
         # Feet: the body carrying each sole frame rigidly (up through joint-less bodies to the
@@ -325,8 +324,7 @@ class Simulator:
         # Free joint velocity: linear of the body origin in world, angular in the body frame.
         vel = d.qvel[:6]
         left, right, cop, floor_force = self._contacts()
-        torso_z = d.xmat[self._torso].reshape(3, 3)[:, 2]
-        tilt = math.acos(max(-1.0, min(1.0, float(torso_z[2]))))
+        tilt = math.acos(max(-1.0, min(1.0, float(rot[2, 2]))))
         state = MeasuredState(
             time=self.time,
             base_position=d.xpos[root].copy(),
@@ -403,7 +401,7 @@ class Simulator:
             return (f"base {h:.3f} m above the floor, below {fall.min_base_height_ratio:.0%} of "
                     f"its {self._base_height0:.3f} m at reset")
         if math.degrees(s.tilt) > fall.max_tilt_deg:
-            return f"torso tilted {math.degrees(s.tilt):.1f} deg (limit {fall.max_tilt_deg:g} deg)"
+            return f"base tilted {math.degrees(s.tilt):.1f} deg (limit {fall.max_tilt_deg:g} deg)"
         if fall.non_foot_contact:
             for i in range(d.ncon):
                 c = d.contact[i]

@@ -26,9 +26,16 @@ period (``t = t_k + period``), SI units, world frame:
     lfoot_cop_x, lfoot_cop_y     left foot CoP on the floor [m] (empty below the threshold)
     rfoot_...                    the same for the right foot
     cop_x, cop_y                 CoP of all floor contacts (= ZMP) [m] (empty when airborne)
-    tilt                         torso tilt from the vertical [rad]
+    tilt                         base (root link) tilt from the vertical [rad]
     q_err_max                    largest |q - q_ref| over the joints [rad]
     fallen                       0 upright, 1 fallen (sticky)
+
+Verdict: upright to the end or fallen (when, tick, step of the reference, why); the CoM and
+heading errors against the reference at the end (or at the fall); the first time the CoM was
+more than ``DRIFT_M`` off the reference horizontally; the largest base tilt; the worst joint
+tracking error, |q - q_ref| at the end of each tick against the target held during it (with a
+sample-and-hold target this includes up to one tick of motion: about 1 deg at 100 Hz, 0.4 deg
+at 1 kHz on the shipped walks).
 """
 
 from __future__ import annotations
@@ -165,6 +172,7 @@ class Verdict:
     """What the playback showed."""
 
     ticks: int  # ticks played
+    complete: bool  # every tick of the file was played (no fall, no end time)
     period: float  # tick period [s]
     end_time: float  # time of the last measurement [s]
     wall_s: float  # wall-clock time of the simulation [s]
@@ -180,7 +188,7 @@ class Verdict:
     drift_tick: int | None
     drift_step: int | None
     heading_error: float | None  # base yaw minus reference heading, same instant [rad], wrapped
-    max_tilt: float  # largest torso tilt while upright [rad]
+    max_tilt: float  # largest base tilt while upright [rad]
     worst_joint_error: float  # largest |q - q_ref| while upright [rad]
     worst_joint: str  # its joint
     worst_joint_time: float  # and when [s]
@@ -192,8 +200,11 @@ class Verdict:
             step = f", step {self.fall_step}" if self.fall_step is not None else ""
             out.append(f"FELL at t = {self.fall_time:.2f} s (tick {self.fall_tick}{step}): "
                        f"{self.fall_reason}")
-        else:
+        elif self.complete:
             out.append(f"UPRIGHT: walked to the end ({self.ticks} ticks, t = "
+                       f"{self.end_time:.2f} s)")
+        else:
+            out.append(f"UPRIGHT until the requested end ({self.ticks} ticks, t = "
                        f"{self.end_time:.2f} s)")
         if self.com_error is not None:
             e = self.com_error
@@ -210,7 +221,7 @@ class Verdict:
                            f"upright (max {self.max_com_error:.4f} m)")
         else:
             out.append("  final CoM and heading errors: no reference (--trajectory)")
-        out.append(f"  max torso tilt: {math.degrees(self.max_tilt):.2f} deg")
+        out.append(f"  max base tilt: {math.degrees(self.max_tilt):.2f} deg")
         out.append(f"  worst joint tracking error: {math.degrees(self.worst_joint_error):.3f} deg "
                    f"({self.worst_joint} at t = {self.worst_joint_time:.2f} s)")
         out.append(f"  simulated {self.end_time:.2f} s in {self.wall_s:.2f} s wall "
@@ -317,7 +328,8 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
             d = at.base_yaw - reference.heading[last]
             heading_error = math.atan2(math.sin(d), math.cos(d))
     return Verdict(
-        ticks=ticks, period=dt, end_time=t0 + s.time, wall_s=wall, fallen=s.fallen,
+        ticks=ticks, complete=ticks == len(joints.tick), period=dt, end_time=t0 + s.time,
+        wall_s=wall, fallen=s.fallen,
         fall_reason=s.fall_reason, fall_tick=fall_tick, fall_time=fall_time,
         fall_step=fall_step, com_error=com_error, heading_error=heading_error,
         max_com_error=max_com if reference is not None else None, drift_threshold=drift_m,
