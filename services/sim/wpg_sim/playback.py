@@ -9,7 +9,8 @@ for one tick period, the joint velocity the networked IK publishes.
 
 Optional reference, ``trajectory.csv`` (same run): its ``step``, ``heading`` [rad] and
 ``com_x, com_y, com_z`` [m] columns give the step number of a fall and the final CoM and heading
-errors.
+errors; its ``zmp_ref_x, zmp_ref_y`` [m] columns, when present, the measured CoP's distance from
+the reference ZMP.
 
 Output, ``sim.csv``, one row per played tick k, the state measured at the *end* of tick k's
 period (``t = t_k + period``), SI units, world frame:
@@ -64,7 +65,6 @@ SIM_CSV_HEADER: tuple[str, ...] = (
     "cop_x", "cop_y", "tilt", "q_err_max", "fallen",
 )
 _JOINTS_LEAD = ("tick", "t", "x", "y", "z", "qx", "qy", "qz", "qw")
-_JOINTS_TAIL = ("err_feet", "err_com", "err_waist", "err_torso", "err_posture")
 
 
 class PlaybackError(Exception):
@@ -91,6 +91,7 @@ class Reference:
     step: dict[int, int]  # tick -> step number
     heading: dict[int, float]  # tick -> heading [rad]
     com: dict[int, np.ndarray]  # tick -> reference CoM [m]
+    zmp: dict[int, np.ndarray]  # tick -> reference ZMP, world xy [m] (empty if not in the file)
 
 
 def _rows(path: Path) -> tuple[list[str], list[list[str]]]:
@@ -125,7 +126,8 @@ def read_joints(path: Path | str, joint_names: tuple[str, ...]) -> JointsFile:
     header, rows = _rows(path)
     if tuple(header[:len(_JOINTS_LEAD)]) != _JOINTS_LEAD:
         raise PlaybackError(f"{path}: the header must start with {','.join(_JOINTS_LEAD)}")
-    names = [h for h in header[len(_JOINTS_LEAD):] if h not in _JOINTS_TAIL]
+    # The IK's error columns (err_feet, err_com, ...) are not joints.
+    names = [h for h in header[len(_JOINTS_LEAD):] if not h.startswith("err_")]
     missing = [n for n in joint_names if n not in names]
     extra = [n for n in names if n not in joint_names]
     if missing or extra:
@@ -159,11 +161,16 @@ def read_trajectory(path: Path | str) -> Reference:
         raise PlaybackError(f"{path}: missing columns {', '.join(missing)}")
     v = _floats(path, rows, [col[h] for h in need], header)
     ticks = v[:, 0].astype(int)
+    zmp = {}
+    if "zmp_ref_x" in col and "zmp_ref_y" in col:
+        z = _floats(path, rows, [col["zmp_ref_x"], col["zmp_ref_y"]], header)
+        zmp = {int(k): p for k, p in zip(ticks, z)}
     return Reference(
         path=path,
         step={int(k): int(s) for k, s in zip(ticks, v[:, 1])},
         heading={int(k): float(h) for k, h in zip(ticks, v[:, 2])},
         com={int(k): c for k, c in zip(ticks, v[:, 3:6])},
+        zmp=zmp,
     )
 
 
@@ -187,6 +194,8 @@ class Verdict:
     drift_time: float | None  # first time the CoM error exceeded it [s]
     drift_tick: int | None
     drift_step: int | None
+    zmp_rms: float | None  # RMS distance of the measured CoP from the reference ZMP [m]
+    zmp_max: float | None  # its largest value [m], both while upright with a defined CoP
     heading_error: float | None  # base yaw minus reference heading, same instant [rad], wrapped
     max_tilt: float  # largest base tilt while upright [rad]
     worst_joint_error: float  # largest |q - q_ref| while upright [rad]
@@ -221,6 +230,9 @@ class Verdict:
                            f"upright (max {self.max_com_error:.4f} m)")
         else:
             out.append("  final CoM and heading errors: no reference (--trajectory)")
+        if self.zmp_rms is not None:
+            out.append(f"  measured CoP vs reference ZMP: RMS {self.zmp_rms:.4f} m, max "
+                       f"{self.zmp_max:.4f} m")
         out.append(f"  max base tilt: {math.degrees(self.max_tilt):.2f} deg")
         out.append(f"  worst joint tracking error: {math.degrees(self.worst_joint_error):.3f} deg "
                    f"({self.worst_joint} at t = {self.worst_joint_time:.2f} s)")
@@ -284,6 +296,7 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
     max_com = 0.0
     drift_tick = drift_time = None
     at_fall = None
+    zmp_err: list[float] = []
     for k in range(len(joints.tick)):
         tick, q_ref = int(joints.tick[k]), joints.q[k]
         if end_s is not None and joints.t[k] >= end_s - 1e-9:
@@ -303,6 +316,8 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
                 max_com = max(max_com, e)
                 if e > drift_m and drift_tick is None:
                     drift_tick, drift_time = tick, t0 + s.time
+                if tick in reference.zmp and not math.isnan(s.cop[0]):
+                    zmp_err.append(float(np.hypot(*(s.cop - reference.zmp[tick]))))
         elif fall_tick is None:
             fall_tick, fall_time, at_fall = tick, t0 + s.time, s
             stop_after = s.time + after_fall_s
@@ -336,5 +351,7 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
         drift_time=drift_time, drift_tick=drift_tick,
         drift_step=reference.step.get(drift_tick) if reference and drift_tick is not None
         else None,
+        zmp_rms=float(np.sqrt(np.mean(np.square(zmp_err)))) if zmp_err else None,
+        zmp_max=max(zmp_err) if zmp_err else None,
         max_tilt=max_tilt, worst_joint_error=worst, worst_joint=worst_joint,
         worst_joint_time=worst_time)
