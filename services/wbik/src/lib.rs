@@ -30,6 +30,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+mod centroidal;
 mod ik;
 mod kinematics;
 mod linalg;
@@ -39,6 +40,10 @@ mod qp;
 mod spatial;
 mod stack;
 
+pub use centroidal::{
+    BaseAndJoints, CentroidalData, CentroidalError, CentroidalModel, CentroidalSample,
+    STANDARD_GRAVITY, Stencil, ZmpSettings, whole_body_zmp, zmp_from_momentum_rate,
+};
 pub use ik::{IkError, IkResult, LIMIT_TOLERANCE, TASK_TOLERANCE, WholeBodyIk};
 pub use kinematics::{KinematicsData, integrate};
 pub use model::{FrameId, ModelError, RobotModel, TaskFrames};
