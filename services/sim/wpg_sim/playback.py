@@ -33,7 +33,10 @@ period (``t = t_k + period``), SI units, world frame:
 
 Verdict: upright to the end or fallen (when, tick, step of the reference, why); the CoM and
 heading errors against the reference at the end (or at the fall); the first time the CoM was
-more than ``DRIFT_M`` off the reference horizontally; the largest base tilt; the worst joint
+more than ``DRIFT_M`` off the reference horizontally; the measured CoP against the reference ZMP;
+in single support (one foot carrying ``SINGLE_SUPPORT`` of the load), how often the stance
+foot's CoP is on its sole's edge and how far the sole tilts (the foot tipping over an edge:
+the reference asks for more ankle torque than the sole can take); the largest base tilt; the worst joint
 tracking error, |q - q_ref| at the end of each tick against the target held during it (with a
 sample-and-hold target this includes up to one tick of motion: about 1 deg at 100 Hz, 0.4 deg
 at 1 kHz on the shipped walks).
@@ -196,6 +199,8 @@ class Verdict:
     drift_step: int | None
     zmp_rms: float | None  # RMS distance of the measured CoP from the reference ZMP [m]
     zmp_max: float | None  # its largest value [m], both while upright with a defined CoP
+    edge_fraction: float  # share of single-support ticks with the stance foot's CoP on its edge
+    max_stance_tilt: float  # largest tilt of the stance foot's sole in single support [rad]
     heading_error: float | None  # base yaw minus reference heading, same instant [rad], wrapped
     max_tilt: float  # largest base tilt while upright [rad]
     worst_joint_error: float  # largest |q - q_ref| while upright [rad]
@@ -233,6 +238,9 @@ class Verdict:
         if self.zmp_rms is not None:
             out.append(f"  measured CoP vs reference ZMP: RMS {self.zmp_rms:.4f} m, max "
                        f"{self.zmp_max:.4f} m")
+        out.append(f"  single support: the stance foot's CoP on its sole's edge (within "
+                   f"{EDGE_M * 1000:g} mm) {100 * self.edge_fraction:.0f} % of the time, the sole "
+                   f"tilted up to {math.degrees(self.max_stance_tilt):.2f} deg")
         out.append(f"  max base tilt: {math.degrees(self.max_tilt):.2f} deg")
         out.append(f"  worst joint tracking error: {math.degrees(self.worst_joint_error):.3f} deg "
                    f"({self.worst_joint} at t = {self.worst_joint_time:.2f} s)")
@@ -252,6 +260,18 @@ def _row(tick: int, s: MeasuredState, q_err: float) -> list:
 
 
 DRIFT_M = 0.05  # default horizontal CoM error that counts as leaving the reference [m]
+EDGE_M = 0.005  # the stance foot's CoP this close to its sole's border: on the edge [m]
+SINGLE_SUPPORT = 0.9  # a foot carrying this share of the floor's normal force is the stance foot
+
+
+def _margin(foot, length: float, width: float) -> float:
+    """Distance of the foot's CoP inside its sole rectangle [m] (negative outside)."""
+    x, y, z, w = foot.orientation
+    # Sole x and y axes in world (rotation matrix columns of the quaternion).
+    ax = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)])
+    ay = np.array([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)])
+    d = np.array([foot.cop[0], foot.cop[1], 0.0]) - foot.position
+    return min(length / 2 - abs(float(d @ ax)), width / 2 - abs(float(d @ ay)))
 
 
 def play(sim: Simulator, joints: JointsFile, reference: Reference | None = None,
@@ -297,6 +317,9 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
     drift_tick = drift_time = None
     at_fall = None
     zmp_err: list[float] = []
+    single = on_edge = 0
+    stance_tilt = 0.0
+    length, width = sim.cfg.robot.sole_length_m, sim.cfg.robot.sole_width_m
     for k in range(len(joints.tick)):
         tick, q_ref = int(joints.tick[k]), joints.q[k]
         if end_s is not None and joints.t[k] >= end_s - 1e-9:
@@ -311,6 +334,13 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
             if err[j] > worst:
                 worst, worst_joint, worst_time = float(err[j]), names[j], t0 + s.time
             max_tilt = max(max_tilt, s.tilt)
+            total = s.left.normal_force + s.right.normal_force
+            for f in (s.left, s.right):
+                if total > 0 and f.normal_force >= SINGLE_SUPPORT * total:
+                    single += 1
+                    on_edge += _margin(f, length, width) < EDGE_M
+                    x, y = f.orientation[0], f.orientation[1]
+                    stance_tilt = max(stance_tilt, math.acos(min(1.0, 1 - 2 * (x * x + y * y))))
             if reference is not None and tick in reference.com:
                 e = float(np.hypot(*(s.com[:2] - reference.com[tick][:2])))
                 max_com = max(max_com, e)
@@ -353,5 +383,6 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
         else None,
         zmp_rms=float(np.sqrt(np.mean(np.square(zmp_err)))) if zmp_err else None,
         zmp_max=max(zmp_err) if zmp_err else None,
+        edge_fraction=on_edge / max(single, 1), max_stance_tilt=stance_tilt,
         max_tilt=max_tilt, worst_joint_error=worst, worst_joint=worst_joint,
         worst_joint_time=worst_time)
