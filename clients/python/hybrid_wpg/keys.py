@@ -15,8 +15,9 @@ ROOT = "wpg"
 
 #: The four gait services, in data-flow order (the ``{service}`` segment).
 PIPELINE: Tuple[str, ...] = ("footstep", "sync", "lateral", "wbik")
-#: Every ``{service}`` segment: the pipeline and the external tick source.
-SERVICES: Tuple[str, ...] = PIPELINE + ("clock",)
+#: Every ``{service}`` segment: the pipeline, the external tick source and the simulated robot
+#: (or a real robot's driver), in the order of ``Service`` in keys.rs.
+SERVICES: Tuple[str, ...] = PIPELINE + ("clock", "sim")
 
 _ROBOT_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
@@ -72,10 +73,13 @@ JOINTS = Topic("wbik", "joints", "JointState")
 ROBOT_INFO = Topic("wbik", "info", "RobotInfo")
 #: Footstep generator state after each tick, to resume after a restart; ``Snapshot``.
 SNAPSHOT = Topic("footstep", "snapshot", "Snapshot")
+#: Measured state of the robot after each tick's joints were applied (simulator or robot
+#: driver → gait, users); ``SimState``.
+SIM_STATE = Topic("sim", "state", "SimState")
 
 #: Every data topic (the per-service ``status`` topics and liveliness tokens come on top).
 ALL_TOPICS: Tuple[Topic, ...] = (
-    CLOCK, COMMAND, ACK, GAIT_STATE, PREVIEW, REFERENCE, JOINTS, ROBOT_INFO, SNAPSHOT
+    CLOCK, COMMAND, ACK, GAIT_STATE, PREVIEW, REFERENCE, JOINTS, ROBOT_INFO, SNAPSHOT, SIM_STATE
 )
 
 

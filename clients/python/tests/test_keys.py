@@ -52,7 +52,9 @@ def test_root_and_services() -> None:
 
 def test_every_topic_constant() -> None:
     topics = rust_topics()
-    assert len(topics) == 9
+    consts = re.findall(r"pub const (\w+): Topic\b", KEYS_RS)
+    assert sorted(topics) == sorted(consts), "a Topic constant of keys.rs the pattern missed"
+    assert len(topics) == 10
     for const, topic in topics.items():
         assert getattr(keys, const) == topic, const
         assert hasattr(wire, topic.message), topic.message
@@ -85,6 +87,7 @@ def test_alive_keys_name_their_service() -> None:
     assert keys.service_of_alive_key("wpg/coman/alive/sync") == "sync"
     assert keys.service_of_alive_key("wpg/coman/alive/sync/x") is None
     assert keys.service_of_alive_key("wpg/coman/alive/bogus") is None
+    assert keys.service_of_alive_key(keys.alive("coman", "sim")) == "sim"
     assert keys.robot_of_key(keys.alive("coman", "wbik")) == "coman"
 
 
