@@ -323,7 +323,7 @@ class Simulator:
         rot = d.xmat[root].reshape(3, 3)
         # Free joint velocity: linear of the body origin in world, angular in the body frame.
         vel = d.qvel[:6]
-        left, right, cop, floor_force = self._contacts()
+        left, right, cop, other_geom, other_fz = self._contacts()
         tilt = math.acos(max(-1.0, min(1.0, float(rot[2, 2]))))
         state = MeasuredState(
             time=self.time,
@@ -344,53 +344,58 @@ class Simulator:
             fall_reason=None,
         )
         if self._fallen is None:
-            self._fallen = self._fall_reason(state, floor_force)
+            self._fallen = self._fall_reason(state, other_geom, other_fz)
         if self._fallen is not None:
             state = _replace_fall(state, self._fallen)
         return state
 
-    def _contacts(self) -> tuple[FootState, FootState, np.ndarray, np.ndarray]:
-        """Per-foot floor wrenches, the overall CoP, and the floor force on other links."""
+    def _contacts(self) -> tuple[FootState, FootState, np.ndarray, int, float]:
+        """Per-foot floor wrenches, the overall CoP, and the first other link's geom touching
+        the floor (-1 if none) with the floor's normal force on such links [N]."""
         m, d = self.model, self.data
+        origins = d.xpos[list(self._soles)]
         force = np.zeros((3, 3))  # rows: left foot, right foot, any other link
         torque = np.zeros((3, 3))  # about the sole origins (feet) / the world origin (total)
-        origins = [d.xpos[s] for s in self._soles]
-        total_f = np.zeros(3)
-        total_m = np.zeros(3)  # about the world origin
-        f6 = self._f6
-        floor = self._floor
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if c.geom1 == floor:
-                other, sign = c.geom2, 1.0
-            elif c.geom2 == floor:
-                other, sign = c.geom1, -1.0
-            else:
-                continue  # self contact
-            mujoco.mj_contactForce(m, d, i, f6)
-            frame = c.frame.reshape(3, 3)  # rows: normal (geom1 -> geom2), tangents
-            # f6 is the force of geom1 on geom2 in the contact frame.
-            fw = sign * (frame.T @ f6[:3])
-            tw = sign * (frame.T @ f6[3:])
-            p = c.pos
-            side = self._foot_of_geom[other]
-            row = side if side >= 0 else 2
-            force[row] += fw
-            if side >= 0:
-                torque[side] += np.cross(p - origins[side], fw) + tw
-            total_f += fw
-            total_m += np.cross(p, fw) + tw
+        n = d.ncon
+        other_geom = -1
+        if n:
+            con = d.contact
+            g1, g2 = con.geom1[:n], con.geom2[:n]
+            on1, on2 = g1 == self._floor, g2 == self._floor
+            idx = np.flatnonzero(on1 | on2)  # floor contacts (the others are self contacts)
+            if idx.size:
+                f6 = self._f6
+                local = np.empty((idx.size, 6))
+                for k, i in enumerate(idx):
+                    mujoco.mj_contactForce(m, d, int(i), f6)  # geom1 on geom2, contact frame
+                    local[k] = f6
+                frames = con.frame[idx].reshape(-1, 3, 3)  # rows: normal (geom1 -> 2), tangents
+                sign = np.where(on1[idx], 1.0, -1.0)[:, None]  # force on the non-floor geom
+                fw = sign * np.einsum("nji,nj->ni", frames, local[:, :3])
+                tw = sign * np.einsum("nji,nj->ni", frames, local[:, 3:])
+                other = np.where(on1[idx], g2[idx], g1[idx])
+                side = self._foot_of_geom[other]
+                rows = np.where(side >= 0, side, 2)
+                lever = con.pos[idx] - np.where((side >= 0)[:, None], origins[rows % 2], 0.0)
+                moment = _cross(lever, fw) + tw  # about the sole origins, or world (others)
+                np.add.at(force, rows, fw)
+                np.add.at(torque, rows, moment)
+                if np.any(side < 0):
+                    other_geom = int(other[side < 0][0])
+        total_f = force.sum(axis=0)
+        # Total moment about the world origin: each foot's moment moved from its sole origin.
+        total_m = torque.sum(axis=0) + _cross(origins, force[:2]).sum(axis=0)
         threshold = self.cfg.sim.cop_min_force_ratio * self.weight
         feet = []
-        for side in (0, 1):
-            f, t, o = force[side], torque[side], origins[side]
+        for s in (0, 1):
+            f, t, o = force[s], torque[s], origins[s]
             feet.append(FootState(position=o.copy(),
-                                  orientation=xyzw_from_wxyz(d.xquat[self._soles[side]]),
+                                  orientation=xyzw_from_wxyz(d.xquat[self._soles[s]]),
                                   force=f, torque=t, cop=_cop(f, t, o, threshold)))
         cop = _cop(total_f, total_m, np.zeros(3), threshold)
-        return feet[0], feet[1], cop, force[2]
+        return feet[0], feet[1], cop, other_geom, float(force[2, 2])
 
-    def _fall_reason(self, s: MeasuredState, other_force: np.ndarray) -> str | None:
+    def _fall_reason(self, s: MeasuredState, other_geom: int, other_fz: float) -> str | None:
         fall = self.cfg.sim.fall
         m, d = self.model, self.data
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))) or \
@@ -402,16 +407,17 @@ class Simulator:
                     f"its {self._base_height0:.3f} m at reset")
         if math.degrees(s.tilt) > fall.max_tilt_deg:
             return f"base tilted {math.degrees(s.tilt):.1f} deg (limit {fall.max_tilt_deg:g} deg)"
-        if fall.non_foot_contact:
-            for i in range(d.ncon):
-                c = d.contact[i]
-                if self._floor in (c.geom1, c.geom2):
-                    other = c.geom2 if c.geom1 == self._floor else c.geom1
-                    if self._foot_of_geom[other] < 0:
-                        body = m.body(m.geom_bodyid[other]).name
-                        return (f"{body} touches the floor ({float(other_force[2]):.0f} N on "
-                                "links other than the feet)")
+        if fall.non_foot_contact and other_geom >= 0:
+            body = m.body(m.geom_bodyid[other_geom]).name
+            return f"{body} touches the floor ({other_fz:.0f} N on links other than the feet)"
         return None
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (n, 3) arrays (numpy's np.cross is slow on small arrays)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                     a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
 
 
 def _cop(f: np.ndarray, t: np.ndarray, origin: np.ndarray, threshold: float) -> np.ndarray:
