@@ -12,6 +12,11 @@ about z), velocities in m/s, accelerations in m/s², quaternions ``(x, y, z, w)`
 
 Only the standard library is used. Fixed-size arrays and sequences decode to tuples, byte
 sequences to ``bytes``; every message and nested type is a frozen dataclass.
+
+Schema 2 (this module): the ZMP reference is 2-D and piecewise linear in the world frame
+(:class:`ZmpSegment`), the preview controller's state is :class:`CartTableState` on both world
+axes (``CartesianRef.cart_table``), :class:`SagittalState` carries ``waist_yaw`` instead of
+``lateral_origin``, and :class:`SimState` is the measured state of the (simulated) robot.
 """
 
 from __future__ import annotations
@@ -20,10 +25,12 @@ import enum
 import math
 import struct
 from dataclasses import dataclass, fields, is_dataclass
-from typing import Any, Callable, ClassVar, Dict, List, Optional, Tuple, Type, TypeVar, Union, cast
+from typing import (
+    Any, Callable, ClassVar, Dict, List, Optional, Sequence, Tuple, Type, TypeVar, Union, cast,
+)
 
 #: Version of the message schemas; a payload with another version is refused.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 #: Length of the prefix before the body [bytes].
 PREFIX_LEN = 4
 #: Largest body a decoder accepts [bytes] (4 MiB, `MAX_PAYLOAD` of common/src/wire.rs).
@@ -194,7 +201,9 @@ class Support:
 
 @dataclass(frozen=True)
 class Double(Support):
-    """Both feet (only while standing: Idle, the weight shift, after the closing step)."""
+    """Both feet: the short double support at the start of every step (the ZMP moving from the
+    old stance sole to the new one), and standing (Idle, the weight shift before the first
+    step)."""
 
 
 @dataclass(frozen=True)
@@ -249,16 +258,20 @@ class SagittalState:
     heading: float
     #: dψ/dt [rad/s].
     heading_rate: float
-    #: Sagittal CoM point: the CoM without its lateral swing, world xy [m].
+    #: Yaw of the waist reference [rad]: the heading, with each steering step's turn spread
+    #: over that step and the next (low upper-body yaw acceleration); it ends on the heading.
+    waist_yaw: float
+    #: CoM of the sagittal template (the compass walker): on the path midway between the feet,
+    #: moving at the commanded speed, world xy [m]. The reference CoM is the preview
+    #: controller's (:attr:`CartesianRef.com`), equal to this one along the path in steady
+    #: straight walking.
     com_sag: Tuple[float, float]
     #: Its velocity, world xy [m/s].
     com_sag_vel: Tuple[float, float]
-    #: Its acceleration, world xy [m/s²].
+    #: Its acceleration, world xy [m/s²]; its component along the heading obeys eq. 19.
     com_sag_acc: Tuple[float, float]
     #: CoM height above the ground plane, held constant [m].
     com_z: float
-    #: Lateral coordinate of ``com_sag`` in the lateral controller's frame [m].
-    lateral_origin: float
     lfoot: FootPose
     rfoot: FootPose
     #: Commanded stride [m].
@@ -269,61 +282,103 @@ class SagittalState:
 
 @dataclass(frozen=True)
 class ZmpSegment:
-    """One piece of the lateral ZMP plan: a constant reference held for ``ticks`` samples."""
+    """One piece of the ZMP reference, moving linearly in the world's ground plane from
+    ``start`` to ``end`` over ``ticks`` samples: sample j ∈ [0, ticks) is
+    ``start + (end − start)·(j + 1)/ticks``, so the last one is ``end`` and ``start`` is where
+    the piece begins (the previous piece's end, when they join). A constant piece has
+    ``start == end``."""
 
-    #: Lateral ZMP reference in the lateral controller's frame [m].
-    zmp: float
-    #: Duration [ticks].
+    #: ZMP reference where the piece begins, world xy [m].
+    start: Tuple[float, float]
+    #: ZMP reference of its last sample, world xy [m].
+    end: Tuple[float, float]
+    #: Duration [ticks], ≥ 1.
     ticks: int
 
+    @classmethod
+    def hold(cls, p: Tuple[float, float], ticks: int) -> ZmpSegment:
+        """A piece holding ``p`` [m] for ``ticks`` samples."""
+        return cls(start=p, end=p, ticks=ticks)
 
-class ZmpTail(enum.Enum):
-    """How the ZMP plan continues after its last listed segment."""
+    def sample(self, j: int) -> Tuple[float, float]:
+        """Sample ``j`` ∈ [0, ticks) of the piece, world xy [m] (bit for bit as
+        ``ZmpSegment::sample`` computes it)."""
+        if not 0 <= j < self.ticks:
+            raise IndexError(f"sample {j} of a {self.ticks}-tick piece")
+        s = float(j + 1) / float(self.ticks)
+        return (self.start[0] + (self.end[0] - self.start[0]) * s,
+                self.start[1] + (self.end[1] - self.start[1]) * s)
 
-    #: Repeat the last two segments alternately (steady stepping).
-    Alternate = 0
-    #: Hold the last segment's value (standing).
-    Hold = 1
+    def skip(self, skip: int) -> ZmpSegment:
+        """The same piece without its first ``skip`` samples (``skip`` < ``ticks``)."""
+        if not 0 <= skip < self.ticks:
+            raise ValueError(f"cannot skip {skip} samples of a {self.ticks}-tick piece")
+        s = float(skip) / float(self.ticks)
+        start = (self.start[0] + (self.end[0] - self.start[0]) * s,
+                 self.start[1] + (self.end[1] - self.start[1]) * s)
+        return ZmpSegment(start=start, end=self.end, ticks=self.ticks - skip)
 
 
 @dataclass(frozen=True)
 class ZmpPlan:
-    """The footholds ahead as a lateral ZMP plan; segment 0 is the current support phase."""
+    """The ZMP reference ahead: the footholds the sagittal plane has planned and predicted, as
+    consecutive pieces starting at the first tick of the current support phase. Beyond its
+    last piece the reference holds that piece's end."""
 
     segments: Tuple[ZmpSegment, ...]
-    tail: ZmpTail
 
 
 @dataclass(frozen=True)
 class PreviewWindow:
-    """A piecewise-constant preview window Y_ref, sample 0 aligned with this tick."""
+    """A piecewise-linear preview window: Y_ref of eq. 12 on both world axes, sample 0 aligned
+    with this tick."""
 
-    #: Consecutive constant pieces; their lengths sum to ``horizon`` samples.
+    #: Consecutive pieces; their lengths sum to exactly ``horizon`` samples.
     segments: Tuple[ZmpSegment, ...]
     #: N, the preview horizon [samples].
     horizon: int
 
+    def samples(self) -> Tuple[Tuple[float, float], ...]:
+        """The window as N samples, world xy [m]."""
+        return tuple(seg.sample(j) for seg in self.segments for j in range(seg.ticks))
+
 
 @dataclass(frozen=True)
-class LateralState:
-    """The lateral plane's state after this tick's update, in its own frame."""
+class CartTableState:
+    """The cart-table (LIPM) state of the preview controller after this tick's update
+    (eq. 8, 12), on each horizontal world axis: index 0 is x, 1 is y."""
 
-    #: CoM lateral position y [m].
-    y: float
-    #: ẏ [m/s].
-    y_vel: float
-    #: ÿ [m/s²].
-    y_acc: float
-    #: ZMP of the cart-table model, C·x [m].
-    zmp: float
+    #: CoM position [m].
+    com: Tuple[float, float]
+    #: CoM velocity [m/s].
+    com_vel: Tuple[float, float]
+    #: CoM acceleration [m/s²].
+    com_acc: Tuple[float, float]
+    #: ZMP of the cart-table model, C·x (eq. 10) [m].
+    zmp: Tuple[float, float]
     #: The reference it tracks, Y_ref[0] [m].
-    zmp_ref: float
-    #: Jerk input u = u_fb + u_ff [m/s³].
-    jerk: float
+    zmp_ref: Tuple[float, float]
+    #: Jerk input u = u_fb + u_ff (eq. 12) [m/s³].
+    jerk: Tuple[float, float]
     #: Feedback part K_fb·x [m/s³].
-    jerk_fb: float
+    jerk_fb: Tuple[float, float]
     #: Preview part K_ff·Y_ref [m/s³].
-    jerk_ff: float
+    jerk_ff: Tuple[float, float]
+
+
+@dataclass(frozen=True)
+class FootContact:
+    """One foot's contact with the floor, measured."""
+
+    #: Pose of the sole frame.
+    sole: Pose
+    #: Total force of the floor on the foot [N], world axes.
+    force: Tuple[float, float, float]
+    #: Total moment of the floor on the foot about the sole frame origin [N·m], world axes.
+    torque: Tuple[float, float, float]
+    #: The foot's centre of pressure on the ground, world xy [m]; ``None`` when it carries
+    #: less than the configured share of the weight.
+    cop: Optional[Tuple[float, float]]
 
 
 @dataclass(frozen=True)
@@ -513,7 +568,8 @@ class CartesianRef:
     sagittal: SagittalState
     #: Lateral phase α_lat the preview window slid with this tick.
     alpha_lat: float
-    lateral: LateralState
+    #: The preview controller's cart-table state: the CoM below and its ZMP.
+    cart_table: CartTableState
     #: CoM position, world [m].
     com: Tuple[float, float, float]
     #: CoM velocity, world [m/s].
@@ -597,6 +653,40 @@ class Snapshot:
     state: bytes
 
 
+@dataclass(frozen=True)
+class SimState:
+    """The measured state of the robot at the end of one tick's period, after the joints of
+    that tick were applied (simulator or robot driver → users and the gait,
+    ``wpg/{r}/sim/state``). World frame; joint arrays in the order of
+    ``RobotInfo.joint_names``."""
+
+    TYPE_ID: ClassVar[int] = 11
+    #: Stamp of the tick whose joints were applied.
+    header: Header
+    #: Floating-base pose, measured.
+    base: Pose
+    #: Base twist: linear velocity of the base origin [m/s], then angular velocity [rad/s],
+    #: world axes.
+    base_twist: Tuple[float, float, float, float, float, float]
+    #: Joint positions [rad].
+    q: Tuple[float, ...]
+    #: Joint velocities [rad/s].
+    q_vel: Tuple[float, ...]
+    #: Applied joint torques [N·m].
+    torque: Tuple[float, ...]
+    #: Whole-body CoM [m].
+    com: Tuple[float, float, float]
+    #: Its velocity [m/s].
+    com_vel: Tuple[float, float, float]
+    #: Left, then right foot.
+    feet: Tuple[FootContact, FootContact]
+    #: Centre of pressure of all floor contacts on the ground, world xy [m]; ``None`` when the
+    #: robot is (nearly) unloaded.
+    cop: Optional[Tuple[float, float]]
+    #: ``None`` while upright; once fallen, why (sticky until the simulation is reset).
+    fall: Optional[str]
+
+
 #: Any message type.
 Message = Union[
     Tick,
@@ -609,6 +699,7 @@ Message = Union[
     RobotInfo,
     ServiceStatus,
     Snapshot,
+    SimState,
 ]
 #: A message type, for functions generic over it.
 M = TypeVar("M", bound=Message)
@@ -616,7 +707,7 @@ M = TypeVar("M", bound=Message)
 
 def encoding(message_type: Type[Message]) -> str:
     """Zenoh encoding string of a message type, e.g.
-    ``application/octet-stream;wpg.GaitState.v1``."""
+    ``application/octet-stream;wpg.GaitState.v2``."""
     return f"application/octet-stream;wpg.{message_type.__name__}.v{SCHEMA_VERSION}"
 
 
@@ -775,11 +866,11 @@ def _sagittal(r: _Reader) -> SagittalState:
         phase_ticks=r.u32(),
         heading=r.f64(),
         heading_rate=r.f64(),
+        waist_yaw=r.f64(),
         com_sag=r.f64x2(),
         com_sag_vel=r.f64x2(),
         com_sag_acc=r.f64x2(),
         com_z=r.f64(),
-        lateral_origin=r.f64(),
         lfoot=_foot_pose(r),
         rfoot=_foot_pose(r),
         stride_cmd=r.f64(),
@@ -788,23 +879,28 @@ def _sagittal(r: _Reader) -> SagittalState:
 
 
 def _zmp_segment(r: _Reader) -> ZmpSegment:
-    return ZmpSegment(zmp=r.f64(), ticks=r.u32())
+    return ZmpSegment(start=r.f64x2(), end=r.f64x2(), ticks=r.u32())
 
 
-_ZMP_SEGMENT_SIZE = 12
+#: Bytes of one ZmpSegment: start 16, end 16, ticks 4.
+_ZMP_SEGMENT_SIZE = 36
 
 
 def _zmp_plan(r: _Reader) -> ZmpPlan:
-    segments = r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE)
-    return ZmpPlan(segments=segments, tail=ZmpTail(r.tag("ZmpTail", len(ZmpTail))))
+    return ZmpPlan(segments=r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE))
 
 
 def _preview_window(r: _Reader) -> PreviewWindow:
     return PreviewWindow(segments=r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE), horizon=r.u32())
 
 
-def _lateral_state(r: _Reader) -> LateralState:
-    return LateralState(*r.f64s(8))
+def _cart_table_state(r: _Reader) -> CartTableState:
+    return CartTableState(*(r.f64x2() for _ in range(8)))
+
+
+def _foot_contact(r: _Reader) -> FootContact:
+    return FootContact(sole=_pose(r), force=r.f64x3(), torque=r.f64x3(),
+                       cop=r.option(_Reader.f64x2))
 
 
 def _task_errors(r: _Reader) -> TaskErrors:
@@ -881,7 +977,7 @@ def _cartesian_ref(r: _Reader) -> CartesianRef:
         header=_header(r),
         sagittal=_sagittal(r),
         alpha_lat=r.f64(),
-        lateral=_lateral_state(r),
+        cart_table=_cart_table_state(r),
         com=r.f64x3(),
         com_vel=r.f64x3(),
         t_world_lsole=_pose(r),
@@ -929,6 +1025,25 @@ def _snapshot(r: _Reader) -> Snapshot:
     return Snapshot(header=_header(r), service=r.string(), format=r.u32(), state=r.raw())
 
 
+def _sim_state(r: _Reader) -> SimState:
+    header = _header(r)
+    base = _pose(r)
+    a, b, c, d, e, f = r.f64s(6)
+    return SimState(
+        header=header,
+        base=base,
+        base_twist=(a, b, c, d, e, f),
+        q=r.vec(_Reader.f64, 8),
+        q_vel=r.vec(_Reader.f64, 8),
+        torque=r.vec(_Reader.f64, 8),
+        com=r.f64x3(),
+        com_vel=r.f64x3(),
+        feet=(_foot_contact(r), _foot_contact(r)),
+        cop=r.option(_Reader.f64x2),
+        fall=r.option(_Reader.string),
+    )
+
+
 _READERS: List[Tuple[Type[Message], Callable[[_Reader], Message]]] = [
     (Tick, _tick),
     (Command, _command),
@@ -940,6 +1055,7 @@ _READERS: List[Tuple[Type[Message], Callable[[_Reader], Message]]] = [
     (RobotInfo, _robot_info),
     (ServiceStatus, _service_status),
     (Snapshot, _snapshot),
+    (SimState, _sim_state),
 ]
 #: Body reader of each message type, by type id.
 _BODIES: Dict[int, Tuple[Type[Message], Callable[[_Reader], Message]]] = {
@@ -1044,8 +1160,13 @@ def decode_snapshot(data: bytes) -> Snapshot:
     return decode(data, Snapshot)
 
 
+def decode_sim_state(data: bytes) -> SimState:
+    """Decode a :class:`SimState` payload."""
+    return decode(data, SimState)
+
+
 # ---------------------------------------------------------------------------------------------
-# Encoding (what a client publishes: commands and external clock ticks)
+# Encoding (what a client publishes: commands, external clock ticks, the simulator's state)
 
 
 class _Writer:
@@ -1068,6 +1189,25 @@ class _Writer:
     def f64(self, value: float) -> None:
         self._parts.append(_F64.pack(value))
 
+    def f64s(self, values: Sequence[float], n: int, field: str) -> None:
+        """A fixed-size array ``[f64; n]``: exactly ``n`` values, no length."""
+        if len(values) != n:
+            raise ValueError(f"{field} has {len(values)} values where [f64; {n}] needs {n}")
+        self._parts.append(struct.pack(f"<{n}d", *values))
+
+    def f64_vec(self, values: Sequence[float]) -> None:
+        """``Vec<f64>``: u64 count, then the values."""
+        self._parts.append(_U64.pack(len(values)))
+        self._parts.append(struct.pack(f"<{len(values)}d", *values))
+
+    def option(self, value: Any, write_value: Callable[[Any], None]) -> None:
+        """``Option<T>``: u8 tag 0 (None) or 1 (Some), then T."""
+        if value is None:
+            self._parts.append(_U8.pack(0))
+        else:
+            self._parts.append(_U8.pack(1))
+            write_value(value)
+
     def string(self, value: str) -> None:
         raw = value.encode("utf-8")
         self._parts.append(_U64.pack(len(raw)))
@@ -1078,6 +1218,16 @@ class _Writer:
         self.u64(h.tick, "header.tick")
         self.f64(h.t)
         self.u64(h.origin_ns, "header.origin_ns")
+
+    def pose(self, p: Pose, field: str) -> None:
+        self.f64s(p.position, 3, f"{field}.position")
+        self.f64s(p.orientation, 4, f"{field}.orientation")
+
+    def foot_contact(self, c: FootContact, field: str) -> None:
+        self.pose(c.sole, f"{field}.sole")
+        self.f64s(c.force, 3, f"{field}.force")
+        self.f64s(c.torque, 3, f"{field}.torque")
+        self.option(c.cop, lambda cop: self.f64s(cop, 2, f"{field}.cop"))
 
     def command_kind(self, kind: CommandKind) -> None:
         if type(kind) not in _COMMAND_KIND_VARIANTS:
@@ -1107,6 +1257,28 @@ def encode_tick(tick: Tick) -> bytes:
     """The payload of ``tick``, as ``wpg_common::wire::encode`` writes it."""
     w = _Writer(Tick.TYPE_ID)
     w.header(tick.header)
+    return w.payload()
+
+
+def encode_sim_state(state: SimState) -> bytes:
+    """The payload of ``state``, as ``wpg_common::wire::encode`` writes it. Arrays may be any
+    sequences of floats (numpy arrays too); a fixed-size one of the wrong length raises
+    :class:`ValueError` naming the field."""
+    w = _Writer(SimState.TYPE_ID)
+    w.header(state.header)
+    w.pose(state.base, "base")
+    w.f64s(state.base_twist, 6, "base_twist")
+    w.f64_vec(state.q)
+    w.f64_vec(state.q_vel)
+    w.f64_vec(state.torque)
+    w.f64s(state.com, 3, "com")
+    w.f64s(state.com_vel, 3, "com_vel")
+    if len(state.feet) != 2:
+        raise ValueError(f"feet has {len(state.feet)} contacts where [FootContact; 2] needs 2")
+    w.foot_contact(state.feet[0], "feet[0]")
+    w.foot_contact(state.feet[1], "feet[1]")
+    w.option(state.cop, lambda cop: w.f64s(cop, 2, "cop"))
+    w.option(state.fall, w.string)
     return w.payload()
 
 

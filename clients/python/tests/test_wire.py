@@ -4,22 +4,26 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import struct
 from dataclasses import replace
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional, Tuple
 
 import pytest
 
-from conftest import GOLDEN
-from hybrid_wpg import wire
+from conftest import GOLDEN, REPO
+from hybrid_wpg import keys, wire
 from hybrid_wpg.wire import (
     BadTagError,
     Command,
     CommandKind,
     FeetDistance,
+    FootContact,
     Header,
     InvalidUtf8Error,
+    Pose,
     SchemaVersionError,
+    SimState,
     Start,
     Steer,
     Stop,
@@ -30,6 +34,7 @@ from hybrid_wpg.wire import (
     TruncatedError,
     UnknownTypeError,
     WrongTypeError,
+    ZmpSegment,
 )
 
 MESSAGE_NAMES = sorted(cls.__name__ for cls in wire.MESSAGE_TYPES.values())
@@ -105,9 +110,105 @@ def test_steer_golden_vector_is_ten_degrees() -> None:
     assert math.radians(10.0) == STEER_PHI
 
 
-def test_python_encodes_the_command_and_tick_golden_vectors() -> None:
+def test_python_encodes_the_command_tick_and_sim_state_golden_vectors() -> None:
     assert wire.encode_command(wire.decode_command(golden("Command"))) == golden("Command")
     assert wire.encode_tick(wire.decode_tick(golden("Tick"))) == golden("Tick")
+    assert wire.encode_sim_state(wire.decode_sim_state(golden("SimState"))) == golden("SimState")
+
+
+def sim_state() -> SimState:
+    """The value of common/tests/golden.rs's SimState, written out in Python: left foot loaded
+    (its CoP known), right foot unloaded (``cop`` None), fallen."""
+
+    def foot(y: float, fz: float, cop: Optional[Tuple[float, float]]) -> FootContact:
+        return FootContact(sole=Pose((1.3, y, 0.0005), (0.0, 0.001, -0.2, 0.9797954)),
+                           force=(3.5, -12.0, fz), torque=(1.5, -2.25, 0.75), cop=cop)
+
+    return SimState(
+        header=Header.new("humanoid28", 50, 0.01, 1_765_000_000_123_456_789),
+        base=Pose((1.21, -0.23, 0.948), (0.002, 0.011, -0.2, 0.9797)),
+        base_twist=(0.33, -0.06, 0.01, 0.05, -0.02, -0.4),
+        q=(0.1, -0.351, 0.702),
+        q_vel=(0.0, 1.49, -2.01),
+        torque=(12.5, -80.25, 150.0),
+        com=(1.201, -0.241, 0.884),
+        com_vel=(0.34, -0.07, 0.002),
+        feet=(foot(-0.15, 640.0, (1.31, -0.152)), foot(-0.33, 2.0, None)),
+        cop=(1.31, -0.152),
+        fall="base tilted 46.0 deg (limit 45 deg)",
+    )
+
+
+def test_python_builds_and_encodes_the_golden_sim_state() -> None:
+    # What the Python simulator publishes, from its own values rather than a decoded payload.
+    state = sim_state()
+    assert wire.encode_sim_state(state) == golden("SimState")
+    assert wire.decode_sim_state(golden("SimState")) == state
+    # Upright and unloaded: both options None (tag 0, nothing after it).
+    upright = replace(state, cop=None, fall=None)
+    data = wire.encode_sim_state(upright)
+    assert len(data) == len(golden("SimState")) - 16 - (8 + len(state.fall or ""))
+    assert data[-2:] == b"\x00\x00"
+    assert wire.decode_sim_state(data) == upright
+
+
+def test_sim_state_encoder_takes_numpy_arrays() -> None:
+    np = pytest.importorskip("numpy")
+    state = sim_state()
+    arrays = replace(state, base_twist=np.array(state.base_twist), q=np.array(state.q),
+                     torque=np.asarray(state.torque), com=np.array(state.com),
+                     cop=np.array(state.cop))
+    assert wire.encode_sim_state(arrays) == golden("SimState")  # type: ignore[arg-type]
+
+
+def test_sim_state_encoder_refuses_arrays_of_the_wrong_length() -> None:
+    state = sim_state()
+    with pytest.raises(ValueError, match="base_twist has 5 values"):
+        wire.encode_sim_state(replace(state, base_twist=state.base_twist[:5]))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="feet has 1 contacts"):
+        wire.encode_sim_state(replace(state, feet=state.feet[:1]))  # type: ignore[arg-type]
+    bad_foot = replace(state.feet[1], cop=(1.0, 2.0, 3.0))
+    with pytest.raises(ValueError, match=r"feet\[1\]\.cop has 3 values"):
+        wire.encode_sim_state(replace(state, feet=(state.feet[0], bad_foot)))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="header.tick"):
+        wire.encode_sim_state(replace(state, header=replace(state.header, tick=-1)))
+
+
+# -- the 2-D piecewise-linear ZMP reference (ZmpSegment::sample/skip/hold of msgs.rs) ---------
+
+
+def test_zmp_segment_samples_end_on_its_end() -> None:
+    seg = ZmpSegment(start=(1.0, -0.05), end=(1.1, 0.10315), ticks=8)
+    # Sample j is start + (end - start)(j + 1)/ticks, computed in that order as Rust does.
+    for j in range(seg.ticks):
+        s = (j + 1) / 8
+        assert seg.sample(j) == (1.0 + (1.1 - 1.0) * s, -0.05 + (0.10315 - -0.05) * s)
+    assert seg.sample(7) == seg.end
+    with pytest.raises(IndexError):
+        seg.sample(8)
+    hold = ZmpSegment.hold((0.2, -0.1), 5)
+    assert [hold.sample(j) for j in range(5)] == [(0.2, -0.1)] * 5
+
+
+def test_zmp_segment_skip_keeps_the_remaining_samples() -> None:
+    seg = ZmpSegment(start=(0.0, 0.0), end=(1.0, -2.0), ticks=4)
+    rest = seg.skip(1)
+    assert (rest.start, rest.end, rest.ticks) == ((0.25, -0.5), (1.0, -2.0), 3)
+    assert [rest.sample(j) for j in range(3)] == [seg.sample(j) for j in range(1, 4)]
+    assert seg.skip(0) == seg
+    with pytest.raises(ValueError):
+        seg.skip(4)
+
+
+def test_golden_preview_window_samples() -> None:
+    window = wire.decode_lateral_input(golden("LateralInput")).window
+    samples = window.samples()
+    assert len(samples) == window.horizon == sum(s.ticks for s in window.segments) == 69
+    first, second = window.segments
+    assert samples[:8] == tuple(first.sample(j) for j in range(8))
+    assert samples[7] == first.end == second.start
+    assert samples[-1] == second.end == (1.24, 0.10315)
+    assert window.segments == wire.decode_gait_state(golden("GaitState")).zmp_plan.segments
 
 
 def test_header_new_computes_t_from_the_tick() -> None:
@@ -119,7 +220,7 @@ def test_header_new_computes_t_from_the_tick() -> None:
 
 def test_the_documented_example_layout() -> None:
     # common/wire.md: Command { robot: "r", id: 7, kind: Steer { phi: -0.5 } }
-    want = bytes.fromhex("01000200" "0100000000000000" "72" "0700000000000000" "02000000" "000000000000e0bf")
+    want = bytes.fromhex("02000200" "0100000000000000" "72" "0700000000000000" "02000000" "000000000000e0bf")
     assert wire.encode_command(Command(robot="r", id=7, kind=Steer(phi=-0.5))) == want
 
 
@@ -133,12 +234,74 @@ def test_encoder_refuses_values_outside_their_range() -> None:
 
 
 def test_encoding_names_type_and_version() -> None:
-    assert wire.encoding(wire.GaitState) == "application/octet-stream;wpg.GaitState.v1"
-    assert wire.SCHEMA_VERSION == 1
+    assert wire.encoding(wire.GaitState) == "application/octet-stream;wpg.GaitState.v2"
+    assert wire.encoding(wire.SimState) == "application/octet-stream;wpg.SimState.v2"
+    assert wire.SCHEMA_VERSION == 2
     assert {c.TYPE_ID: c.__name__ for c in wire.MESSAGE_TYPES.values()} == {
         1: "Tick", 2: "Command", 3: "CommandAck", 4: "GaitState", 5: "LateralInput",
         6: "CartesianRef", 7: "JointState", 8: "RobotInfo", 9: "ServiceStatus", 10: "Snapshot",
+        11: "SimState",
     }
+
+
+def rust_const(source: str, name: str) -> str:
+    m = re.search(rf"pub const {name}: \w+ = ([^;]+);", source)
+    assert m is not None, f"no const {name}"
+    return m.group(1).strip()
+
+
+def test_schema_version_and_type_ids_match_the_rust_codec() -> None:
+    wire_rs = (REPO / "common" / "src" / "wire.rs").read_text()
+    assert int(rust_const(wire_rs, "SCHEMA_VERSION")) == wire.SCHEMA_VERSION
+    assert rust_const(wire_rs, "MAX_PAYLOAD") == "1 << 22" and wire.MAX_PAYLOAD == 1 << 22
+    table = re.search(r"messages! \{([^}]*)\}", wire_rs)
+    assert table is not None
+    ids = {int(i): n for n, i in re.findall(r"(\w+) = (\d+)", table.group(1))}
+    assert ids == {c.TYPE_ID: c.__name__ for c in wire.MESSAGE_TYPES.values()}
+
+
+def test_wire_md_lists_every_message_type_with_its_key() -> None:
+    """common/wire.md's table of message types against wire.py and keys.py (which
+    test_keys checks against keys.rs)."""
+    doc = (REPO / "common" / "wire.md").read_text()
+    rows = re.findall(r"^\| (\d+) \| `(\w+)` \| `([^`]+)`", doc, re.MULTILINE)
+    assert {int(i): n for i, n, _ in rows} == {c.TYPE_ID: c.__name__ for c in wire.MESSAGE_TYPES.values()}
+    documented = {n: k for _, n, k in rows}
+    for topic in keys.ALL_TOPICS:
+        assert documented[topic.message] == topic.key("{r}"), topic
+    assert documented["ServiceStatus"] == keys.status("{r}", "{service}")
+    assert f"currently {wire.SCHEMA_VERSION})" in doc
+    assert f"wpg.GaitState.v{wire.SCHEMA_VERSION}`" in doc
+
+
+def test_the_documented_offsets_of_schema_2() -> None:
+    # common/wire.md, "Shared pieces" and "Messages": payload offset = 4 + body offset; the
+    # golden robot "humanoid28" gives H = 42, their support is Single (d = 4), k = 2, J = 3.
+    P, H, d, k, J = wire.PREFIX_LEN, 32 + len("humanoid28"), 4, 2, 3
+
+    def at(name: str, fmt: str, offset: int) -> Any:
+        return struct.unpack_from(fmt, golden(name), P + offset)[0]
+
+    gait = wire.decode_gait_state(golden("GaitState"))
+    assert len(golden("GaitState")) == P + H + 220 + d + 36 * k
+    assert at("GaitState", "<d", H + 60 + d) == gait.sagittal.waist_yaw
+    assert at("GaitState", "<Q", H + 204 + d) == k
+    assert at("GaitState", "<I", H + 204 + d + 8 + 32) == gait.zmp_plan.segments[0].ticks
+    assert at("GaitState", "<Q", H + 212 + d + 36 * k) == gait.plan_version
+    assert len(golden("LateralInput")) == P + H + 232 + d + 36 * k
+    assert at("LateralInput", "<I", H + 212 + d + 8 + 36 * k) == 69  # horizon
+    ref = wire.decode_cartesian_ref(golden("CartesianRef"))
+    assert len(golden("CartesianRef")) == P + H + 532 + d
+    assert at("CartesianRef", "<d", H + 212 + d + 64 + 8) == ref.cart_table.zmp_ref[1]
+    assert at("CartesianRef", "<d", H + 500 + d + 16) == ref.waist_orientation[2]
+    sim = wire.decode_sim_state(golden("SimState"))
+    feet = H + 176 + 24 * J
+    assert at("SimState", "<Q", H + 104) == J
+    assert at("SimState", "<d", H + 128 + 24 * J) == sim.com[0]
+    assert (at("SimState", "<B", feet + 104), at("SimState", "<B", feet + 121 + 104)) == (1, 0)
+    assert at("SimState", "<B", feet + 121 + 105) == 1  # cop Some
+    assert at("SimState", "<Q", feet + 226 + 17 + 1) == len(sim.fall or "") == 35
+    assert len(golden("SimState")) == P + 577
 
 
 # -- refusals ---------------------------------------------------------------------------------
@@ -173,7 +336,7 @@ def test_a_trailing_byte_is_refused(name: str) -> None:
 @pytest.mark.parametrize("name", MESSAGE_NAMES)
 def test_another_schema_version_is_refused(name: str) -> None:
     data = golden(name)
-    for version in (0, 2, 0x0100, 0xFFFF):
+    for version in (0, 1, 3, 0x0200, 0xFFFF):  # 1: the schema before this one
         bad = struct.pack("<H", version) + data[2:]
         with pytest.raises(SchemaVersionError) as e:
             wire.decode_any(bad)
@@ -184,14 +347,14 @@ def test_another_schema_version_is_refused(name: str) -> None:
 def test_another_type_id_is_refused(name: str) -> None:
     data = golden(name)
     cls = type(wire.decode_any(data))
-    for other in list(wire.MESSAGE_TYPES) + [0, 11, 0xFFFF]:
+    for other in list(wire.MESSAGE_TYPES) + [0, 12, 0xFFFF]:
         if other == cls.TYPE_ID:
             continue
         bad = data[:2] + struct.pack("<H", other) + data[4:]
         with pytest.raises(WrongTypeError) as e:
             wire.decode(bad, cls)
         assert (e.value.expected, e.value.found) == (name, other)
-    for unknown in (0, 11, 0xFFFF):
+    for unknown in (0, 12, 0xFFFF):
         with pytest.raises(UnknownTypeError) as u:
             wire.decode_any(data[:2] + struct.pack("<H", unknown) + data[4:])
         assert u.value.type_id == unknown
@@ -278,10 +441,12 @@ def test_json_view_writes_nan_as_null() -> None:
 
 def test_every_error_is_a_wire_error_and_a_value_error() -> None:
     errors: List[Exception] = []
-    for bad in (b"", b"\x02\x00\x01\x00", b"\x01\x00\x63\x00", golden("Tick") + b"\x01"):
+    for bad in (b"", b"\x01\x00\x01\x00", b"\x02\x00\x63\x00", golden("Tick") + b"\x01"):
         try:
             wire.decode_any(bad)
         except wire.WireError as e:
             errors.append(e)
     assert len(errors) == 4 and all(isinstance(e, ValueError) for e in errors)
+    assert [type(e) for e in errors] == [TooShortError, SchemaVersionError, UnknownTypeError,
+                                         TrailingBytesError]
     assert "shorter than the 4-byte prefix" in str(errors[0])
