@@ -31,10 +31,12 @@ impl Baseline {
         let h_com = geometry.h_com();
         let footstep = Footstep::new(
             &stack.robot.name,
-            GaitModel::new(stack.gait.clone(), geometry, stack.lateral.gravity),
+            GaitModel::new(stack.gait.clone(), geometry.clone(), &stack.lateral),
         )
         .unwrap();
-        let lateral = ResolvingController::new(&stack.lateral, stack.gait.dt, h_com, 0.0).unwrap();
+        let home_com = [geometry.home_com[0], geometry.home_com[1]];
+        let lateral =
+            ResolvingController::new(&stack.lateral, stack.gait.dt, h_com, home_com).unwrap();
         let sync = Sync::new(stack.lateral.horizon);
         let gait = footstep.empty_state();
         let input = LateralInput::empty(gait.header.clone(), gait.sagittal.clone(), sync.horizon());
@@ -57,6 +59,7 @@ fn stack_at(rate_hz: u32) -> Stack {
     let scale = rate_hz / 100;
     s.gait.dt = 1.0 / f64::from(rate_hz);
     s.gait.step_ticks *= scale;
+    s.gait.ds_ticks *= scale;
     s.gait.shift_ticks *= scale;
     s.lateral.horizon *= scale;
     s

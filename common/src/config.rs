@@ -120,8 +120,11 @@ pub struct GaitConfig {
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct StepConfig {
-    /// D, duration of one step (single support; impact and lift-off are one tick) [s].
+    /// D, duration of one step, impact to impact [s].
     pub duration_s: f64,
+    /// Double support at the start of every step, part of D: both feet on the ground while
+    /// the ZMP moves to the new stance sole [s].
+    pub double_support_s: f64,
     /// Swing-foot apex height above the ground [m].
     pub clearance_m: f64,
 }
@@ -159,6 +162,8 @@ pub struct LimitsConfig {
     /// Smallest clearance kept between the two soles' edges [m]: with the sole width it
     /// bounds the feet distance from below.
     pub sole_gap_m: f64,
+    /// How far inside the heel and toe edges of the stance sole the ZMP reference stays [m].
+    pub zmp_sole_margin_m: f64,
 }
 
 /// Gait parameters in ticks and SI units, validated.
@@ -168,6 +173,8 @@ pub struct GaitParams {
     pub dt: f64,
     /// Step duration [ticks].
     pub step_ticks: u32,
+    /// Double support at the start of every step [ticks], < `step_ticks`.
+    pub ds_ticks: u32,
     /// Weight-shift duration before the first step [ticks].
     pub shift_ticks: u32,
     /// Swing apex height [m].
@@ -185,6 +192,8 @@ pub struct GaitParams {
     pub first_swing: Side,
     pub accel_fraction: f64,
     pub sole_gap: f64,
+    /// Fore-aft margin of the ZMP reference inside the stance sole [m].
+    pub zmp_sole_margin: f64,
 }
 
 impl GaitParams {
@@ -200,6 +209,14 @@ impl GaitConfig {
         finite_in(path, "tick_rate_hz", self.tick_rate_hz, 1.0, 10_000.0, "Hz")?;
         let rate = self.tick_rate_hz;
         let step_ticks = ticks_of(path, "step.duration_s", self.step.duration_s, rate, 4)?;
+        let ds_ticks =
+            ticks_of(path, "step.double_support_s", self.step.double_support_s, rate, 0)?;
+        check(path, "step.double_support_s", 2 * ds_ticks <= step_ticks, || {
+            format!(
+                "{} s is more than half of step.duration_s = {} s",
+                self.step.double_support_s, self.step.duration_s
+            )
+        })?;
         let shift_ticks =
             ticks_of(path, "start.weight_shift_s", self.start.weight_shift_s, rate, 1)?;
         finite_in(path, "step.clearance_m", self.step.clearance_m, 0.0, 0.3, "m")?;
@@ -225,9 +242,11 @@ impl GaitConfig {
             || format!("{} is outside (0, 1]", self.limits.accel_fraction),
         )?;
         finite_in(path, "limits.sole_gap_m", self.limits.sole_gap_m, 0.0, 0.2, "m")?;
+        finite_in(path, "limits.zmp_sole_margin_m", self.limits.zmp_sole_margin_m, 0.0, 0.1, "m")?;
         Ok(GaitParams {
             dt: 1.0 / rate,
             step_ticks,
+            ds_ticks,
             shift_ticks,
             clearance: self.step.clearance_m,
             stride_initial: self.stride.initial_m,
@@ -240,6 +259,7 @@ impl GaitConfig {
             first_swing: self.start.first_swing,
             accel_fraction: self.limits.accel_fraction,
             sole_gap: self.limits.sole_gap_m,
+            zmp_sole_margin: self.limits.zmp_sole_margin_m,
         })
     }
 }
@@ -303,6 +323,11 @@ pub struct RobotConfig {
     /// Per-joint overrides of the URDF limits.
     #[serde(default)]
     pub joints: BTreeMap<String, JointOverride>,
+    /// Position servos of the joints as the physics simulator runs them (gains, damping,
+    /// rotor inertia, per-joint overrides). Read and validated by the simulator
+    /// (`services/sim`), which is its only user.
+    #[serde(default)]
+    pub servo: Option<toml::Table>,
 }
 
 /// URDF frames (links) the gait and the IK act on.
@@ -434,6 +459,13 @@ pub struct ScenarioFile {
     pub end: EndConfig,
     #[serde(default)]
     pub script: Vec<ScriptEntry>,
+    /// Physics settings of the simulated robot (`config/sim.toml` when absent). Read by the
+    /// simulator (`services/sim`).
+    pub sim: Option<PathBuf>,
+    /// Scripted external pushes on the simulated robot: `at_s`, `duration_s`, `force_n`,
+    /// `body`. Read and validated by the simulator.
+    #[serde(default)]
+    pub disturbance: Vec<toml::Table>,
 }
 
 /// When the run ends.

@@ -17,6 +17,8 @@ pub enum Service {
     Wbik,
     /// The external tick source (a simulator) or the launcher's clock.
     Clock,
+    /// The simulated robot (or a real robot's driver): applies the joints, measures the state.
+    Sim,
 }
 
 impl Service {
@@ -31,13 +33,21 @@ impl Service {
             Service::Lateral => "lateral",
             Service::Wbik => "wbik",
             Service::Clock => "clock",
+            Service::Sim => "sim",
         }
     }
 
     pub fn from_name(name: &str) -> Option<Service> {
-        [Service::Footstep, Service::Sync, Service::Lateral, Service::Wbik, Service::Clock]
-            .into_iter()
-            .find(|s| s.name() == name)
+        [
+            Service::Footstep,
+            Service::Sync,
+            Service::Lateral,
+            Service::Wbik,
+            Service::Clock,
+            Service::Sim,
+        ]
+        .into_iter()
+        .find(|s| s.name() == name)
     }
 }
 
@@ -100,10 +110,13 @@ pub const ROBOT_INFO: Topic = Topic { service: Service::Wbik, name: "info", mess
 /// Footstep generator state after each tick, to resume after a restart; `Snapshot`.
 pub const SNAPSHOT: Topic =
     Topic { service: Service::Footstep, name: "snapshot", message: "Snapshot" };
+/// Measured state of the robot after each tick's joints were applied (simulator or robot
+/// driver → gait, users); `SimState`.
+pub const SIM_STATE: Topic = Topic { service: Service::Sim, name: "state", message: "SimState" };
 
 /// Every data topic (the per-service `status` topics and liveliness tokens come on top).
-pub const ALL_TOPICS: [Topic; 9] =
-    [CLOCK, COMMAND, ACK, GAIT_STATE, PREVIEW, REFERENCE, JOINTS, ROBOT_INFO, SNAPSHOT];
+pub const ALL_TOPICS: [Topic; 10] =
+    [CLOCK, COMMAND, ACK, GAIT_STATE, PREVIEW, REFERENCE, JOINTS, ROBOT_INFO, SNAPSHOT, SIM_STATE];
 
 /// Health report of `service` (about 1 Hz); `ServiceStatus`.
 pub fn status(robot: &str, service: Service) -> String {

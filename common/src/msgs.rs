@@ -96,9 +96,10 @@ impl Side {
     }
 }
 
-/// Which feet carry the robot. There is no double support while stepping: impact and
-/// lift-off are the same tick (DESIGN §3); `Double` only occurs standing (Idle, the weight
-/// shift before the first step, after the closing step).
+/// Which feet carry the robot. Every step begins with a short double support (both feet on
+/// the ground while the ZMP moves from the old stance sole to the new one), then single
+/// support while the other foot swings; the robot also stands on both feet while Idle and
+/// during the weight shift before the first step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Support {
     Double,
@@ -159,7 +160,15 @@ pub struct SagittalState {
     pub heading: f64,
     /// dψ/dt [rad/s].
     pub heading_rate: f64,
-    /// Sagittal CoM point: the CoM without its lateral swing, world xy [m].
+    /// Yaw of the waist reference [rad]: the heading, with each steering step's turn spread
+    /// over that step and the next, so that the upper body's yaw acceleration (which the
+    /// stance foot's friction must react) stays low; it ends on the heading.
+    pub waist_yaw: f64,
+    /// CoM of the sagittal template (the compass walker, sec. 3): on the path midway between
+    /// the feet, moving at the commanded speed; α_sag is its tilt over the stance ankle, and
+    /// its progress along the stance sole is the sagittal part of the ZMP reference. World
+    /// xy [m]. The CoM of the reference is the preview controller's, which equals this one
+    /// along the path in steady straight walking.
     pub com_sag: [f64; 2],
     /// Its velocity, world xy [m/s].
     pub com_sag_vel: [f64; 2],
@@ -167,9 +176,6 @@ pub struct SagittalState {
     pub com_sag_acc: [f64; 2],
     /// CoM height above the world ground plane, held constant (DESIGN §3) [m].
     pub com_z: f64,
-    /// Lateral coordinate of `com_sag` in the lateral controller's frame [m]: the CoM is
-    /// `com_sag + (y_lat − lateral_origin)·n(ψ)`, n the path's left normal.
-    pub lateral_origin: f64,
     pub lfoot: FootPose,
     pub rfoot: FootPose,
     /// Commanded stride [m] and feet distance [m] (what the next steps aim for).
@@ -192,11 +198,11 @@ impl Default for SagittalState {
             phase_ticks: 0,
             heading: 0.0,
             heading_rate: 0.0,
+            waist_yaw: 0.0,
             com_sag: [0.0; 2],
             com_sag_vel: [0.0; 2],
             com_sag_acc: [0.0; 2],
             com_z: 0.0,
-            lateral_origin: 0.0,
             lfoot: foot,
             rfoot: foot,
             stride_cmd: 0.0,
@@ -205,30 +211,56 @@ impl Default for SagittalState {
     }
 }
 
-/// One piece of the lateral ZMP plan: a constant reference held for `ticks` samples.
+/// One piece of the ZMP reference: it moves linearly, in the world's ground plane, from
+/// `start` to `end` over `ticks` samples — sample j ∈ [0, ticks) is
+/// `start + (end − start)·(j + 1)/ticks`, so the last one is `end` and `start` is where the
+/// piece begins (the previous piece's end, when they join). A constant piece has
+/// `start == end`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ZmpSegment {
-    /// Lateral ZMP reference in the lateral controller's frame [m].
-    pub zmp: f64,
-    /// Duration [ticks].
+    /// ZMP reference where the piece begins, world xy [m].
+    pub start: [f64; 2],
+    /// ZMP reference of its last sample, world xy [m].
+    pub end: [f64; 2],
+    /// Duration [ticks], ≥ 1.
     pub ticks: u32,
 }
 
-/// How the ZMP plan continues after its last listed segment.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub enum ZmpTail {
-    /// Repeat the last two segments alternately (steady stepping, sec. 5).
-    Alternate,
-    /// Hold the last segment's value (standing).
-    Hold,
+impl ZmpSegment {
+    /// A piece holding `p` [m] for `ticks` samples.
+    pub fn hold(p: [f64; 2], ticks: u32) -> Self {
+        ZmpSegment { start: p, end: p, ticks }
+    }
+
+    /// Sample `j` ∈ [0, ticks) of the piece [m].
+    pub fn sample(&self, j: u32) -> [f64; 2] {
+        let s = f64::from(j + 1) / f64::from(self.ticks);
+        [
+            self.start[0] + (self.end[0] - self.start[0]) * s,
+            self.start[1] + (self.end[1] - self.start[1]) * s,
+        ]
+    }
+
+    /// The same piece without its first `skip` samples (`skip` < `ticks`).
+    pub fn skip(&self, skip: u32) -> Self {
+        let s = f64::from(skip) / f64::from(self.ticks);
+        ZmpSegment {
+            start: [
+                self.start[0] + (self.end[0] - self.start[0]) * s,
+                self.start[1] + (self.end[1] - self.start[1]) * s,
+            ],
+            end: self.end,
+            ticks: self.ticks - skip,
+        }
+    }
 }
 
-/// The footholds ahead as a lateral ZMP plan. Segment 0 is the whole current support phase;
-/// the preview window slides over it with α_lat.
+/// The ZMP reference ahead (sec. 5, extended to both horizontal axes): the footholds the
+/// sagittal plane has planned and predicted, as consecutive pieces starting at the first tick
+/// of the current support phase. Beyond its last piece the reference holds that piece's end.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ZmpPlan {
     pub segments: Vec<ZmpSegment>,
-    pub tail: ZmpTail,
 }
 
 /// Footstep → sync, once per tick (`keys::gait_state`).
@@ -241,19 +273,20 @@ pub struct GaitState {
     pub plan_version: u64,
 }
 
-/// A piecewise-constant preview window: `Y_ref` of eq. 12, sample 0 aligned with this tick.
+/// A piecewise-linear preview window: `Y_ref` of eq. 12 on both world axes, sample 0
+/// aligned with this tick.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PreviewWindow {
-    /// Consecutive constant pieces; their lengths sum to exactly `horizon` samples.
+    /// Consecutive pieces; their lengths sum to exactly `horizon` samples.
     pub segments: Vec<ZmpSegment>,
     /// N, the preview horizon [samples].
     pub horizon: u32,
 }
 
 impl PreviewWindow {
-    /// The window as N samples [m].
-    pub fn samples(&self) -> Vec<f64> {
-        self.segments.iter().flat_map(|s| std::iter::repeat_n(s.zmp, s.ticks as usize)).collect()
+    /// The window as N samples, world xy [m].
+    pub fn samples(&self) -> Vec<[f64; 2]> {
+        self.segments.iter().flat_map(|s| (0..s.ticks).map(|j| s.sample(j))).collect()
     }
 }
 
@@ -281,25 +314,26 @@ impl LateralInput {
     }
 }
 
-/// The lateral plane's state after this tick's update (eq. 8, 12), its own frame.
+/// The cart-table (LIPM) state of the preview controller after this tick's update (eq. 8,
+/// 12), on each horizontal world axis: index 0 is x, 1 is y.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct LateralState {
-    /// CoM lateral position y [m].
-    pub y: f64,
-    /// ẏ [m/s].
-    pub y_vel: f64,
-    /// ÿ [m/s²].
-    pub y_acc: f64,
+pub struct CartTableState {
+    /// CoM position [m].
+    pub com: [f64; 2],
+    /// CoM velocity [m/s].
+    pub com_vel: [f64; 2],
+    /// CoM acceleration [m/s²].
+    pub com_acc: [f64; 2],
     /// ZMP of the cart-table model, C·x (eq. 10) [m].
-    pub zmp: f64,
+    pub zmp: [f64; 2],
     /// The reference it tracks, Y_ref[0] [m].
-    pub zmp_ref: f64,
+    pub zmp_ref: [f64; 2],
     /// Jerk input u = u_fb + u_ff (eq. 12) [m/s³].
-    pub jerk: f64,
+    pub jerk: [f64; 2],
     /// Feedback part K_fb·x [m/s³].
-    pub jerk_fb: f64,
+    pub jerk_fb: [f64; 2],
     /// Preview part K_ff·Y_ref [m/s³].
-    pub jerk_ff: f64,
+    pub jerk_ff: [f64; 2],
 }
 
 /// The whole-body Cartesian reference of one tick (lateral → wbik, `keys::reference`).
@@ -309,7 +343,8 @@ pub struct CartesianRef {
     pub sagittal: SagittalState,
     /// Lateral phase α_lat the preview window slid with this tick (sec. 5).
     pub alpha_lat: f64,
-    pub lateral: LateralState,
+    /// The preview controller's cart-table state: the CoM below and its ZMP.
+    pub cart_table: CartTableState,
     /// CoM position, world [m].
     pub com: [f64; 3],
     /// CoM velocity, world [m/s].
@@ -329,7 +364,7 @@ impl CartesianRef {
             header,
             sagittal,
             alpha_lat: 0.0,
-            lateral: LateralState::default(),
+            cart_table: CartTableState::default(),
             com: [0.0; 3],
             com_vel: [0.0; 3],
             t_world_lsole: Pose::default(),
@@ -485,6 +520,48 @@ pub struct Tick {
     pub header: Header,
 }
 
+/// The measured state of the robot at the end of one tick's period, after the joints of that
+/// tick were applied (simulator or robot driver → users and the gait, `keys::SIM_STATE`).
+/// World frame; joint arrays in the order of `RobotInfo::joint_names`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimState {
+    /// Stamp of the tick whose joints were applied.
+    pub header: Header,
+    /// Floating-base pose, measured.
+    pub base: Pose,
+    /// Base twist: linear velocity of the base origin [m/s], then angular velocity [rad/s],
+    /// world axes.
+    pub base_twist: [f64; 6],
+    /// Joint positions [rad], velocities [rad/s] and applied torques [N·m].
+    pub q: Vec<f64>,
+    pub q_vel: Vec<f64>,
+    pub torque: Vec<f64>,
+    /// Whole-body CoM [m] and its velocity [m/s].
+    pub com: [f64; 3],
+    pub com_vel: [f64; 3],
+    /// Left, then right foot.
+    pub feet: [FootContact; 2],
+    /// Centre of pressure of all floor contacts on the ground, world xy [m]; `None` when the
+    /// robot is (nearly) unloaded.
+    pub cop: Option<[f64; 2]>,
+    /// `None` while upright; once fallen, why (sticky until the simulation is reset).
+    pub fall: Option<String>,
+}
+
+/// One foot's contact with the floor, measured.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FootContact {
+    /// Pose of the sole frame.
+    pub sole: Pose,
+    /// Total force of the floor on the foot [N], world axes.
+    pub force: [f64; 3],
+    /// Total moment of the floor on the foot about the sole frame origin [N·m], world axes.
+    pub torque: [f64; 3],
+    /// The foot's centre of pressure on the ground, world xy [m]; `None` when it carries
+    /// less than the configured share of the weight.
+    pub cop: Option<[f64; 2]>,
+}
+
 /// Health of one service, published about once per second (`keys::status`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ServiceStatus {
@@ -542,7 +619,8 @@ stamped!(
     JointState,
     CommandAck,
     ServiceStatus,
-    Snapshot
+    Snapshot,
+    SimState
 );
 
 #[cfg(test)]

@@ -18,11 +18,11 @@ use bincode::Options;
 
 use crate::msgs::{
     CartesianRef, Command, CommandAck, GaitState, JointState, LateralInput, RobotInfo,
-    ServiceStatus, Snapshot, Tick,
+    ServiceStatus, SimState, Snapshot, Tick,
 };
 
 /// Version of the message schemas. Bump on any change of any body layout.
-pub const SCHEMA_VERSION: u16 = 1;
+pub const SCHEMA_VERSION: u16 = 2;
 
 /// Largest payload `decode` accepts [bytes]: a length field beyond this is malformed input,
 /// not an allocation request.
@@ -83,6 +83,7 @@ messages! {
     RobotInfo = 8,
     ServiceStatus = 9,
     Snapshot = 10,
+    SimState = 11,
 }
 
 /// Why bytes did not decode.
@@ -107,7 +108,7 @@ fn options() -> impl Options {
     bincode::DefaultOptions::new().with_fixint_encoding().with_little_endian()
 }
 
-/// Zenoh encoding string of type `M`, e.g. `application/octet-stream;wpg.GaitState.v1`.
+/// Zenoh encoding string of type `M`, e.g. `application/octet-stream;wpg.GaitState.v2`.
 pub fn encoding<M: Message>() -> String {
     format!("application/octet-stream;wpg.{}.v{}", M::NAME, SCHEMA_VERSION)
 }
@@ -177,7 +178,8 @@ mod tests {
         let msg = sample_command();
         let bytes = encode(&msg);
         // prefix, then robot: u64 length 1 + 'r', id u64, enum tag u32 = 2 (Steer), f64.
-        let mut expected = vec![1, 0, 2, 0];
+        let mut expected = SCHEMA_VERSION.to_le_bytes().to_vec();
+        expected.extend_from_slice(&[2, 0]);
         expected.extend_from_slice(&1u64.to_le_bytes());
         expected.push(b'r');
         expected.extend_from_slice(&7u64.to_le_bytes());
@@ -209,7 +211,8 @@ mod tests {
 
     #[test]
     fn huge_length_field_is_malformed_not_an_allocation() {
-        let mut bytes = vec![1, 0, 2, 0];
+        let mut bytes = SCHEMA_VERSION.to_le_bytes().to_vec();
+        bytes.extend_from_slice(&[2, 0]);
         bytes.extend_from_slice(&u64::MAX.to_le_bytes());
         assert!(matches!(decode::<Command>(&bytes), Err(WireError::Malformed { .. })));
     }
@@ -220,7 +223,7 @@ mod tests {
         let any = decode_any(&bytes).unwrap();
         let json = serde_json::to_string(&any).unwrap();
         assert!(json.starts_with(r#"{"type":"Command","value":{"robot":"r","id":7"#), "{json}");
-        assert_eq!(encoding::<Command>(), "application/octet-stream;wpg.Command.v1");
+        assert_eq!(encoding::<Command>(), "application/octet-stream;wpg.Command.v2");
     }
 
     proptest::proptest! {

@@ -29,11 +29,11 @@ fn sagittal() -> SagittalState {
         phase_ticks: 40,
         heading: -0.51,
         heading_rate: -1.25,
+        waist_yaw: -0.45,
         com_sag: [1.234_5, -0.25],
         com_sag_vel: [0.35, -0.02],
         com_sag_acc: [0.1, 0.0],
         com_z: 0.885_8,
-        lateral_origin: 0.003,
         lfoot: FootPose { x: 1.3, y: -0.15, z: 0.031_2, yaw: -0.4 },
         rfoot: FootPose { x: 1.2, y: -0.33, z: 0.0, yaw: -0.52 },
         stride_cmd: 0.28,
@@ -42,7 +42,10 @@ fn sagittal() -> SagittalState {
 }
 
 fn segs() -> Vec<ZmpSegment> {
-    vec![ZmpSegment { zmp: -0.103_15, ticks: 29 }, ZmpSegment { zmp: 0.103_15, ticks: 40 }]
+    vec![
+        ZmpSegment { start: [1.0, -0.05], end: [1.1, 0.103_15], ticks: 8 },
+        ZmpSegment { start: [1.1, 0.103_15], end: [1.24, 0.103_15], ticks: 61 },
+    ]
 }
 
 fn dir() -> PathBuf {
@@ -83,7 +86,7 @@ fn golden_vectors_of_every_message() {
     check(GaitState {
         header: header(44),
         sagittal: sagittal(),
-        zmp_plan: ZmpPlan { segments: segs(), tail: ZmpTail::Alternate },
+        zmp_plan: ZmpPlan { segments: segs() },
         plan_version: 12,
     });
     check(LateralInput {
@@ -97,15 +100,15 @@ fn golden_vectors_of_every_message() {
         header: header(46),
         sagittal: sagittal(),
         alpha_lat: 0.3,
-        lateral: LateralState {
-            y: 0.01,
-            y_vel: -0.05,
-            y_acc: 0.2,
-            zmp: -0.09,
-            zmp_ref: -0.103_15,
-            jerk: 3.5,
-            jerk_fb: -1.0,
-            jerk_ff: 4.5,
+        cart_table: CartTableState {
+            com: [1.2, -0.24],
+            com_vel: [0.34, -0.07],
+            com_acc: [0.05, 0.2],
+            zmp: [1.195, -0.26],
+            zmp_ref: [1.19, -0.27],
+            jerk: [0.5, 3.5],
+            jerk_fb: [-0.5, -1.0],
+            jerk_ff: [1.0, 4.5],
         },
         com: [1.2, -0.24, 0.885_8],
         com_vel: [0.34, -0.07, 0.0],
@@ -152,6 +155,25 @@ fn golden_vectors_of_every_message() {
         latency_p50_us: 210.5,
         latency_p99_us: 480.0,
         degraded: Some("waiting for sync".into()),
+    });
+    let foot = |y: f64, fz: f64, cop: Option<[f64; 2]>| FootContact {
+        sole: Pose { position: [1.3, y, 0.0005], orientation: [0.0, 0.001, -0.2, 0.979_795_4] },
+        force: [3.5, -12.0, fz],
+        torque: [1.5, -2.25, 0.75],
+        cop,
+    };
+    check(SimState {
+        header: header(50),
+        base: Pose { position: [1.21, -0.23, 0.948], orientation: [0.002, 0.011, -0.2, 0.979_7] },
+        base_twist: [0.33, -0.06, 0.01, 0.05, -0.02, -0.4],
+        q: vec![0.1, -0.351, 0.702],
+        q_vel: vec![0.0, 1.49, -2.01],
+        torque: vec![12.5, -80.25, 150.0],
+        com: [1.201, -0.241, 0.884],
+        com_vel: [0.34, -0.07, 0.002],
+        feet: [foot(-0.15, 640.0, Some([1.31, -0.152])), foot(-0.33, 2.0, None)],
+        cop: Some([1.31, -0.152]),
+        fall: Some("base tilted 46.0 deg (limit 45 deg)".into()),
     });
     check(Snapshot {
         header: header(49),

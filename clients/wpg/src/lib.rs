@@ -1,10 +1,11 @@
 //! The `wpg` command line's library: the offline pipeline ([`offline`]), scenario runs
-//! ([`sim`]) and their files ([`record`], [`plots`]), the command script player
+//! ([`sim`]) and their files ([`record`], [`plots`]), their feasibility ([`feasibility`]), the command script player
 //! ([`script`]), the robot body over the whole-body IK ([`robot`]), the launcher
 //! ([`compose`], [`launcher`]) and its networked walks ([`walk`]), teleop ([`teleop`]) and
 //! introspection ([`introspect`]).
 
 pub mod compose;
+pub mod feasibility;
 pub mod introspect;
 pub mod launcher;
 pub mod offline;

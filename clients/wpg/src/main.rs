@@ -133,6 +133,37 @@ fn sim(scenario: PathBuf, out: PathBuf, ik: bool, no_plots: bool) -> Result<()> 
     for a in &run.acks {
         println!("  {}", wpg::teleop::describe(a));
     }
+    println!(
+        "  ZMP margin to the support polygon by step kind [mm] (> 0 inside; switches: the 30 ms around a support switch):"
+    );
+    println!(
+        "  {:>14} {:>6} {:>12} {:>14} {:>10} {:>14} {:>16} {:>10} {:>9}",
+        "step kind",
+        "ticks",
+        "cart-table",
+        "+ switches",
+        "sideways",
+        "whole-body",
+        "+ switches",
+        "yaw [N·m]",
+        "friction"
+    );
+    let mm = |v: f64| if v.is_finite() { format!("{:+.1}", 1e3 * v) } else { "-".into() };
+    let mm_opt = |v: Option<f64>| v.map_or("-".into(), mm);
+    for c in wpg::feasibility::summarise(&run.feasibility) {
+        println!(
+            "  {:>14} {:>6} {:>12} {:>14} {:>10} {:>14} {:>16} {:>10.1} {:>9.3}",
+            c.class.name(),
+            c.ticks,
+            mm(c.cart_table),
+            mm(c.cart_table_all),
+            mm(c.cart_table_sideways),
+            mm_opt(c.whole_body),
+            mm_opt(c.whole_body_all),
+            c.yaw_moment,
+            c.friction_ratio
+        );
+    }
     for f in files.files {
         println!("  wrote {}", f.display());
     }

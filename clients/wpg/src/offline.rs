@@ -42,9 +42,10 @@ impl Pipeline {
     ) -> Result<Self, PipelineError> {
         let dt = gait.dt;
         let h_com = geometry.h_com();
-        let model = GaitModel::new(gait, geometry, lateral.gravity);
+        let home_com = [geometry.home_com[0], geometry.home_com[1]];
+        let model = GaitModel::new(gait, geometry, lateral);
         let footstep = Footstep::new(robot, model)?;
-        let lateral = PreviewController::new(lateral, dt, h_com, 0.0)?;
+        let lateral = PreviewController::new(lateral, dt, h_com, home_com)?;
         let sync = Sync::new(lateral.model().horizon() as u32);
         let gait = footstep.empty_state();
         let header = Header::new(robot, 0, dt, 0);
@@ -65,8 +66,8 @@ impl Pipeline {
     pub fn tick(&mut self, commands: &[Command]) -> Result<&CartesianRef, PipelineError> {
         self.footstep.next_tick(commands, &mut self.gait, &mut self.events);
         self.sync.preview(&self.gait, &mut self.input)?;
-        let lateral = self.lateral.update(&self.input.window)?;
-        compose(&self.input, &lateral, &mut self.reference);
+        let cart_table = self.lateral.update(&self.input.window)?;
+        compose(&self.input, &cart_table, &mut self.reference);
         Ok(&self.reference)
     }
 

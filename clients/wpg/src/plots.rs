@@ -1,6 +1,8 @@
 //! PNG plots of an offline run, in the spirit of the paper's figures: footprints with the CoM
 //! path (Fig. 9-10), the lateral ZMP reference against the tracked ZMP and the CoM
-//! (Fig. 12 bottom), α_sag with its per-step bounds (Fig. 12 top), the swing heights (Fig. 11).
+//! (Fig. 12 bottom), α_sag with its per-step bounds (Fig. 12 top), the swing heights
+//! (Fig. 11); and the feasibility of the reference: footprints with the cart-table and
+//! whole-body ZMP paths, and their margins to the support polygon over time.
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -10,6 +12,8 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 use wpg_common::msgs::{CartesianRef, Side};
 use wpg_footstep::Landing;
+
+use crate::feasibility::ZmpRow;
 
 /// Colours of the paper's figures: left sole green, right sole red, CoM yellow.
 const LEFT: RGBColor = RGBColor(30, 150, 60);
@@ -40,6 +44,8 @@ pub struct PlotData<'a> {
     pub initial: [wpg_common::msgs::FootPose; 2],
     pub sole_length: f64,
     pub sole_width: f64,
+    /// The ZMP of every tick against its support polygon.
+    pub feasibility: &'a [ZmpRow],
 }
 
 /// Write every plot into `dir`; returns the files written.
@@ -50,6 +56,8 @@ pub fn write_all(dir: &Path, data: &PlotData) -> Result<Vec<PathBuf>> {
         (dir.join("zmp_lateral.png"), zmp_lateral),
         (dir.join("alpha_sag.png"), alpha_sag),
         (dir.join("swing_height.png"), swing_height),
+        (dir.join("zmp_footprints.png"), zmp_footprints),
+        (dir.join("zmp_margins.png"), zmp_margins),
     ];
     for (path, plot) in &files {
         plot(path, data).with_context(|| format!("plotting {}", path.display()))?;
@@ -72,9 +80,37 @@ fn sole_polygon(x: f64, y: f64, yaw: f64, length: f64, width: f64) -> Vec<(f64, 
         .collect()
 }
 
+/// A named, coloured path in the ground plane (x [m], y [m]).
+type GroundPath<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+
 /// Footprints and CoM path in the ground plane, equal axis scales (Fig. 9-10).
 fn footprints(path: &Path, d: &PlotData) -> Result<()> {
-    let mut pts: Vec<(f64, f64)> = d.references.iter().map(|r| (r.com[0], r.com[1])).collect();
+    let com: Vec<(f64, f64)> = d.references.iter().map(|r| (r.com[0], r.com[1])).collect();
+    ground_plot(path, &format!("{}: footprints and CoM path", d.title), d, &[("CoM", COM, com)], 3)
+}
+
+/// Footprints with the reference's cart-table ZMP and the whole-body ZMP of the IK's motion.
+fn zmp_footprints(path: &Path, d: &PlotData) -> Result<()> {
+    let cart = d.feasibility.iter().map(|r| (r.cart_table.x, r.cart_table.y)).collect();
+    let wb = d.feasibility.iter().filter_map(|r| r.whole_body.map(|p| (p.x, p.y))).collect();
+    ground_plot(
+        path,
+        &format!("{}: ZMP of the reference on the footprints", d.title),
+        d,
+        &[("cart-table ZMP", INITIAL, cart), ("whole-body ZMP (IK motion)", COM, wb)],
+        1,
+    )
+}
+
+/// Footprints and `paths` in the ground plane, equal axis scales.
+fn ground_plot(
+    path: &Path,
+    title: &str,
+    d: &PlotData,
+    paths: &[GroundPath],
+    width: u32,
+) -> Result<()> {
+    let mut pts: Vec<(f64, f64)> = paths.iter().flat_map(|p| p.2.iter().copied()).collect();
     pts.extend(d.landings.iter().map(|l| (l.pose.x, l.pose.y)));
     pts.extend(d.initial.iter().map(|f| (f.x, f.y)));
     let pad = d.sole_length;
@@ -95,7 +131,7 @@ fn footprints(path: &Path, d: &PlotData) -> Result<()> {
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("{}: footprints and CoM path", d.title), ("sans-serif", 26))
+        .caption(title, ("sans-serif", 26))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(60)
@@ -122,12 +158,14 @@ fn footprints(path: &Path, d: &PlotData) -> Result<()> {
             }
         }
     }
-    let com: Vec<(f64, f64)> = d.references.iter().map(|r| (r.com[0], r.com[1])).collect();
-    chart
-        .draw_series(LineSeries::new(com, COM.stroke_width(3)))
-        .map_err(err)?
-        .label("CoM")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], COM));
+    for (name, color, pts) in paths {
+        let color = *color;
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(width)))
+            .map_err(err)?
+            .label(*name)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color));
+    }
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.8))
@@ -180,16 +218,42 @@ fn series(d: &PlotData, f: impl Fn(&CartesianRef) -> f64) -> Vec<(f64, f64)> {
     d.references.iter().map(|r| (r.header.t, f(r))).collect()
 }
 
-/// Lateral ZMP reference vs tracked ZMP, with the lateral CoM (Fig. 12 bottom).
+/// Lateral ZMP reference vs tracked ZMP, with the lateral CoM (Fig. 12 bottom): their
+/// offsets from the path along its left normal.
 fn zmp_lateral(path: &Path, d: &PlotData) -> Result<()> {
+    let lat = |p: fn(&CartesianRef) -> [f64; 2]| {
+        series(d, move |r| wpg_sync::lateral_offset(&r.sagittal, p(r)))
+    };
     time_series(
         path,
-        &format!("{}: lateral plane (preview control frame)", d.title),
+        &format!("{}: lateral plane (offset from the path)", d.title),
         "lateral position [m]",
         &[
-            ("ZMP reference", RIGHT, series(d, |r| r.lateral.zmp_ref)),
-            ("ZMP tracked", INITIAL, series(d, |r| r.lateral.zmp)),
-            ("CoM", COM, series(d, |r| r.lateral.y)),
+            ("ZMP reference", RIGHT, lat(|r| r.cart_table.zmp_ref)),
+            ("ZMP tracked", INITIAL, lat(|r| r.cart_table.zmp)),
+            ("CoM", COM, lat(|r| r.cart_table.com)),
+        ],
+    )
+}
+
+/// Margins of both ZMPs to the support polygon over time (positive inside).
+fn zmp_margins(path: &Path, d: &PlotData) -> Result<()> {
+    let t = |k: usize| d.references[k].header.t;
+    let cart = d.feasibility.iter().enumerate().map(|(k, r)| (t(k), r.cart_table_margins.margin));
+    let wb = d
+        .feasibility
+        .iter()
+        .enumerate()
+        .filter_map(|(k, r)| r.whole_body_margins.map(|m| (t(k), m.margin)));
+    let zero = vec![(t(0), 0.0), (t(d.references.len() - 1), 0.0)];
+    time_series(
+        path,
+        &format!("{}: ZMP margin to the support polygon (> 0 inside)", d.title),
+        "margin [m]",
+        &[
+            ("cart-table ZMP", INITIAL, cart.collect()),
+            ("whole-body ZMP (IK motion)", COM, wb.collect()),
+            ("edge", BLACK, zero),
         ],
     )
 }

@@ -5,9 +5,10 @@ use std::io::{self, Write};
 use wpg_common::msgs::{CartesianRef, JointState};
 use wpg_footstep::Landing;
 
-/// Header of `trajectory.csv`, one row per tick (SI units, radians; world frame except the
-/// `*_lat*` columns, which are the lateral controller's own state and ZMP in its frame).
-pub const TRAJECTORY_HEADER: &str = "tick,t,state,step,stance,alpha_sag,alpha_sag_min,alpha_sag_max,alpha_lat,heading,com_x,com_y,com_z,com_vx,com_vy,com_lat,com_lat_vel,com_lat_acc,zmp_lat_ref,zmp_lat,lfoot_x,lfoot_y,lfoot_z,lfoot_yaw,rfoot_x,rfoot_y,rfoot_z,rfoot_yaw";
+/// Header of `trajectory.csv`, one row per tick (SI units, radians, world frame): the
+/// reference CoM with its acceleration, the preview controller's ZMP reference and the
+/// cart-table ZMP it tracks, both soles.
+pub const TRAJECTORY_HEADER: &str = "tick,t,state,step,stance,alpha_sag,alpha_sag_min,alpha_sag_max,alpha_lat,heading,com_x,com_y,com_z,com_vx,com_vy,com_ax,com_ay,zmp_ref_x,zmp_ref_y,zmp_x,zmp_y,lfoot_x,lfoot_y,lfoot_z,lfoot_yaw,rfoot_x,rfoot_y,rfoot_z,rfoot_yaw";
 
 /// Header of `footsteps.csv`, one row per landing.
 pub const FOOTSTEPS_HEADER: &str = "step,tick,t,side,x,y,yaw";
@@ -19,10 +20,10 @@ pub const JOINTS_ERROR_COLUMNS: &str = "err_feet,err_com,err_waist,err_torso,err
 /// file holds the exact values.
 pub fn write_trajectory_row(w: &mut impl Write, r: &CartesianRef) -> io::Result<()> {
     let s = &r.sagittal;
-    let l = &r.lateral;
+    let c = &r.cart_table;
     writeln!(
         w,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         r.header.tick,
         r.header.t,
         s.state.name(),
@@ -38,11 +39,12 @@ pub fn write_trajectory_row(w: &mut impl Write, r: &CartesianRef) -> io::Result<
         r.com[2],
         r.com_vel[0],
         r.com_vel[1],
-        l.y,
-        l.y_vel,
-        l.y_acc,
-        l.zmp_ref,
-        l.zmp,
+        c.com_acc[0],
+        c.com_acc[1],
+        c.zmp_ref[0],
+        c.zmp_ref[1],
+        c.zmp[0],
+        c.zmp[1],
         s.lfoot.x,
         s.lfoot.y,
         s.lfoot.z,

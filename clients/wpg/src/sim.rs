@@ -10,11 +10,13 @@ use wpg_common::msgs::{CartesianRef, CommandAck, FootPose, JointState, WalkState
 use wpg_common::robot::GaitGeometry;
 use wpg_footstep::Landing;
 
+use crate::feasibility::{self, Sole, ZmpRow};
 use crate::offline::Pipeline;
 use crate::plots::{self, PlotData};
 use crate::record;
 use crate::robot::{Ik, RobotBody};
 use crate::script::ScriptPlayer;
+use wpg_wbik::{CentroidalModel, ZmpSettings, whole_body_zmp};
 
 /// Everything a scenario run produced, tick by tick.
 pub struct ScenarioRun {
@@ -25,6 +27,8 @@ pub struct ScenarioRun {
     pub joints: Vec<JointState>,
     pub joint_names: Vec<String>,
     pub geometry: GaitGeometry,
+    /// The ZMP of every tick against its support polygon (`zmp.csv`).
+    pub feasibility: Vec<ZmpRow>,
 }
 
 impl ScenarioRun {
@@ -53,6 +57,7 @@ pub fn simulate(scenario: &Scenario, with_ik: bool) -> Result<ScenarioRun> {
         joints: Vec::new(),
         joint_names: body.joint_names(),
         geometry,
+        feasibility: Vec::new(),
     };
     let mut commands = Vec::new();
     let mut idle_ticks = 0u64;
@@ -77,6 +82,19 @@ pub fn simulate(scenario: &Scenario, with_ik: bool) -> Result<ScenarioRun> {
             break;
         }
     }
+    let whole_body = if run.joints.len() >= 3 {
+        let centroidal = CentroidalModel::load(&body.model, &stack.robot, &stack.robot_path)?;
+        let settings =
+            ZmpSettings { gravity: stack.lateral.gravity, ..ZmpSettings::new(stack.gait.dt) };
+        let samples = whole_body_zmp(&body.model, &centroidal, &run.joints, &settings)?;
+        Some(samples.iter().map(feasibility::GroundReaction::of).collect::<Vec<_>>())
+    } else {
+        None
+    };
+    let g = &run.geometry;
+    let sole = Sole { length: g.sole_length, width: g.sole_width };
+    run.feasibility =
+        feasibility::assess_run(&run.references, whole_body.as_deref(), sole, stack.gait.dt);
     Ok(run)
 }
 
@@ -116,6 +134,15 @@ pub fn write_outputs(
     w.flush()?;
     files.push(path);
 
+    let path = dir.join("zmp.csv");
+    let mut w = create(&path)?;
+    writeln!(w, "{}", feasibility::ZMP_HEADER)?;
+    for (r, row) in run.references.iter().zip(&run.feasibility) {
+        feasibility::write_zmp_row(&mut w, r, row)?;
+    }
+    w.flush()?;
+    files.push(path);
+
     if !run.joints.is_empty() {
         let path = dir.join("joints.csv");
         let mut w = create(&path)?;
@@ -137,6 +164,7 @@ pub fn write_outputs(
             initial: [g.home_lsole, g.home_rsole] as [FootPose; 2],
             sole_length: g.sole_length,
             sole_width: g.sole_width,
+            feasibility: &run.feasibility,
         };
         files.extend(plots::write_all(dir, &data)?);
     }

@@ -4,10 +4,11 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::Vector2;
+use wpg::feasibility::{Sole, StepClass, classify, near_support_switch};
 use wpg::sim::{ScenarioRun, simulate};
 use wpg_common::config::Scenario;
-use wpg_common::geometry::{left_normal, tangent, wrap_angle};
-use wpg_common::msgs::{CartesianRef, CommandKind, FootPose, Side, Support, WalkState};
+use wpg_common::geometry::{tangent, wrap_angle};
+use wpg_common::msgs::{CommandKind, WalkState};
 use wpg_footstep::limits::eq19_max_accel;
 
 fn scenarios() -> Vec<PathBuf> {
@@ -27,95 +28,96 @@ fn run(path: &Path) -> (Scenario, ScenarioRun) {
     (s, r)
 }
 
-/// Lateral coordinate of a foot in the lateral controller's frame, and the half-extent of its
-/// sole along the path's lateral axis.
-fn foot_lateral(r: &CartesianRef, f: &FootPose, length: f64, width: f64) -> (f64, f64) {
-    let s = &r.sagittal;
-    let l = s.lateral_origin
-        + (Vector2::new(f.x, f.y) - Vector2::from(s.com_sag)).dot(&left_normal(s.heading));
-    let rel = f.yaw - s.heading;
-    (l, 0.5 * length * rel.sin().abs() + 0.5 * width * rel.cos().abs())
-}
-
+/// Cart-table ZMP of the reference against the support polygon, every tick (issue
+/// "References a robot can follow", item 2): inside the stance sole in single support with
+/// at least 5 mm sideways, inside the hull of both soles in double support, except within
+/// 15 ms of a support switch (30 ms around it); fore-aft inside the sole wherever the stride
+/// allows it (≤ 0.4 m on humanoid28's 0.21 m sole), the excursion reported beyond.
 #[test]
-fn zmp_stays_on_the_soles() {
-    // Within the lateral extent of the two soles at all times, within the stance sole except
-    // within 60 ms of a contact change (impact, lift-off from or touch-down into double
-    // support): there is no double support while stepping, so the tracked ZMP must cross from
-    // one sole to the other around the impact.
+fn cart_table_zmp_stays_in_the_support_polygon() {
     for path in scenarios() {
         let (s, run) = run(&path);
         let g = &run.geometry;
-        let margin_ticks = (0.06 / s.stack.gait.dt).round() as i64;
-        let changes: Vec<i64> = run
-            .references
-            .windows(2)
-            .filter(|w| {
-                let (a, b) = (&w[0].sagittal, &w[1].sagittal);
-                a.support != b.support || a.step != b.step
-            })
-            .map(|w| w[1].header.tick as i64)
-            .collect();
-        let near_change = |tick: i64| changes.iter().any(|c| (tick - c).abs() <= margin_ticks);
-        let (mut worst_both, mut worst_stance) = (f64::MIN, f64::MIN);
-        for r in &run.references {
-            let zmp = r.lateral.zmp;
-            let (ll, hl) = foot_lateral(r, &r.sagittal.lfoot, g.sole_length, g.sole_width);
-            let (lr, hr) = foot_lateral(r, &r.sagittal.rfoot, g.sole_length, g.sole_width);
-            let lo = (ll - hl).min(lr - hr);
-            let hi = (ll + hl).max(lr + hr);
-            let out_both = (lo - zmp).max(zmp - hi);
-            worst_both = worst_both.max(out_both);
-            assert!(
-                out_both <= 0.0,
-                "{}: tick {}: ZMP {zmp} outside both soles [{lo}, {hi}]",
-                path.display(),
-                r.header.tick
+        let sole = Sole { length: g.sole_length, width: g.sole_width };
+        let half_window = (0.015 / s.stack.gait.dt).round() as usize;
+        let near = near_support_switch(&run.references, half_window);
+        let classes = classify(&run.references);
+        let (mut worst, mut worst_side, mut worst_fore) = (f64::MAX, f64::MAX, f64::MAX);
+        let mut excursion_steps = Vec::new();
+        for (k, r) in run.references.iter().enumerate() {
+            let m = sole.assess(r, Vector2::from(r.cart_table.zmp));
+            if near[k] {
+                continue;
+            }
+            let name = path.file_name().unwrap().to_string_lossy();
+            let what = format!(
+                "{name}: tick {} ({:?}, {})",
+                r.header.tick,
+                r.sagittal.support,
+                classes[k].name()
             );
-            if let Support::Single(side) = r.sagittal.support {
-                let (l, h) = if side == Side::Left { (ll, hl) } else { (lr, hr) };
-                let out = (zmp - l).abs() - h;
-                if !near_change(r.header.tick as i64) {
-                    worst_stance = worst_stance.max(out);
-                    assert!(
-                        out <= 0.0,
-                        "{}: tick {}: ZMP {zmp} off the stance sole {l} ± {h}",
-                        path.display(),
-                        r.header.tick
-                    );
+            worst_side = if m.sideways.is_nan() { worst_side } else { worst_side.min(m.sideways) };
+            assert!(
+                m.sideways.is_nan() || m.sideways >= 0.005,
+                "{what}: sideways margin {}",
+                m.sideways
+            );
+            if r.sagittal.stride_cmd <= 0.4 + 1e-9 {
+                worst = worst.min(m.margin);
+                assert!(
+                    m.margin >= 0.0,
+                    "{what}: ZMP {:?} outside the support polygon by {}",
+                    r.cart_table.zmp,
+                    -m.margin
+                );
+                if !m.fore_aft.is_nan() {
+                    worst_fore = worst_fore.min(m.fore_aft);
                 }
+            } else if m.margin < 0.0 {
+                excursion_steps.push((r.sagittal.step, -m.margin));
             }
         }
+        excursion_steps.dedup_by(|a, b| {
+            let same = a.0 == b.0;
+            if same {
+                b.1 = b.1.max(a.1);
+            }
+            same
+        });
         println!(
-            "{}: worst ZMP margin to both soles {:+.4} m, to the stance sole (away from contact changes) {:+.4} m (negative = inside)",
+            "{}: worst cart-table ZMP margin {worst:+.4} m (fore-aft {worst_fore:+.4}, sideways {worst_side:+.4}); strides > 0.4 m: {} step(s) out fore-aft, by {:?} m",
             path.file_name().unwrap().to_string_lossy(),
-            worst_both,
-            worst_stance
+            excursion_steps.len(),
+            excursion_steps.iter().map(|(k, e)| format!("step {k}: {e:.3}")).collect::<Vec<_>>()
         );
     }
 }
 
 #[test]
 fn no_com_velocity_jump_anywhere() {
-    // Bound on the world-frame horizontal CoM acceleration, from the configuration:
-    //   sagittal CoM point  a_sag ≤ accel_fraction · g l / (2 h_com)          (eq. 19)
-    //   lateral LIPM        |ÿ| = (g / h_com)|y − zmp| ≤ (g / h_com)(d_max + w) / 2
-    //                       (the CoM stays between the feet, the ZMP on the soles)
-    //   path curvature      |ċ|·ψ̇ ≤ v_max · (15/8) φ_max / D   (minimum-jerk heading blend)
-    // A velocity jump of Δv in one tick would show as Δv / dt (10 m/s² for 0.1 m/s at 100 Hz).
+    // The cart-table identity c̈ = ω²(c − zmp) (eq. 6) with the CoM between the feet and the
+    // ZMP on the soles bounds the horizontal CoM acceleration by
+    //   (g / h_com) · ((d_max + w) / 2 + l / 2);
+    // a velocity jump of Δv in one tick would show as Δv / dt (10 m/s² for 0.1 m/s at 100 Hz).
     for path in scenarios() {
         let (s, run) = run(&path);
         let g = &run.geometry;
         let p = &s.stack.gait;
         let grav = s.stack.lateral.gravity;
         let h_com = g.h_com();
+        let bound =
+            grav / h_com * (0.5 * (p.feet_distance_max + g.sole_width) + 0.5 * g.sole_length);
         let a_sag = p.accel_fraction * eq19_max_accel(grav, g.sole_length, h_com);
-        let a_lat = grav / h_com * 0.5 * (p.feet_distance_max + g.sole_width);
-        let v_max = p.stride_max / (2.0 * p.step_duration())
-            + p.accel_fraction * eq19_max_accel(grav, g.sole_length, h_com) * p.step_duration();
-        let a_turn = v_max * 15.0 / 8.0 * p.steer_max / p.step_duration();
-        let bound = a_sag + a_lat + a_turn;
-        let (mut worst, mut worst_sag, mut worst_fd) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut worst, mut worst_sag, mut worst_fd, mut worst_id) =
+            (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let classes = classify(&run.references);
+        let turning: std::collections::BTreeSet<u32> = run
+            .references
+            .iter()
+            .zip(&classes)
+            .filter(|(_, c)| **c == StepClass::Turning)
+            .map(|(r, _)| r.sagittal.step)
+            .collect();
         for w in run.references.windows(2) {
             let (a, b) = (&w[0], &w[1]);
             let acc = Vector2::new(b.com_vel[0] - a.com_vel[0], b.com_vel[1] - a.com_vel[1]) / p.dt;
@@ -127,27 +129,37 @@ fn no_com_velocity_jump_anywhere() {
                 b.header.tick,
                 acc.norm()
             );
-            // The sagittal plane's own CoM acceleration obeys eq. 19.
-            let sag = Vector2::from(b.sagittal.com_sag_acc).dot(&tangent(b.sagittal.heading));
-            worst_sag = worst_sag.max(sag.abs());
-            assert!(
-                sag.abs() <= a_sag + 1e-9,
-                "{}: tick {}: sagittal {sag} > {a_sag}",
-                path.display(),
-                b.header.tick
-            );
-            // The published velocity is the derivative of the published position.
+            // The template's own acceleration along the heading obeys eq. 19 in its speed
+            // changes (straight steps: constant acceleration).
+            if !turning.contains(&b.sagittal.step) {
+                let sag = Vector2::from(b.sagittal.com_sag_acc).dot(&tangent(b.sagittal.heading));
+                worst_sag = worst_sag.max(sag.abs());
+                assert!(
+                    sag.abs() <= a_sag + 1e-9,
+                    "{}: tick {}: sagittal {sag} > {a_sag}",
+                    path.display(),
+                    b.header.tick
+                );
+            }
+            // The published velocity is the derivative of the published position, and the
+            // published ZMP is the cart-table ZMP of the published CoM.
             let fd = Vector2::new(b.com[0] - a.com[0], b.com[1] - a.com[1]) / p.dt;
             let mean = Vector2::new(a.com_vel[0] + b.com_vel[0], a.com_vel[1] + b.com_vel[1]) / 2.0;
             worst_fd = worst_fd.max((fd - mean).norm());
+            let c = &b.cart_table;
+            for axis in 0..2 {
+                let zmp = c.com[axis] - h_com / grav * c.com_acc[axis];
+                worst_id = worst_id.max((zmp - c.zmp[axis]).abs());
+            }
         }
         assert!(
             worst_fd < 1e-3,
             "{}: velocity and position disagree by {worst_fd} m/s",
             path.display()
         );
+        assert!(worst_id < 1e-12, "{}: ZMP ≠ c − (h/g) c̈ by {worst_id} m", path.display());
         println!(
-            "{}: max |a_world| {worst:.3} m/s² (bound {bound:.3}), max sagittal {worst_sag:.3} (eq. 19 × fraction: {a_sag:.3}), |v − Δx/Δt| ≤ {worst_fd:.1e}",
+            "{}: max |a_world| {worst:.3} m/s² (bound {bound:.3}), max template sagittal {worst_sag:.3} (eq. 19 × fraction: {a_sag:.3}), |v − Δx/Δt| ≤ {worst_fd:.1e}",
             path.file_name().unwrap().to_string_lossy()
         );
     }
@@ -181,7 +193,7 @@ fn paper_fig10_lands_32_steps_and_returns_to_its_heading() {
         .references
         .iter()
         .filter(|r| (8..12).contains(&r.sagittal.step))
-        .map(|r| (r.lateral.y - r.sagittal.lateral_origin).abs())
+        .map(|r| wpg_sync::lateral_offset(&r.sagittal, r.cart_table.com).abs())
         .fold(0.0, f64::max);
     assert!((0.015..0.025).contains(&swing), "lateral swing {swing}");
 }
@@ -200,7 +212,7 @@ fn faster_gait_swings_less() {
         run.references
             .iter()
             .filter(|r| (4..8).contains(&r.sagittal.step))
-            .map(|r| (r.lateral.y - r.sagittal.lateral_origin).abs())
+            .map(|r| wpg_sync::lateral_offset(&r.sagittal, r.cart_table.com).abs())
             .fold(0.0, f64::max)
     };
     let (fast, slow) = (swing_at(40), swing_at(50));

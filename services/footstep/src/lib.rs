@@ -11,8 +11,11 @@
 //! Where we differ from the paper and the authors' code (DESIGN §3): ticks are counted with
 //! integers (a 0.4 s step is exactly 40 ticks at 100 Hz); a command received during step k is
 //! applied to step k+1; the feet distance is applied; start, stop, stride changes and steering
-//! change the CoM velocity continuously within eq. 19; the heading turns smoothly over the
-//! steering step instead of jumping at the impact.
+//! change the template's CoM velocity continuously within eq. 19; the heading turns smoothly
+//! over the steering step instead of jumping at the impact; every step begins with a short
+//! double support; and the ZMP plan is two-dimensional (world xy): on each stance sole's centre
+//! line, at the template CoM's progress along the sole, so that the preview controller can run
+//! on both horizontal axes and keep the ZMP on the soles in turns and speed changes too.
 
 pub mod limits;
 pub mod machine;
@@ -21,10 +24,10 @@ pub mod template;
 pub mod trajectory;
 
 use nalgebra::Vector2;
-use wpg_common::geometry::{left_normal, tangent};
+use wpg_common::geometry::{min_jerk, rotate, tangent};
 use wpg_common::msgs::{
     AckOutcome, Command, CommandAck, CommandKind, FootPose, GaitState, Header, SagittalState, Side,
-    Support, WalkState, ZmpPlan, ZmpSegment, ZmpTail,
+    Support, WalkState, ZmpPlan, ZmpSegment,
 };
 
 use crate::machine::{StopRequest, on_phase_end, on_stop};
@@ -97,7 +100,11 @@ pub enum FootstepError {
 }
 
 /// Version of the [`Footstep::snapshot`] encoding.
-pub const SNAPSHOT_FORMAT: u32 = 2;
+pub const SNAPSHOT_FORMAT: u32 = 3;
+
+/// Most steps the ZMP plan looks ahead (the preview horizon is a few steps long; this only
+/// bounds the loop for degenerate configurations).
+const MAX_LOOKAHEAD_STEPS: usize = 64;
 
 /// The current support phase.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -124,13 +131,16 @@ pub struct Footstep {
     phase_tick: u32,
     /// Sole poses on the ground, [left, right] (the swing foot's entry is its lift-off pose).
     feet: [FootPose; 2],
-    /// Sagittal CoM point and velocity at the start of the phase [m, m/s].
+    /// Template CoM point and velocity at the start of the phase [m, m/s].
     com: Vector2<f64>,
     com_vel: Vector2<f64>,
     /// Heading at the start of the phase [rad].
     heading: f64,
-    /// Lateral coordinate of `com` in the lateral controller's frame [m].
-    lateral_origin: f64,
+    /// Heading change of the previous step [rad]: the waist's turn still finishing.
+    prev_turn: f64,
+    /// ZMP reference where the current phase begins (the end of the previous one), world
+    /// xy [m].
+    zmp_start: [f64; 2],
     /// Commanded stride [m] and feet distance [m].
     stride: f64,
     feet_distance: f64,
@@ -143,6 +153,10 @@ pub struct Footstep {
     /// client retrying until acknowledged, a clock re-driving a tick after a restart) is
     /// taken once, and every copy gets the first answer.
     recent: std::collections::VecDeque<Taken>,
+    /// The ZMP plan of the current phase and pending commands, with the `plan_version` it
+    /// was made for: it changes only when the plan does (derived state, not snapshotted).
+    #[serde(skip)]
+    zmp_cache: Option<(u64, ZmpPlan)>,
 }
 
 /// A command already taken and its answer.
@@ -187,13 +201,15 @@ impl Footstep {
             com: Vector2::new(g.home_com[0], g.home_com[1]),
             com_vel: Vector2::zeros(),
             heading: 0.0,
-            lateral_origin: 0.0,
+            prev_turn: 0.0,
+            zmp_start: [g.home_com[0], g.home_com[1]],
             stride: p.stride_initial,
             feet_distance: p.feet_distance_initial,
             pending_steer: 0.0,
             plan_version: 0,
             tau_prev: 0.0,
             recent: std::collections::VecDeque::with_capacity(RECENT_COMMANDS),
+            zmp_cache: None,
             model,
         })
     }
@@ -248,7 +264,7 @@ impl Footstep {
         GaitState {
             header: Header::new(&self.robot, 0, self.model.params.dt, 0),
             sagittal: SagittalState::default(),
-            zmp_plan: ZmpPlan { segments: Vec::with_capacity(8), tail: ZmpTail::Hold },
+            zmp_plan: ZmpPlan { segments: Vec::with_capacity(32) },
             plan_version: 0,
         }
     }
@@ -292,7 +308,19 @@ impl Footstep {
 
     /// Inputs of the plan made at the end of the current step.
     fn plan_input_at_impact(&self, plan: &StepPlan, kind: StepKind) -> PlanInput {
-        let mut feet = self.feet;
+        self.input_after(plan, &self.feet, kind, self.pending_steer)
+    }
+
+    /// Inputs of the plan that follows `plan`, whose step starts with the feet at
+    /// `feet_before`, under the current commands and the heading change `steer` [rad].
+    fn input_after(
+        &self,
+        plan: &StepPlan,
+        feet_before: &[FootPose; 2],
+        kind: StepKind,
+        steer: f64,
+    ) -> PlanInput {
+        let mut feet = *feet_before;
         feet[side_index(plan.swing_side())] = plan.swing.goal;
         PlanInput {
             kind,
@@ -301,10 +329,9 @@ impl Footstep {
             com: plan.com.p1,
             com_vel: plan.com.v1,
             heading: plan.heading_end(),
-            lateral_origin: plan.lateral_origin,
             speed_target: self.model.speed_of_stride(self.stride),
             feet_distance: self.feet_distance,
-            steer: self.pending_steer,
+            steer,
         }
     }
 
@@ -340,6 +367,7 @@ impl Footstep {
             Phase::Standing => None,
             Phase::Shift { first, .. } => {
                 self.step = 1;
+                self.zmp_start = self.standing_zmp(&self.feet, self.heading);
                 self.phase = Phase::Step(first);
                 None
             }
@@ -356,7 +384,8 @@ impl Footstep {
                 self.com = plan.com.p1;
                 self.com_vel = plan.com.v1;
                 self.heading = plan.heading_end();
-                self.lateral_origin = plan.lateral_origin;
+                self.prev_turn = plan.heading.phi;
+                self.zmp_start = self.zmp_ref_at(&plan, plan.ticks);
                 self.state = end.state;
                 if let Some(input) = input {
                     if input.kind == StepKind::Walk {
@@ -438,16 +467,12 @@ impl Footstep {
             com: self.com,
             com_vel: Vector2::zeros(),
             heading: self.heading,
-            lateral_origin: self.lateral_origin,
             speed_target: self.model.speed_of_stride(self.stride),
             feet_distance: self.feet_distance,
             steer: 0.0,
         };
         let first = plan_step(&self.model, &input);
-        // Re-centring at the start is a relabelling of the standing CoM.
-        let shift = first.lateral_origin - self.lateral_origin;
-        self.com += left_normal(self.heading) * shift;
-        self.lateral_origin = first.lateral_origin;
+        self.prev_turn = 0.0;
         self.phase = Phase::Shift { first, ticks: p.shift_ticks };
         self.phase_tick = 1;
         self.state = WalkState::Starting;
@@ -524,9 +549,6 @@ impl Footstep {
                 SteerLimit::Geometric => {
                     "geometric limit atan(step/d) towards the swing side".into()
                 }
-                SteerLimit::Eq19 => {
-                    "the steering step's CoM path would exceed the eq. 19 acceleration".into()
-                }
             });
         }
         if reasons.is_empty() && (applied - phi).abs() < 1e-12 {
@@ -599,15 +621,18 @@ impl Footstep {
         }
     }
 
-    /// Lateral coordinate of world point `p` in the lateral controller's frame, while the
-    /// sagittal CoM point is `com` and the heading `heading`.
-    fn lateral_of(&self, p: Vector2<f64>, com: Vector2<f64>, heading: f64) -> f64 {
-        self.lateral_origin + (p - com).dot(&left_normal(heading))
+    /// ZMP reference standing on `feet` at heading `heading` [rad]: where the home posture
+    /// puts the CoM over its feet, so that standing still moves nothing, world xy [m].
+    fn standing_zmp(&self, feet: &[FootPose; 2], heading: f64) -> [f64; 2] {
+        let g = &self.model.geometry;
+        let home_mid = feet_midpoint(&[g.home_lsole, g.home_rsole]);
+        let offset = Vector2::new(g.home_com[0], g.home_com[1]) - home_mid;
+        (feet_midpoint(feet) + rotate(offset, heading)).into()
     }
 
-    fn feet_midpoint(&self) -> Vector2<f64> {
-        let [l, r] = self.feet;
-        Vector2::new(0.5 * (l.x + r.x), 0.5 * (l.y + r.y))
+    /// ZMP reference at tick `tick` of `plan` [m] (see [`StepPlan::zmp_ref_at`]).
+    fn zmp_ref_at(&self, plan: &StepPlan, tick: u32) -> [f64; 2] {
+        plan.zmp_ref_at(tick, self.model.geometry.sole_length, self.model.params.zmp_sole_margin)
     }
 
     /// Fill the tick's gait state.
@@ -640,10 +665,10 @@ impl Footstep {
                 s.alpha_sag_max = amax;
                 s.heading = self.heading;
                 s.heading_rate = 0.0;
+                s.waist_yaw = self.heading;
                 s.com_sag = self.com.into();
                 s.com_sag_vel = [0.0; 2];
                 s.com_sag_acc = [0.0; 2];
-                s.lateral_origin = self.lateral_origin;
             }
             Phase::Step(plan) => {
                 let t = f64::from(self.phase_tick) * dt;
@@ -654,88 +679,122 @@ impl Footstep {
                     (c.p - plan.stance_ankle).dot(&tangent(alpha_heading)),
                     self.model.h_sag,
                 );
-                let span = plan.alpha_max - plan.alpha_min;
-                let tau = if self.phase_tick >= plan.ticks {
-                    1.0
-                } else if span.abs() > 1e-9 {
-                    ((alpha - plan.alpha_min) / span).clamp(0.0, 1.0).max(self.tau_prev)
+                if self.phase_tick <= plan.ds_ticks {
+                    // Double support: the swing foot waits at its lift-off pose.
+                    s.support = Support::Double;
                 } else {
-                    f64::from(self.phase_tick) / f64::from(plan.ticks)
-                };
-                self.tau_prev = tau;
-                let swing = plan.swing.at(tau);
-                match plan.swing_side() {
-                    Side::Left => s.lfoot = swing,
-                    Side::Right => s.rfoot = swing,
+                    // The swing foot follows α_sag (the virtual constraint) over the single
+                    // support, from lift-off (α_lift) to the impact (α_max).
+                    let span = plan.alpha_max - plan.alpha_lift;
+                    let tau = if self.phase_tick >= plan.ticks {
+                        1.0
+                    } else if span.abs() > 1e-9 {
+                        ((alpha - plan.alpha_lift) / span).clamp(0.0, 1.0).max(self.tau_prev)
+                    } else {
+                        f64::from(self.phase_tick - plan.ds_ticks)
+                            / f64::from(plan.ticks - plan.ds_ticks)
+                    };
+                    self.tau_prev = tau;
+                    let swing = plan.swing.at(tau);
+                    match plan.swing_side() {
+                        Side::Left => s.lfoot = swing,
+                        Side::Right => s.rfoot = swing,
+                    }
+                    s.support = Support::Single(plan.stance);
                 }
-                s.support = Support::Single(plan.stance);
                 s.alpha_sag = alpha;
                 s.alpha_sag_min = plan.alpha_min;
                 s.alpha_sag_max = plan.alpha_max;
                 s.heading = psi;
                 s.heading_rate = psi_rate;
+                // Each turn φ_k spreads over steps k and k + 1 with a minimum-jerk blend of
+                // 2D: ψ_waist = ψ_k + φ_k·s(τ/2) − φ_{k−1}·(1 − s((τ + 1)/2)), τ = t/D.
+                let tau = t / plan.com.duration;
+                let blend = |x: f64| min_jerk(x).0;
+                s.waist_yaw = plan.heading.psi0 + plan.heading.phi * blend(0.5 * tau)
+                    - self.prev_turn * (1.0 - blend(0.5 * (tau + 1.0)));
                 s.com_sag = c.p.into();
                 s.com_sag_vel = c.v.into();
                 s.com_sag_acc = c.a.into();
-                s.lateral_origin = plan.lateral_origin;
             }
         }
-        self.fill_zmp_plan(&mut out.zmp_plan);
+        if self.zmp_cache.as_ref().is_none_or(|(v, _)| *v != self.plan_version) {
+            let mut plan = self
+                .zmp_cache
+                .take()
+                .map_or_else(|| ZmpPlan { segments: Vec::with_capacity(32) }, |(_, p)| p);
+            self.fill_zmp_plan(&mut plan);
+            self.zmp_cache = Some((self.plan_version, plan));
+        }
+        if let Some((_, plan)) = &self.zmp_cache {
+            out.zmp_plan.clone_from(plan);
+        }
     }
 
-    /// The footholds ahead as lateral ZMP references (sec. 5): the current support, the
-    /// swing goal, then the steps predicted from the pending commands, with the repeating
-    /// left/right tail, or the feet midpoint once the walk is to end.
+    /// The ZMP reference ahead (sec. 5 on both axes) from the first tick of the current
+    /// phase: the current support, then the steps the pending commands lead to, predicted
+    /// with the same planner, until the preview horizon is covered or the walk ends; held
+    /// beyond. Each step is a double-support ramp from the previous stance sole onto its own
+    /// and a single-support ramp along it ([`StepPlan::zmp_ref_at`]); standing, the ZMP is
+    /// the feet midpoint.
     fn fill_zmp_plan(&self, plan: &mut ZmpPlan) {
         plan.segments.clear();
-        let n = self.model.params.step_ticks;
-        let d_next = self.feet_distance;
-        let seg = |zmp: f64, ticks: u32| ZmpSegment { zmp, ticks };
-        match &self.phase {
+        let mid = self.standing_zmp(&self.feet, self.heading);
+        let (first, start, shift) = match &self.phase {
             Phase::Standing => {
-                let mid = self.lateral_of(self.feet_midpoint(), self.com, self.heading);
-                plan.segments.push(seg(mid, 1));
-                plan.tail = ZmpTail::Hold;
+                plan.segments.push(ZmpSegment::hold(mid, 1));
+                return;
             }
-            Phase::Shift { first, ticks } => {
-                let mid = self.lateral_of(self.feet_midpoint(), self.com, self.heading);
-                plan.segments.push(seg(mid, *ticks));
-                plan.segments.push(seg(first.zmp_stance(), first.ticks));
-                plan.segments.push(seg(first.zmp_goal(), n));
-                plan.segments.push(seg(first.zmp_goal() + first.stance.sign() * d_next, n));
-                plan.tail = ZmpTail::Alternate;
+            Phase::Shift { first, ticks } => (first, mid, *ticks),
+            Phase::Step(p) => (p, self.zmp_start, 0),
+        };
+        if shift > 0 {
+            plan.segments.push(ZmpSegment::hold(mid, shift));
+        }
+        let need = self.phase_ticks() + self.model.preview_ticks;
+        let mut covered = shift;
+        let mut state = self.state;
+        let mut steer = self.pending_steer;
+        let mut feet = self.feet;
+        let mut prev = start;
+        let mut step = first.clone();
+        for _ in 0..MAX_LOOKAHEAD_STEPS {
+            let lift = self.zmp_ref_at(&step, step.ds_ticks);
+            let impact = self.zmp_ref_at(&step, step.ticks);
+            if step.ds_ticks > 0 {
+                plan.segments.push(ZmpSegment { start: prev, end: lift, ticks: step.ds_ticks });
             }
-            Phase::Step(step) => {
-                plan.segments.push(seg(step.zmp_stance(), step.ticks));
-                match self.state {
-                    WalkState::Starting | WalkState::Walking => {
-                        let goal = step.zmp_goal();
-                        plan.segments.push(seg(goal, n));
-                        plan.segments.push(seg(goal - step.swing_side().sign() * d_next, n));
-                        plan.tail = ZmpTail::Alternate;
-                    }
-                    WalkState::Stopping => {
-                        // The stances of the remaining steps (decelerating ones, then the
-                        // closing one), then the midpoint of the final feet.
-                        let stances = machine::steps_to_stop(step.speed_end, &self.model) + 1;
-                        let (mut last, mut side) = (step.zmp_goal(), step.swing_side());
-                        for i in 0..stances {
-                            plan.segments.push(seg(last, n));
-                            if i + 1 < stances {
-                                last -= side.sign() * d_next;
-                                side = side.other();
-                            }
-                        }
-                        plan.segments.push(seg(last - side.sign() * 0.5 * d_next, 1));
-                        plan.tail = ZmpTail::Hold;
-                    }
-                    WalkState::LastStep | WalkState::Idle => {
-                        let mid = 0.5 * (step.zmp_stance() + step.zmp_goal());
-                        plan.segments.push(seg(mid, 1));
-                        plan.tail = ZmpTail::Hold;
-                    }
-                }
+            plan.segments.push(ZmpSegment {
+                start: lift,
+                end: impact,
+                ticks: step.ticks - step.ds_ticks,
+            });
+            covered += step.ticks;
+            prev = impact;
+            let end = on_phase_end(state, step.speed_end, &self.model);
+            let Some(kind) = end.next_kind else {
+                // The walk ends with this step: the feet side by side, the ZMP between them.
+                feet[side_index(step.swing_side())] = step.swing.goal;
+                let standing = self.standing_zmp(&feet, step.heading_end());
+                plan.segments.push(ZmpSegment::hold(standing, 1));
+                return;
+            };
+            if covered >= need {
+                return;
             }
+            let input = self.input_after(&step, &feet, kind, steer);
+            feet = input.feet;
+            if kind == StepKind::Walk {
+                steer = 0.0;
+            }
+            state = end.state;
+            step = plan_step(&self.model, &input);
         }
     }
+}
+
+/// Midpoint of the two sole centres, world xy [m].
+fn feet_midpoint(feet: &[FootPose; 2]) -> Vector2<f64> {
+    let [l, r] = feet;
+    Vector2::new(0.5 * (l.x + r.x), 0.5 * (l.y + r.y))
 }

@@ -85,7 +85,7 @@ pub fn on_stop(state: WalkState, in_shift: bool) -> StopRequest {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use wpg_common::config::GaitParams;
+    use wpg_common::config::{GaitParams, LateralParams};
     use wpg_common::msgs::Side;
     use wpg_common::robot::GaitGeometry;
 
@@ -93,6 +93,7 @@ mod tests {
         let params = GaitParams {
             dt: 0.01,
             step_ticks: 40,
+            ds_ticks: 8,
             shift_ticks: 80,
             clearance: 0.05,
             stride_initial: 0.28,
@@ -105,8 +106,10 @@ mod tests {
             first_swing: Side::Right,
             accel_fraction: 1.0,
             sole_gap: 0.02,
+            zmp_sole_margin: 0.015,
         };
-        GaitModel::new(params, GaitGeometry::coman_like(0.9365), 9.81)
+        let lateral = LateralParams { horizon: 200, q_zmp: 1e5, r_jerk: 1.0, gravity: 9.81 };
+        GaitModel::new(params, GaitGeometry::coman_like(0.9365), &lateral)
     }
 
     #[test]

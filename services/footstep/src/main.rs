@@ -206,7 +206,7 @@ async fn run(args: Args) -> Result<()> {
     let robot = stack.robot.name.clone();
     let dt = stack.gait.dt;
     let geometry = RobotModel::load(&stack.robot, &stack.robot_path)?.gait_geometry();
-    let model = GaitModel::new(stack.gait.clone(), geometry, stack.lateral.gravity);
+    let model = GaitModel::new(stack.gait.clone(), geometry, &stack.lateral);
     let session = args.node.open().await?;
 
     // Resume from the last snapshot if the cache has one of this robot and model.

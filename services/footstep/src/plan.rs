@@ -2,7 +2,7 @@
 //! eq. 15-16), smooth speed changes (eq. 19) and the capture-point check (eq. 20).
 
 use nalgebra::Vector2;
-use wpg_common::config::GaitParams;
+use wpg_common::config::{GaitParams, LateralParams};
 use wpg_common::geometry::{left_normal, rotate, tangent};
 use wpg_common::msgs::{FootPose, Side};
 use wpg_common::robot::GaitGeometry;
@@ -29,17 +29,34 @@ pub struct GaitModel {
     pub feet_distance_min: f64,
     /// LIPM ω = √(g / h_com) [1/s].
     pub omega: f64,
+    /// N, the preview horizon of the ZMP preview controller [ticks]: how far ahead the ZMP
+    /// plan must reach.
+    pub preview_ticks: u32,
 }
 
 impl GaitModel {
-    pub fn new(params: GaitParams, geometry: GaitGeometry, gravity: f64) -> Self {
+    /// The gait of `geometry` with `params`; gravity and the preview horizon come from the
+    /// preview controller's parameters (one source of truth).
+    pub fn new(params: GaitParams, geometry: GaitGeometry, lateral: &LateralParams) -> Self {
+        let gravity = lateral.gravity;
+        let preview_ticks = lateral.horizon;
         let h_com = geometry.h_com();
         let h_sag = geometry.h_sag();
         let accel_limit =
             params.accel_fraction * eq19_max_accel(gravity, geometry.sole_length, h_com);
         let feet_distance_min = params.feet_distance_min.max(geometry.sole_width + params.sole_gap);
         let omega = lipm_omega(gravity, h_com);
-        GaitModel { params, geometry, gravity, h_sag, h_com, accel_limit, feet_distance_min, omega }
+        GaitModel {
+            params,
+            geometry,
+            gravity,
+            h_sag,
+            h_com,
+            accel_limit,
+            feet_distance_min,
+            omega,
+            preview_ticks,
+        }
     }
 
     /// Step duration D [s].
@@ -96,8 +113,6 @@ pub enum StepKind {
 pub enum SteerLimit {
     /// atan(step / d) towards the swing side (sec. 7).
     Geometric,
-    /// The CoM path of the steering step would need more than the eq. 19 acceleration.
-    Eq19,
 }
 
 /// What the planner needs at a lift-off.
@@ -113,8 +128,6 @@ pub struct PlanInput {
     pub com_vel: Vector2<f64>,
     /// Heading at lift-off [rad].
     pub heading: f64,
-    /// Lateral coordinate of `com` in the lateral controller's frame [m].
-    pub lateral_origin: f64,
     /// Commanded steady CoM speed [m/s].
     pub speed_target: f64,
     /// Feet distance d for this step [m].
@@ -132,18 +145,22 @@ pub struct StepPlan {
     /// Stance ankle, world xy [m]: the virtual leg's foot.
     pub stance_ankle: Vector2<f64>,
     pub swing: SwingTrajectory,
-    /// Sagittal CoM point over the step.
+    /// The template's CoM point over the step (sec. 3): its tilt over the stance ankle is
+    /// α_sag, its progress along the stance sole the sagittal ZMP reference.
     pub com: CubicHermite2,
     pub heading: HeadingBlend,
-    /// α_sag at lift-off (the sensed tilt, eq. 15-16 in the step's final heading) [rad].
+    /// α_sag at the start of the step, the previous impact (the sensed tilt, eq. 15-16, in
+    /// the step's final heading) [rad].
     pub alpha_min: f64,
+    /// α_sag at lift-off, the end of the double support [rad].
+    pub alpha_lift: f64,
     /// α_sag at the impact [rad].
     pub alpha_max: f64,
     /// Duration [ticks].
     pub ticks: u32,
+    /// Double support at the start of the step [ticks]: the swing foot lifts off after it.
+    pub ds_ticks: u32,
     pub feet_distance: f64,
-    /// Lateral coordinate of the CoM path during this step (after re-centring) [m].
-    pub lateral_origin: f64,
     /// Requested and applied heading change [rad].
     pub steer_requested: f64,
     pub steer: f64,
@@ -167,14 +184,21 @@ impl StepPlan {
         self.heading.psi0 + self.heading.phi
     }
 
-    /// Lateral coordinate of the stance sole centre [m].
-    pub fn zmp_stance(&self) -> f64 {
-        self.lateral_origin + self.stance.sign() * 0.5 * self.feet_distance
+    /// Time of tick `tick` of the step since its start [s] (tick 0 is the previous impact).
+    fn time_of(&self, tick: u32) -> f64 {
+        self.com.duration * f64::from(tick) / f64::from(self.ticks)
     }
 
-    /// Lateral coordinate of the swing goal, the next stance [m].
-    pub fn zmp_goal(&self) -> f64 {
-        self.lateral_origin - self.stance.sign() * 0.5 * self.feet_distance
+    /// ZMP reference at tick `tick` of the step, world xy [m]: on the stance sole's centre
+    /// line (the lateral plane's reference, sec. 5), at the template CoM's progress along the
+    /// sole (the compass walker's ZMP, which at constant speed is its CoM), held `margin` [m]
+    /// inside the heel and toe. `sole_length` l [m].
+    pub fn zmp_ref_at(&self, tick: u32, sole_length: f64, margin: f64) -> [f64; 2] {
+        let sole = Vector2::new(self.stance_pose.x, self.stance_pose.y);
+        let axis = tangent(self.stance_pose.yaw);
+        let half = (0.5 * sole_length - margin).max(0.0);
+        let along = (self.com.at(self.time_of(tick)).p - sole).dot(&axis).clamp(-half, half);
+        (sole + axis * along).into()
     }
 }
 
@@ -204,12 +228,11 @@ pub fn plan_step(model: &GaitModel, input: &PlanInput) -> StepPlan {
     let t0 = tangent(psi);
     let n0 = left_normal(psi);
 
-    // Re-centre the lateral frame: the CoM path runs d/2 beside the stance sole. A pure
-    // relabelling (the world CoM does not move): the lateral coordinate of the path changes
-    // by the same amount as the path point.
+    // The template's CoM point runs on the path, d/2 beside the stance sole: put it there
+    // at lift-off (its lateral position carries no dynamics: the preview controller's CoM
+    // is the reference, and the template only lends α_sag and the sagittal ZMP progress).
     let delta = (stance_xy - input.com).dot(&n0) - sigma * 0.5 * d;
     let com0 = input.com + n0 * delta;
-    let lateral_origin = input.lateral_origin + delta;
 
     let stance_ankle = model.ankle_xy(input.stance, &stance_pose);
     let v0 = input.com_vel.dot(&t0).max(0.0);
@@ -260,44 +283,6 @@ pub fn plan_step(model: &GaitModel, input: &PlanInput) -> StepPlan {
         clearance: p.clearance,
     };
 
-    let straight = || {
-        let goal_xy = stance_xy + t0 * x_goal - n0 * (sigma * d);
-        let com = CubicHermite2 {
-            p0: com0,
-            v0: t0 * v0,
-            p1: com0 + t0 * (0.5 * (v0 + v1) * duration),
-            v1: t0 * v1,
-            duration,
-        };
-        (com, HeadingBlend { psi0: psi, phi: 0.0, duration }, swing_of(goal_xy, psi), v1)
-    };
-
-    // Steering step (sec. 7): the straight swing goal rotated by φ about the stance foot (d
-    // kept), the CoM goal midway between the stance foot and that goal, the path heading
-    // blended from ψ to ψ + φ; the CoM's end speed minimises its peak sagittal acceleration.
-    let turning = |phi: f64| {
-        let psi1 = psi + phi;
-        let goal_xy = stance_xy + rotate(Vector2::new(x_goal, -sigma * d), psi1);
-        let com_goal = 0.5 * (stance_xy + goal_xy);
-        let heading = HeadingBlend { psi0: psi, phi, duration };
-        let path = |v_end: f64| CubicHermite2 {
-            p0: com0,
-            v0: t0 * v0,
-            p1: com_goal,
-            v1: tangent(psi1) * v_end,
-            duration,
-        };
-        let cost = |v_end: f64| peak_sagittal_accel(&path(v_end), &heading);
-        // The peak is convex in v_end (a max of |affine|): ternary search.
-        let (mut lo, mut hi) = (0.0, v0 + dv);
-        for _ in 0..60 {
-            let (a, b) = (lo + (hi - lo) / 3.0, hi - (hi - lo) / 3.0);
-            if cost(a) <= cost(b) { hi = b } else { lo = a }
-        }
-        let v_end = 0.5 * (lo + hi);
-        (path(v_end), heading, swing_of(goal_xy, psi1), v_end)
-    };
-
     let mut steer = if input.kind == StepKind::Walk { input.steer } else { 0.0 };
     let mut steer_limit = None;
     // Towards the swing side the rotated goal would fall behind the stance foot beyond
@@ -309,29 +294,38 @@ pub fn plan_step(model: &GaitModel, input: &PlanInput) -> StepPlan {
             steer_limit = Some(SteerLimit::Geometric);
         }
     }
-    let (com, heading, swing, speed_end) = if steer == 0.0 {
-        straight()
-    } else {
-        let fits = |phi: f64| {
-            let (c, h, _, _) = turning(phi);
-            peak_sagittal_accel(&c, &h) <= model.accel_limit
+
+    let (com, heading, swing) = if steer == 0.0 {
+        // Constant acceleration along the heading.
+        let goal_xy = stance_xy + t0 * x_goal - n0 * (sigma * d);
+        let com = CubicHermite2 {
+            p0: com0,
+            v0: t0 * v0,
+            p1: com0 + t0 * (0.5 * (v0 + v1) * duration),
+            v1: t0 * v1,
+            duration,
         };
-        if !fits(steer) {
-            let (mut ok, mut bad) = (0.0, steer);
-            for _ in 0..30 {
-                let mid = 0.5 * (ok + bad);
-                if fits(mid) { ok = mid } else { bad = mid }
-            }
-            steer = ok;
-            steer_limit = Some(SteerLimit::Eq19);
-        }
-        if steer == 0.0 { straight() } else { turning(steer) }
+        (com, HeadingBlend { psi0: psi, phi: 0.0, duration }, swing_of(goal_xy, psi))
+    } else {
+        // Steering step (sec. 7): the straight swing goal rotated by φ about the stance foot
+        // (d kept), the template CoM goal midway between the stance foot and that goal, the
+        // path heading blended from ψ to ψ + φ, the CoM leaving along ψ and arriving along
+        // ψ + φ at the planned speeds, so the next step starts as a steady one. (How the CoM
+        // really turns is the preview controller's: it keeps the ZMP on the soles.)
+        let psi1 = psi + steer;
+        let goal_xy = stance_xy + rotate(Vector2::new(x_goal, -sigma * d), psi1);
+        let com_goal = 0.5 * (stance_xy + goal_xy);
+        let com =
+            CubicHermite2 { p0: com0, v0: t0 * v0, p1: com_goal, v1: tangent(psi1) * v1, duration };
+        (com, HeadingBlend { psi0: psi, phi: steer, duration }, swing_of(goal_xy, psi1))
     };
 
     let alpha_heading = heading.psi0 + heading.phi;
     let alpha = |x: Vector2<f64>| {
         alpha_of_offset((x - stance_ankle).dot(&tangent(alpha_heading)), model.h_sag)
     };
+    let ds_ticks = p.ds_ticks;
+    let lift_off = duration * f64::from(ds_ticks) / f64::from(p.step_ticks);
     let peak = peak_sagittal_accel(&com, &heading);
     StepPlan {
         kind: input.kind,
@@ -340,16 +334,17 @@ pub fn plan_step(model: &GaitModel, input: &PlanInput) -> StepPlan {
         stance_ankle,
         swing,
         alpha_min: alpha(com.p0),
+        alpha_lift: alpha(com.at(lift_off).p),
         alpha_max: alpha(com.p1),
         com,
         heading,
         ticks: p.step_ticks,
+        ds_ticks,
         feet_distance: d,
-        lateral_origin,
         steer_requested: input.steer,
         steer,
         steer_limit,
-        speed_end,
+        speed_end: v1,
         capture_limited,
         peak_sagittal_accel: peak,
     }

@@ -1,6 +1,6 @@
 //! Whole-walk properties of the sagittal plane on a COMAN+-like geometry.
 
-use wpg_common::config::GaitParams;
+use wpg_common::config::{GaitParams, LateralParams};
 use wpg_common::geometry::{tangent, wrap_angle};
 use wpg_common::msgs::{
     AckOutcome, Command, CommandAck, CommandKind, GaitState, Side, Support, WalkState,
@@ -15,6 +15,7 @@ fn params() -> GaitParams {
     GaitParams {
         dt: 0.01,
         step_ticks: 40,
+        ds_ticks: 8,
         shift_ticks: 80,
         clearance: 0.05,
         stride_initial: 0.28,
@@ -27,11 +28,15 @@ fn params() -> GaitParams {
         first_swing: Side::Right,
         accel_fraction: 0.95,
         sole_gap: 0.02,
+        zmp_sole_margin: 0.015,
     }
 }
 
+const LATERAL: LateralParams =
+    LateralParams { horizon: 200, q_zmp: 1e5, r_jerk: 1.0, gravity: 9.81 };
+
 fn footstep() -> Footstep {
-    let model = GaitModel::new(params(), GaitGeometry::coman_like(H_SAG + 0.069), 9.81);
+    let model = GaitModel::new(params(), GaitGeometry::coman_like(H_SAG + 0.069), &LATERAL);
     Footstep::new("r", model).unwrap()
 }
 
@@ -192,8 +197,22 @@ fn out_of_range_commands_are_clamped_and_reported() {
     assert!(r.landings.len() > 15);
 }
 
+/// Steps whose heading changes: their template is a geometric path to the paper's CoM goal
+/// (the preview controller, not the template, sets how the CoM turns).
+fn turning_steps(states: &[GaitState]) -> std::collections::BTreeSet<u32> {
+    let mut first = std::collections::BTreeMap::new();
+    let mut turning = std::collections::BTreeSet::new();
+    for s in states {
+        let h = *first.entry(s.sagittal.step).or_insert(s.sagittal.heading);
+        if (s.sagittal.heading - h).abs() > 1e-12 {
+            turning.insert(s.sagittal.step);
+        }
+    }
+    turning
+}
+
 #[test]
-fn sagittal_accelerations_stay_within_eq19_everywhere() {
+fn template_speed_changes_stay_within_eq19() {
     let deg = |d: f64| CommandKind::Steer { phi: d.to_radians() };
     let script = [
         (3, CommandKind::Stride { stride: 0.5 }),
@@ -208,12 +227,16 @@ fn sagittal_accelerations_stay_within_eq19_everywhere() {
     let limit = fs.model().accel_limit;
     assert!((limit - 0.95 * 9.81 * 0.2105 / (2.0 * 0.9365)).abs() < 1e-12);
     let mut worst: f64 = 0.0;
+    let turning = turning_steps(&r.states);
+    assert_eq!(turning.len(), 3, "{turning:?}");
     for w in r.states.windows(2) {
         let (a, b) = (&w[0].sagittal, &w[1].sagittal);
-        // along the heading, analytic
-        let acc = nalgebra::Vector2::from(b.com_sag_acc).dot(&tangent(b.heading));
-        worst = worst.max(acc.abs());
-        assert!(acc.abs() <= limit + 1e-9, "tick {}: {acc}", w[1].header.tick);
+        // along the heading, analytic, wherever the template changes speed on a straight step
+        if !turning.contains(&b.step) {
+            let acc = nalgebra::Vector2::from(b.com_sag_acc).dot(&tangent(b.heading));
+            worst = worst.max(acc.abs());
+            assert!(acc.abs() <= limit + 1e-9, "tick {}: {acc}", w[1].header.tick);
+        }
         // no velocity jump: finite difference of the sagittal velocity (across re-centring of
         // the lateral frame the point moves laterally, its velocity does not)
         let dv = ((b.com_sag_vel[0] - a.com_sag_vel[0]).powi(2)
@@ -298,7 +321,7 @@ fn a_snapshot_resumes_the_walk_exactly() {
     let other = GaitModel::new(
         GaitParams { step_ticks: 50, ..params() },
         GaitGeometry::coman_like(0.9365),
-        9.81,
+        &LATERAL,
     );
     assert!(Footstep::restore(&bytes, "r", &other).is_err());
     assert!(Footstep::restore(&bytes[..10], "r", a.model()).is_err());

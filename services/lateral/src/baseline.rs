@@ -5,7 +5,7 @@
 use faer::Mat;
 use nalgebra::Vector3;
 use wpg_common::config::LateralParams;
-use wpg_common::msgs::{LateralState, PreviewWindow};
+use wpg_common::msgs::{CartTableState, PreviewWindow};
 
 use crate::controller::{advance, check_window};
 use crate::error::LateralError;
@@ -17,53 +17,64 @@ use crate::lipm::Lipm;
 #[derive(Clone, Debug, PartialEq)]
 pub struct ResolvingController {
     problem: PreviewProblem,
-    /// x = [y [m], ẏ [m/s], ÿ [m/s²]].
-    x: Vector3<f64>,
+    /// x = [c [m], ċ [m/s], c̈ [m/s²]] for world x (index 0) and y (index 1).
+    x: [Vector3<f64>; 2],
 }
 
 impl ResolvingController {
-    /// A controller at rest at lateral position `y0` [m] (`dt` [s], `h_com` sole → CoM
-    /// height [m]).
-    pub fn new(params: &LateralParams, dt: f64, h_com: f64, y0: f64) -> Result<Self, LateralError> {
-        if !y0.is_finite() {
+    /// A controller at rest with its CoM at world xy `com0` [m] (`dt` [s], `h_com` sole →
+    /// CoM height [m]).
+    pub fn new(
+        params: &LateralParams,
+        dt: f64,
+        h_com: f64,
+        com0: [f64; 2],
+    ) -> Result<Self, LateralError> {
+        if let Some(&value) = com0.iter().find(|v| !v.is_finite()) {
             return Err(LateralError::InvalidParameter {
-                name: "y0",
-                value: y0,
+                name: "com0",
+                value,
                 requirement: "finite",
             });
         }
         let lipm = Lipm { dt, h_com, gravity: params.gravity };
         let problem =
             PreviewProblem::new(lipm, params.q_zmp, params.r_jerk, params.horizon as usize)?;
-        Ok(Self { problem, x: Vector3::new(y0, 0.0, 0.0) })
+        Ok(Self { problem, x: com0.map(|c| Vector3::new(c, 0.0, 0.0)) })
     }
 
-    /// The current state [y [m], ẏ [m/s], ÿ [m/s²]].
-    pub fn state(&self) -> [f64; 3] {
-        [self.x[0], self.x[1], self.x[2]]
+    /// The current state of each axis [c [m], ċ [m/s], c̈ [m/s²]].
+    pub fn state(&self) -> [[f64; 3]; 2] {
+        self.x.map(|x| [x[0], x[1], x[2]])
     }
 
     /// One tick: assemble and factor the KKT system, solve it for this tick's x_t and Y_ref
-    /// (two right-hand sides, so the feedback and preview parts of u_t are reported apart as
-    /// in [`LateralState`]), apply u_t and integrate x (eq. 8). A malformed window is refused
-    /// and leaves the state untouched.
-    pub fn update(&mut self, window: &PreviewWindow) -> Result<LateralState, LateralError> {
+    /// of both axes (four right-hand sides, so the feedback and preview parts of u_t are
+    /// reported apart as in [`CartTableState`]), apply u_t and integrate x (eq. 8). A
+    /// malformed window is refused and leaves the state untouched.
+    pub fn update(&mut self, window: &PreviewWindow) -> Result<CartTableState, LateralError> {
         let n = self.problem.horizon();
         let zmp_ref = check_window(window, n)?;
         let kkt = KktFactor::new(&self.problem)?;
         let layout = KktLayout::new(n);
-        let mut rhs = Mat::<f64>::zeros(layout.dim(), 2);
-        self.problem.add_state_rhs(&self.x, rhs.col_mut(0));
+        // Columns: state of x, state of y, reference of x, reference of y.
+        let mut rhs = Mat::<f64>::zeros(layout.dim(), 4);
+        for axis in 0..2 {
+            self.problem.add_state_rhs(&self.x[axis], rhs.col_mut(axis));
+        }
         let mut i = 0;
         for s in &window.segments {
-            for _ in 0..s.ticks {
-                self.problem.add_reference_rhs(i, s.zmp, rhs.col_mut(1));
+            for j in 0..s.ticks {
+                for (axis, p) in s.sample(j).into_iter().enumerate() {
+                    self.problem.add_reference_rhs(i, p, rhs.col_mut(2 + axis));
+                }
                 i += 1;
             }
         }
         kkt.solve_in_place(rhs.as_mut())?;
         let lipm = self.problem.lipm();
-        let (jerk_fb, jerk_ff) = (rhs[(layout.u(0), 0)], rhs[(layout.u(0), 1)]);
+        let u = |col: usize| rhs[(layout.u(0), col)];
+        let (jerk_fb, jerk_ff) = ([u(0), u(1)], [u(2), u(3)]);
         Ok(advance(&lipm.a(), &lipm.b(), &lipm.c(), &mut self.x, jerk_fb, jerk_ff, zmp_ref))
     }
 }

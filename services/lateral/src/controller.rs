@@ -1,8 +1,9 @@
-//! The per-tick preview controller of eq. 12 with its constant gains.
+//! The per-tick preview controller of eq. 12 with its constant gains, on both horizontal
+//! axes of the world frame.
 
 use nalgebra::{Complex, Matrix3, RowVector3, Vector3};
 use wpg_common::config::LateralParams;
-use wpg_common::msgs::{LateralState, PreviewWindow, ZmpSegment};
+use wpg_common::msgs::{CartTableState, PreviewWindow, ZmpSegment};
 
 use crate::error::LateralError;
 use crate::gains::{self, PreviewGains, PreviewProblem};
@@ -21,6 +22,9 @@ pub struct PreviewModel {
     gains: PreviewGains,
     /// k_ff_prefix[i] = Σ_{j<i} K_ff[j], i = 0..=N [1/s³].
     k_ff_prefix: Vec<f64>,
+    /// k_ff_moment[i] = Σ_{j<i} j·K_ff[j], i = 0..=N [1/s³]: with `k_ff_prefix`, the dot
+    /// product of K_ff with a linear ramp in O(1).
+    k_ff_moment: Vec<f64>,
     eigenvalues: [Complex<f64>; 3],
     spectral_radius: f64,
     kkt_residual: f64,
@@ -44,11 +48,15 @@ impl PreviewModel {
         let spectral_radius = gains::check_stability(&lipm, &gains.k_fb, horizon)?;
         let eigenvalues = gains::closed_loop_eigenvalues(&lipm, &gains.k_fb);
         let mut k_ff_prefix = Vec::with_capacity(horizon + 1);
+        let mut k_ff_moment = Vec::with_capacity(horizon + 1);
         k_ff_prefix.push(0.0);
-        let mut sum = 0.0;
-        for k in &gains.k_ff {
+        k_ff_moment.push(0.0);
+        let (mut sum, mut moment) = (0.0, 0.0);
+        for (j, k) in gains.k_ff.iter().enumerate() {
             sum += k;
+            moment += j as f64 * k;
             k_ff_prefix.push(sum);
+            k_ff_moment.push(moment);
         }
         Ok(Self {
             problem,
@@ -57,6 +65,7 @@ impl PreviewModel {
             c: lipm.c(),
             gains,
             k_ff_prefix,
+            k_ff_moment,
             eigenvalues,
             spectral_radius,
             kkt_residual: kkt.residual,
@@ -110,55 +119,70 @@ impl PreviewModel {
         self.gain_agreement
     }
 
-    /// K_ff·Y for a window already checked by [`check_window`]: Σ over segments of
-    /// zmp·(prefix[end] − prefix[start]), O(number of segments) [m/s³].
-    fn k_ff_dot_segments(&self, segments: &[ZmpSegment]) -> f64 {
+    /// K_ff·Y on each axis for a window already checked by [`check_window`], O(number of
+    /// segments) [m/s³]. A piece over samples o..o+n of the window, from a to b, has samples
+    /// a + (b − a)(j + 1)/n, so its share is
+    /// a·Σ K[m] + (b − a)/n · Σ (m − o + 1)·K[m], both sums over m ∈ [o, o + n), read off the
+    /// prefix sums of K_ff and of m·K_ff.
+    fn k_ff_dot_segments(&self, segments: &[ZmpSegment]) -> [f64; 2] {
+        let (s0, s1) = (&self.k_ff_prefix, &self.k_ff_moment);
         let mut start = 0;
-        let mut sum = 0.0;
-        for s in segments {
-            let end = start + s.ticks as usize;
-            sum += s.zmp * (self.k_ff_prefix[end] - self.k_ff_prefix[start]);
+        let mut sum = [0.0; 2];
+        for seg in segments {
+            let end = start + seg.ticks as usize;
+            let k = s0[end] - s0[start];
+            let ramp = (s1[end] - s1[start]) - (start as f64 - 1.0) * k;
+            let n = f64::from(seg.ticks.max(1));
+            for (axis, total) in sum.iter_mut().enumerate() {
+                let (a, b) = (seg.start[axis], seg.end[axis]);
+                *total += a * k + (b - a) / n * ramp;
+            }
             start = end;
         }
         sum
     }
 
-    /// Apply eq. 12 with the preview term `jerk_ff` [m/s³] and advance `x` by eq. 8.
-    fn advance(&self, x: &mut Vector3<f64>, jerk_ff: f64, zmp_ref: f64) -> LateralState {
+    /// Apply eq. 12 on each axis with the preview terms `jerk_ff` [m/s³], advance `x` by
+    /// eq. 8, and write the state reached into `out`.
+    fn advance(
+        &self,
+        x: &mut [Vector3<f64>; 2],
+        jerk_ff: [f64; 2],
+        zmp_ref: [f64; 2],
+    ) -> CartTableState {
         let k = &self.gains.k_fb;
-        let jerk_fb = k[0] * x[0] + k[1] * x[1] + k[2] * x[2];
+        let jerk_fb = x.map(|x| k[0] * x[0] + k[1] * x[1] + k[2] * x[2]);
         advance(&self.a, &self.b, &self.c, x, jerk_fb, jerk_ff, zmp_ref)
     }
 }
 
-/// x ← A·x + B·u with u = `jerk_fb` + `jerk_ff` [m/s³]; the state it reaches.
+/// x ← A·x + B·u on each axis with u = `jerk_fb` + `jerk_ff` [m/s³]; the state it reaches.
 pub(crate) fn advance(
     a: &Matrix3<f64>,
     b: &Vector3<f64>,
     c: &RowVector3<f64>,
-    x: &mut Vector3<f64>,
-    jerk_fb: f64,
-    jerk_ff: f64,
-    zmp_ref: f64,
-) -> LateralState {
-    let jerk = jerk_fb + jerk_ff;
-    *x = a * *x + b * jerk;
-    LateralState {
-        y: x[0],
-        y_vel: x[1],
-        y_acc: x[2],
-        zmp: (c * *x)[0],
-        zmp_ref,
-        jerk,
-        jerk_fb,
-        jerk_ff,
+    x: &mut [Vector3<f64>; 2],
+    jerk_fb: [f64; 2],
+    jerk_ff: [f64; 2],
+    zmp_ref: [f64; 2],
+) -> CartTableState {
+    let mut out = CartTableState { zmp_ref, jerk_fb, jerk_ff, ..CartTableState::default() };
+    for axis in 0..2 {
+        let jerk = jerk_fb[axis] + jerk_ff[axis];
+        let xa = &mut x[axis];
+        *xa = a * *xa + b * jerk;
+        out.com[axis] = xa[0];
+        out.com_vel[axis] = xa[1];
+        out.com_acc[axis] = xa[2];
+        out.zmp[axis] = (c * *xa)[0];
+        out.jerk[axis] = jerk;
     }
+    out
 }
 
 /// Check a preview window against the horizon N: declared horizon N, segment lengths summing
-/// to exactly N, every value finite. Returns Y_ref[0], the value of the first non-empty
-/// segment [m].
-pub fn check_window(window: &PreviewWindow, horizon: usize) -> Result<f64, LateralError> {
+/// to exactly N, every value finite. Returns Y_ref[0], the first sample, world xy [m].
+pub fn check_window(window: &PreviewWindow, horizon: usize) -> Result<[f64; 2], LateralError> {
     if window.horizon as usize != horizon {
         return Err(LateralError::WindowHorizon { declared: window.horizon, expected: horizon });
     }
@@ -166,35 +190,50 @@ pub fn check_window(window: &PreviewWindow, horizon: usize) -> Result<f64, Later
     if covered != horizon as u64 {
         return Err(LateralError::WindowLength { covered, expected: horizon });
     }
-    if let Some((index, s)) = window.segments.iter().enumerate().find(|(_, s)| !s.zmp.is_finite()) {
-        return Err(LateralError::NonFiniteReference { index, value: s.zmp });
+    for (index, s) in window.segments.iter().enumerate() {
+        if let Some(&value) = s.start.iter().chain(&s.end).find(|v| !v.is_finite()) {
+            return Err(LateralError::NonFiniteReference { index, value });
+        }
     }
     // `covered` = N ≥ 1, so a non-empty segment exists.
-    Ok(window.segments.iter().find(|s| s.ticks > 0).map_or(0.0, |s| s.zmp))
+    Ok(window.segments.iter().find(|s| s.ticks > 0).map_or([0.0; 2], |s| s.sample(0)))
 }
 
-/// The lateral preview controller (sec. 4): constant gains of eq. 12 (read-only model) and the
-/// cart-table state x = [y, ẏ, ÿ] (mutable). The state is never sensed: it is integrated
-/// from its own input (sec. 4, "the state vector x is not updated with the real state").
+/// The preview controller (sec. 4) on both horizontal world axes: constant gains of eq. 12
+/// (read-only model, shared by the axes: the LIPM is isotropic, so in a fixed frame the two
+/// axes are exactly decoupled) and the cart-table state x = [c, ċ, c̈] of each axis
+/// (mutable). The state is never sensed: it is integrated from its own input (sec. 4, "the
+/// state vector x is not updated with the real state").
+///
+/// The paper runs this controller on the lateral axis of the walking direction only. Here the
+/// lateral axis tracks the sole centres as in the paper, and the sagittal axis the template's
+/// own ZMP; in a fixed world frame this stays exact while the robot turns, where the
+/// walking-direction frame rotates and couples the axes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PreviewController {
     model: PreviewModel,
-    /// x = [y [m], ẏ [m/s], ÿ [m/s²]].
-    x: Vector3<f64>,
+    /// x = [c [m], ċ [m/s], c̈ [m/s²]] for world x (index 0) and y (index 1).
+    x: [Vector3<f64>; 2],
 }
 
 impl PreviewController {
-    /// A controller at rest at lateral position `y0` [m]; see [`PreviewModel::new`] for the
-    /// gain computation and checks (`dt` [s], `h_com` sole → CoM height [m]).
-    pub fn new(params: &LateralParams, dt: f64, h_com: f64, y0: f64) -> Result<Self, LateralError> {
-        if !y0.is_finite() {
+    /// A controller at rest with its CoM at world xy `com0` [m]; see [`PreviewModel::new`] for
+    /// the gain computation and checks (`dt` [s], `h_com` sole → CoM height [m]).
+    pub fn new(
+        params: &LateralParams,
+        dt: f64,
+        h_com: f64,
+        com0: [f64; 2],
+    ) -> Result<Self, LateralError> {
+        if let Some(&value) = com0.iter().find(|v| !v.is_finite()) {
             return Err(LateralError::InvalidParameter {
-                name: "y0",
-                value: y0,
+                name: "com0",
+                value,
                 requirement: "finite",
             });
         }
-        Ok(Self { model: PreviewModel::new(params, dt, h_com)?, x: Vector3::new(y0, 0.0, 0.0) })
+        let x = com0.map(|c| Vector3::new(c, 0.0, 0.0));
+        Ok(Self { model: PreviewModel::new(params, dt, h_com)?, x })
     }
 
     /// The read-only model and gains.
@@ -202,38 +241,39 @@ impl PreviewController {
         &self.model
     }
 
-    /// The current state [y [m], ẏ [m/s], ÿ [m/s²]].
-    pub fn state(&self) -> [f64; 3] {
-        [self.x[0], self.x[1], self.x[2]]
+    /// The current state of each axis [c [m], ċ [m/s], c̈ [m/s²]].
+    pub fn state(&self) -> [[f64; 3]; 2] {
+        self.x.map(|x| [x[0], x[1], x[2]])
     }
 
     /// Resume from a state published earlier (a restarted service picks up its last output).
     /// A non-finite state is refused and the current one kept.
-    pub fn set_state(&mut self, x: [f64; 3]) -> Result<(), LateralError> {
-        if let Some(&value) = x.iter().find(|v| !v.is_finite()) {
+    pub fn set_state(&mut self, x: [[f64; 3]; 2]) -> Result<(), LateralError> {
+        if let Some(&value) = x.iter().flatten().find(|v| !v.is_finite()) {
             return Err(LateralError::InvalidParameter {
                 name: "state",
                 value,
                 requirement: "finite",
             });
         }
-        self.x = Vector3::from(x);
+        self.x = x.map(Vector3::from);
         Ok(())
     }
 
-    /// One tick: u = K_fb·x + K_ff·Y_ref (eq. 12) with K_ff·Y_ref evaluated from the window's
-    /// segments through the prefix sums of K_ff (O(segments)), then x ← A·x + B·u (eq. 8).
+    /// One tick: u = K_fb·x + K_ff·Y_ref (eq. 12) on each axis, K_ff·Y_ref evaluated from the
+    /// window's pieces through prefix sums of K_ff (O(segments)), then x ← A·x + B·u (eq. 8).
     /// A malformed window (see [`check_window`]) is refused and leaves the state untouched.
     /// Allocates nothing.
-    pub fn update(&mut self, window: &PreviewWindow) -> Result<LateralState, LateralError> {
+    pub fn update(&mut self, window: &PreviewWindow) -> Result<CartTableState, LateralError> {
         let zmp_ref = check_window(window, self.model.horizon())?;
         let jerk_ff = self.model.k_ff_dot_segments(&window.segments);
         Ok(self.model.advance(&mut self.x, jerk_ff, zmp_ref))
     }
 
-    /// The same tick from the N samples Y_ref[0..N] [m] by a plain dot product K_ff·Y_ref.
-    /// A wrong length or a non-finite sample is refused and leaves the state untouched.
-    pub fn update_dense(&mut self, y_ref: &[f64]) -> Result<LateralState, LateralError> {
+    /// The same tick from the N samples Y_ref[0..N] (world xy) [m] by a plain dot product
+    /// K_ff·Y_ref. A wrong length or a non-finite sample is refused and leaves the state
+    /// untouched.
+    pub fn update_dense(&mut self, y_ref: &[[f64; 2]]) -> Result<CartTableState, LateralError> {
         let horizon = self.model.horizon();
         if y_ref.len() != horizon {
             return Err(LateralError::WindowLength {
@@ -241,10 +281,13 @@ impl PreviewController {
                 expected: horizon,
             });
         }
-        if let Some((index, &value)) = y_ref.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(LateralError::NonFiniteReference { index, value });
+        for (index, y) in y_ref.iter().enumerate() {
+            if let Some(&value) = y.iter().find(|v| !v.is_finite()) {
+                return Err(LateralError::NonFiniteReference { index, value });
+            }
         }
-        let jerk_ff = self.model.gains.k_ff.iter().zip(y_ref).map(|(k, y)| k * y).sum();
+        let k = &self.model.gains.k_ff;
+        let jerk_ff = [0, 1].map(|axis| k.iter().zip(y_ref).map(|(k, y)| k * y[axis]).sum());
         Ok(self.model.advance(&mut self.x, jerk_ff, y_ref[0]))
     }
 }
@@ -259,12 +302,21 @@ mod tests {
     }
 
     fn controller(y0: f64) -> PreviewController {
-        PreviewController::new(&params(200), 0.01, 0.887, y0).unwrap()
+        PreviewController::new(&params(200), 0.01, 0.887, [0.0, y0]).unwrap()
     }
 
-    fn window(segments: &[(f64, u32)]) -> PreviewWindow {
-        let segments = segments.iter().map(|&(zmp, ticks)| ZmpSegment { zmp, ticks }).collect();
+    /// A window of pieces (start, end, ticks) on the y axis, x = 0.
+    fn window(segments: &[(f64, f64, u32)]) -> PreviewWindow {
+        let segments = segments
+            .iter()
+            .map(|&(a, b, ticks)| ZmpSegment { start: [0.0, a], end: [0.0, b], ticks })
+            .collect();
         PreviewWindow { segments, horizon: 200 }
+    }
+
+    /// Constant pieces (value, ticks) on the y axis.
+    fn steps(segments: &[(f64, u32)]) -> PreviewWindow {
+        window(&segments.iter().map(|&(v, t)| (v, v, t)).collect::<Vec<_>>())
     }
 
     /// A deterministic pseudo-random sequence in [0, 1) (64-bit LCG, top 53 bits).
@@ -283,14 +335,19 @@ mod tests {
             let mut left = 200u32;
             while left > 0 {
                 let ticks = ((lcg(&mut seed) * 60.0) as u32).min(left);
-                segments.push(ZmpSegment { zmp: 0.2 * lcg(&mut seed) - 0.1, ticks });
+                let mut p = || 0.4 * lcg(&mut seed) - 0.2;
+                segments.push(ZmpSegment { start: [p(), p()], end: [p(), p()], ticks });
                 left -= ticks;
             }
             let w = PreviewWindow { segments, horizon: 200 };
             check_window(&w, 200).unwrap();
-            let dense: f64 = model.gains.k_ff.iter().zip(w.samples()).map(|(k, y)| k * y).sum();
+            let samples = w.samples();
             let fast = model.k_ff_dot_segments(&w.segments);
-            assert!((fast - dense).abs() < 1e-12, "{fast} vs {dense}");
+            for (axis, fast) in fast.iter().enumerate() {
+                let dense: f64 =
+                    model.gains.k_ff.iter().zip(&samples).map(|(k, y)| k * y[axis]).sum();
+                assert!((fast - dense).abs() < 1e-11, "{fast} vs {dense}");
+            }
         }
     }
 
@@ -298,86 +355,115 @@ mod tests {
     fn segment_and_dense_updates_give_the_same_trajectory() {
         let (mut a, mut b) = (controller(0.02), controller(0.02));
         for tick in 0..300u32 {
-            // A window sliding over alternating 40-tick footholds ±0.1 m.
+            // A window sliding over alternating 40-tick footholds ±0.1 m, each entered by an
+            // 8-tick ramp.
             let phase = tick % 40;
             let side = if (tick / 40) % 2 == 0 { 0.1 } else { -0.1 };
-            let mut segs = vec![(side, 40 - phase)];
+            let mut segs = vec![(side, side, 40 - phase)];
             let mut covered = 40 - phase;
             let mut v = -side;
             while covered < 200 {
-                let len = 40.min(200 - covered);
-                segs.push((v, len));
+                let ramp = 8.min(200 - covered);
+                segs.push((-v, -v + 2.0 * v * f64::from(ramp) / 8.0, ramp));
+                covered += ramp;
+                let len = 32.min(200 - covered);
+                if len > 0 {
+                    segs.push((v, v, len));
+                }
                 covered += len;
                 v = -v;
             }
             let w = window(&segs);
             let sa = a.update(&w).unwrap();
             let sb = b.update_dense(&w.samples()).unwrap();
-            assert!((sa.jerk_ff - sb.jerk_ff).abs() < 1e-12, "tick {tick}");
-            assert!((sa.y - sb.y).abs() < 1e-13, "tick {tick}");
-            assert_eq!(sa.zmp_ref, side);
+            assert!((sa.jerk_ff[1] - sb.jerk_ff[1]).abs() < 1e-11, "tick {tick}");
+            assert!((sa.com[1] - sb.com[1]).abs() < 1e-13, "tick {tick}");
+            assert_eq!(sa.zmp_ref[1], side);
+            assert_eq!(sa.com[0], 0.0);
         }
+    }
+
+    #[test]
+    fn a_ramp_at_constant_speed_is_tracked_exactly_with_zero_jerk() {
+        // The compass walker's steady sagittal motion: CoM = ZMP moving at 0.35 m/s. With the
+        // state on that ramp, eq. 11's optimum is u = 0 (zero cost), so K_fb·x + K_ff·Y = 0.
+        let v = 0.35;
+        let dt = 0.01;
+        let mut c = PreviewController::new(&params(200), dt, 0.887, [0.0; 2]).unwrap();
+        c.set_state([[0.0, v, 0.0], [0.0; 3]]).unwrap();
+        let w = PreviewWindow {
+            segments: vec![ZmpSegment {
+                start: [0.0, 0.0],
+                end: [v * 200.0 * dt, 0.0],
+                ticks: 200,
+            }],
+            horizon: 200,
+        };
+        let s = c.update(&w).unwrap();
+        assert!(s.jerk[0].abs() < 1e-9, "{s:?}");
+        assert!((s.com[0] - v * dt).abs() < 1e-12 && (s.zmp[0] - v * dt).abs() < 1e-12);
     }
 
     #[test]
     fn malformed_windows_are_refused_and_leave_the_state_untouched() {
         let mut c = controller(0.01);
-        c.update(&window(&[(0.1, 200)])).unwrap();
+        c.update(&steps(&[(0.1, 200)])).unwrap();
         let before = c.state();
         assert_eq!(
-            c.update(&window(&[(0.1, 100), (-0.1, 99)])),
+            c.update(&steps(&[(0.1, 100), (-0.1, 99)])),
             Err(LateralError::WindowLength { covered: 199, expected: 200 })
         );
         assert_eq!(
-            c.update(&window(&[(0.1, 100), (-0.1, 101)])),
+            c.update(&steps(&[(0.1, 100), (-0.1, 101)])),
             Err(LateralError::WindowLength { covered: 201, expected: 200 })
         );
         assert_eq!(
             c.update(&PreviewWindow { segments: vec![], horizon: 200 }),
             Err(LateralError::WindowLength { covered: 0, expected: 200 })
         );
-        let overflow = window(&[(0.1, u32::MAX), (0.1, u32::MAX), (0.1, 202)]);
+        let overflow = steps(&[(0.1, u32::MAX), (0.1, u32::MAX), (0.1, 202)]);
         assert!(matches!(c.update(&overflow), Err(LateralError::WindowLength { .. })));
-        let nan = c.update(&window(&[(0.1, 100), (f64::NAN, 100)]));
+        let nan = c.update(&window(&[(0.1, 0.1, 100), (0.1, f64::NAN, 100)]));
         assert!(matches!(nan, Err(LateralError::NonFiniteReference { index: 1, .. })));
-        let inf = c.update(&window(&[(f64::INFINITY, 0), (0.1, 200)]));
+        let inf = c.update(&steps(&[(f64::INFINITY, 0), (0.1, 200)]));
         assert!(matches!(inf, Err(LateralError::NonFiniteReference { index: 0, .. })));
-        let declared = PreviewWindow { horizon: 150, ..window(&[(0.1, 200)]) };
+        let declared = PreviewWindow { horizon: 150, ..steps(&[(0.1, 200)]) };
         assert_eq!(
             c.update(&declared),
             Err(LateralError::WindowHorizon { declared: 150, expected: 200 })
         );
         assert_eq!(
-            c.update_dense(&[0.1; 199]),
+            c.update_dense(&[[0.0, 0.1]; 199]),
             Err(LateralError::WindowLength { covered: 199, expected: 200 })
         );
-        let mut y = [0.1; 200];
-        y[150] = f64::NAN;
+        let mut y = [[0.0, 0.1]; 200];
+        y[150][0] = f64::NAN;
         assert!(matches!(
             c.update_dense(&y),
             Err(LateralError::NonFiniteReference { index: 150, .. })
         ));
         assert_eq!(c.state(), before);
         // A zero-length first segment is legal; Y_ref[0] is the first sample's value.
-        let s = c.update(&window(&[(0.3, 0), (0.1, 200)])).unwrap();
-        assert_eq!(s.zmp_ref, 0.1);
+        let s = c.update(&steps(&[(0.3, 0), (0.1, 200)])).unwrap();
+        assert_eq!(s.zmp_ref, [0.0, 0.1]);
         assert_ne!(c.state(), before);
     }
 
     #[test]
     fn constant_reference_is_tracked_without_offset() {
         let mut c = controller(0.0);
-        let w = window(&[(0.05, 200)]);
+        let w = steps(&[(0.05, 200)]);
         let mut last = None;
         for _ in 0..1000 {
             last = Some(c.update(&w).unwrap());
         }
         let s = last.unwrap();
-        assert!((s.y - 0.05).abs() < 1e-9, "y = {}", s.y);
-        assert!(s.y_vel.abs() < 1e-8 && s.y_acc.abs() < 1e-7, "{s:?}");
-        assert!((s.zmp - 0.05).abs() < 1e-9 && s.jerk.abs() < 1e-6, "{s:?}");
-        assert_eq!(s.zmp_ref, 0.05);
-        assert!((s.jerk - (s.jerk_fb + s.jerk_ff)).abs() < 1e-12);
+        assert!((s.com[1] - 0.05).abs() < 1e-9, "y = {}", s.com[1]);
+        assert!(s.com_vel[1].abs() < 1e-8 && s.com_acc[1].abs() < 1e-7, "{s:?}");
+        assert!((s.zmp[1] - 0.05).abs() < 1e-9 && s.jerk[1].abs() < 1e-6, "{s:?}");
+        assert_eq!(s.zmp_ref, [0.0, 0.05]);
+        assert!((s.jerk[1] - (s.jerk_fb[1] + s.jerk_ff[1])).abs() < 1e-12);
+        assert_eq!((s.com[0], s.jerk[0]), (0.0, 0.0));
     }
 
     #[test]
@@ -387,25 +473,25 @@ mod tests {
         assert!(rho < 1.0 && (rho - 0.969).abs() < 5e-4, "{rho}");
         // With Q = 1e5, R = 1, T = 0.01, h_com = 0.887 the loop is unstable for every
         // N ≤ 112 (eq. 11 has no terminal cost): N = 112 gives |λ| ≈ 1.00092, N = 113 0.99983.
-        match PreviewController::new(&params(112), 0.01, 0.887, 0.0) {
+        match PreviewController::new(&params(112), 0.01, 0.887, [0.0; 2]) {
             Err(e @ LateralError::Unstable { magnitude, horizon: 112 }) => {
                 assert!((magnitude - 1.00092).abs() < 1e-5, "{magnitude}");
                 assert!(e.to_string().contains("lengthen the horizon"), "{e}");
             }
             other => panic!("expected Unstable, got {other:?}"),
         }
-        let rho_113 = PreviewController::new(&params(113), 0.01, 0.887, 0.0)
+        let rho_113 = PreviewController::new(&params(113), 0.01, 0.887, [0.0; 2])
             .unwrap()
             .model()
             .spectral_radius();
         assert!((rho_113 - 0.99983).abs() < 1e-5, "{rho_113}");
         assert!(matches!(
-            PreviewController::new(&params(1), 0.01, 0.887, 0.0),
+            PreviewController::new(&params(1), 0.01, 0.887, [0.0; 2]),
             Err(LateralError::Unstable { horizon: 1, .. })
         ));
         assert!(matches!(
-            PreviewController::new(&params(200), 0.01, 0.887, f64::NAN),
-            Err(LateralError::InvalidParameter { name: "y0", .. })
+            PreviewController::new(&params(200), 0.01, 0.887, [0.0, f64::NAN]),
+            Err(LateralError::InvalidParameter { name: "com0", .. })
         ));
     }
 }

@@ -49,7 +49,7 @@ impl Stage for LateralStage {
             TickAction::Resend => return self.out.as_ref(),
             TickAction::Process => {}
         }
-        let lateral = match self.controller.update(&msg.window) {
+        let cart_table = match self.controller.update(&msg.window) {
             Ok(l) => l,
             Err(e) => {
                 health.set_degraded(Some(format!("tick {tick}: {e}; holding the last reference")));
@@ -59,7 +59,7 @@ impl Stage for LateralStage {
         let out = self
             .out
             .get_or_insert_with(|| CartesianRef::empty(msg.header.clone(), msg.sagittal.clone()));
-        wpg_sync::compose(&msg, &lateral, out);
+        wpg_sync::compose(&msg, &cart_table, out);
         self.last = Some(tick);
         health.set_degraded(None);
         Some(out)
@@ -70,8 +70,9 @@ async fn run(args: Args) -> Result<()> {
     let stack = args.stack.load()?;
     let robot = stack.robot.name.clone();
     let geometry = RobotModel::load(&stack.robot, &stack.robot_path)?.gait_geometry();
+    let home_com = [geometry.home_com[0], geometry.home_com[1]];
     let mut controller =
-        PreviewController::new(&stack.lateral, stack.gait.dt, geometry.h_com(), 0.0)?;
+        PreviewController::new(&stack.lateral, stack.gait.dt, geometry.h_com(), home_com)?;
     let session = args.node.open().await?;
     let previous = wpg_node::last_value::<CartesianRef>(
         &session,
@@ -80,7 +81,8 @@ async fn run(args: Args) -> Result<()> {
     )
     .await?;
     if let Some(r) = &previous {
-        controller.set_state([r.lateral.y, r.lateral.y_vel, r.lateral.y_acc])?;
+        let c = &r.cart_table;
+        controller.set_state([0, 1].map(|a| [c.com[a], c.com_vel[a], c.com_acc[a]]))?;
         eprintln!(
             "[lateral] resuming after tick {} from the last published reference",
             r.header.tick

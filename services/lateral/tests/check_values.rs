@@ -8,7 +8,7 @@ use wpg_lateral::{PreviewController, relative_difference};
 const PARAMS: LateralParams = LateralParams { horizon: 200, q_zmp: 1e5, r_jerk: 1.0, gravity: 9.8 };
 
 fn controller(h_com: f64) -> PreviewController {
-    PreviewController::new(&PARAMS, 0.01, h_com, 0.0).unwrap()
+    PreviewController::new(&PARAMS, 0.01, h_com, [0.0; 2]).unwrap()
 }
 
 fn assert_near(what: &str, got: f64, expected: f64, half_unit: f64) {

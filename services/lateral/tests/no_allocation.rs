@@ -39,14 +39,14 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn update_does_not_allocate() {
     let params = LateralParams { horizon: 200, q_zmp: 1e5, r_jerk: 1.0, gravity: 9.8 };
-    let mut c = PreviewController::new(&params, 0.01, 0.887, 0.0).unwrap();
+    let mut c = PreviewController::new(&params, 0.01, 0.887, [0.0; 2]).unwrap();
     let windows: Vec<PreviewWindow> = (0..40u32)
         .map(|phase| {
             let first = 40 - phase;
             let segments =
                 [(0.1, first), (-0.1, 40), (0.1, 40), (-0.1, 40), (0.1, 40), (-0.1, phase)]
                     .into_iter()
-                    .map(|(zmp, ticks)| ZmpSegment { zmp, ticks })
+                    .map(|(zmp, ticks)| ZmpSegment { start: [0.0, -zmp], end: [0.14, zmp], ticks })
                     .collect();
             PreviewWindow { segments, horizon: 200 }
         })
@@ -54,7 +54,7 @@ fn update_does_not_allocate() {
     let before = ALLOCATIONS.with(Cell::get);
     let mut y_sum = 0.0;
     for w in windows.iter().cycle().take(400) {
-        y_sum += c.update(w).map(|s| s.y).unwrap_or(f64::NAN);
+        y_sum += c.update(w).map(|s| s.com[1]).unwrap_or(f64::NAN);
     }
     let after = ALLOCATIONS.with(Cell::get);
     assert!(y_sum.is_finite());

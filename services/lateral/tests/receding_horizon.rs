@@ -23,14 +23,24 @@ fn zmp_at(k: usize) -> f64 {
     }
 }
 
-/// The window at tick t: Y[i] = reference at tick t + 1 + i, run-length encoded into segments.
+/// The sagittal ZMP reference at tick k [m]: at rest, then moving forward at 0.35 m/s.
+fn zmp_x_at(k: usize) -> f64 {
+    0.35 * DT * k.saturating_sub(50) as f64
+}
+
+/// The window at tick t: Y[i] = reference at tick t + 1 + i, on y run-length encoded into
+/// constant pieces, on x a ramp per piece.
 fn window_at(t: usize) -> PreviewWindow {
     let mut segments: Vec<ZmpSegment> = Vec::new();
     for i in 0..N {
-        let zmp = zmp_at(t + 1 + i);
+        let k = t + 1 + i;
+        let p = [zmp_x_at(k), zmp_at(k)];
         match segments.last_mut() {
-            Some(s) if s.zmp == zmp => s.ticks += 1,
-            _ => segments.push(ZmpSegment { zmp, ticks: 1 }),
+            Some(s) if s.end[1] == p[1] && (k <= 50) == (k - s.ticks as usize <= 50) => {
+                s.ticks += 1;
+                s.end = p;
+            }
+            _ => segments.push(ZmpSegment { start: [zmp_x_at(k - 1), p[1]], end: p, ticks: 1 }),
         }
     }
     PreviewWindow { segments, horizon: N as u32 }
@@ -80,7 +90,7 @@ impl DenseLeastSquares {
         Self { a, b, c_phi, q: qr.q(), r: qr.r(), sqrt_q }
     }
 
-    /// u_t of the finite-horizon problem for state `x` and window samples `y`.
+    /// u_t of the finite-horizon problem for state `x` and window samples `y` of one axis.
     fn first_input(&self, x: &Vector3<f64>, y: &[f64]) -> f64 {
         let x_t = DVector::from_column_slice(x.as_slice());
         let free = &self.c_phi * x_t;
@@ -97,48 +107,60 @@ impl DenseLeastSquares {
 #[test]
 fn controller_equals_receding_horizon_dense_least_squares() {
     let dense = DenseLeastSquares::new();
-    let mut controller = PreviewController::new(&PARAMS, DT, H_COM, 0.0).unwrap();
-    let mut x = Vector3::zeros();
+    let mut controller = PreviewController::new(&PARAMS, DT, H_COM, [0.0; 2]).unwrap();
+    let mut x = [Vector3::zeros(); 2];
     let (mut worst, mut worst_u): (f64, f64) = (0.0, 0.0);
     let (mut y_min, mut y_max) = (f64::MAX, f64::MIN);
     for t in 0..400 {
         let window = window_at(t);
-        let u = dense.first_input(&x, &window.samples());
-        x = dense.a * x + dense.b * u;
+        let samples = window.samples();
         let s = controller.update(&window).unwrap();
-        worst = worst.max((s.y - x[0]).abs());
-        worst_u = worst_u.max((s.jerk - u).abs());
-        assert!((s.y - x[0]).abs() < 1e-9, "tick {t}: y {} vs dense {}", s.y, x[0]);
-        assert!((s.jerk - u).abs() < 1e-9, "tick {t}: u {} vs {u}", s.jerk);
-        y_min = y_min.min(s.y);
-        y_max = y_max.max(s.y);
+        for axis in 0..2 {
+            let y: Vec<f64> = samples.iter().map(|p| p[axis]).collect();
+            let u = dense.first_input(&x[axis], &y);
+            x[axis] = dense.a * x[axis] + dense.b * u;
+            let (c, d) = (s.com[axis], x[axis][0]);
+            worst = worst.max((c - d).abs());
+            worst_u = worst_u.max((s.jerk[axis] - u).abs());
+            assert!((c - d).abs() < 1e-9, "tick {t} axis {axis}: {c} vs dense {d}");
+            assert!((s.jerk[axis] - u).abs() < 1e-8, "tick {t}: u {} vs {u}", s.jerk[axis]);
+        }
+        y_min = y_min.min(s.com[1]);
+        y_max = y_max.max(s.com[1]);
     }
-    // The CoM swings between the footholds, well inside ±0.1 m (a physical sanity check).
+    // The CoM swings between the footholds, well inside ±0.1 m (a physical sanity check), and
+    // follows the sagittal ramp: at steady speed it is the ZMP (zero acceleration).
     assert!(y_max > 0.01 && y_max < 0.1 && y_min < -0.01 && y_min > -0.1, "{y_min} … {y_max}");
-    println!("worst |Δy| = {worst:e} m, |Δu| = {worst_u:e} m/s³, swing {y_min:.4} … {y_max:.4} m");
+    let s = controller.state();
+    assert!((s[0][1] - 0.35).abs() < 1e-3, "sagittal speed {}", s[0][1]);
+    println!("worst |Δc| = {worst:e} m, |Δu| = {worst_u:e} m/s³, swing {y_min:.4} … {y_max:.4} m");
 }
 
 #[test]
 fn resolving_baseline_equals_the_controller() {
-    let mut controller = PreviewController::new(&PARAMS, DT, H_COM, 0.0).unwrap();
-    let mut baseline = ResolvingController::new(&PARAMS, DT, H_COM, 0.0).unwrap();
+    let mut controller = PreviewController::new(&PARAMS, DT, H_COM, [0.0; 2]).unwrap();
+    let mut baseline = ResolvingController::new(&PARAMS, DT, H_COM, [0.0; 2]).unwrap();
     let mut worst: f64 = 0.0;
     for t in 0..150 {
         let window = window_at(t);
         let a = controller.update(&window).unwrap();
         let b = baseline.update(&window).unwrap();
-        assert!((a.y - b.y).abs() < 1e-12, "tick {t}: {} vs {}", a.y, b.y);
-        worst = worst.max((a.jerk_fb - b.jerk_fb).abs()).max((a.jerk_ff - b.jerk_ff).abs());
-        assert!((a.jerk_fb - b.jerk_fb).abs() < 1e-9, "tick {t}: {a:?} vs {b:?}");
-        assert!((a.jerk_ff - b.jerk_ff).abs() < 1e-9, "tick {t}: {a:?} vs {b:?}");
+        for axis in 0..2 {
+            assert!((a.com[axis] - b.com[axis]).abs() < 1e-12, "tick {t}: {a:?} vs {b:?}");
+            let (dfb, dff) = (
+                (a.jerk_fb[axis] - b.jerk_fb[axis]).abs(),
+                (a.jerk_ff[axis] - b.jerk_ff[axis]).abs(),
+            );
+            worst = worst.max(dfb).max(dff);
+            assert!(dfb < 1e-9 && dff < 1e-8, "tick {t}: {a:?} vs {b:?}");
+        }
         assert_eq!(a.zmp_ref, b.zmp_ref);
     }
     println!("worst |Δu_fb|, |Δu_ff| = {worst:e} m/s³");
-    for (a, b) in controller.state().iter().zip(baseline.state()) {
-        assert!((a - b).abs() < 1e-12, "{:?} vs {:?}", controller.state(), baseline.state());
+    for (a, b) in controller.state().iter().flatten().zip(baseline.state().iter().flatten()) {
+        assert!((a - b).abs() < 1e-11, "{:?} vs {:?}", controller.state(), baseline.state());
     }
-    let bad =
-        PreviewWindow { segments: vec![ZmpSegment { zmp: 0.0, ticks: 10 }], horizon: N as u32 };
+    let bad = PreviewWindow { segments: vec![ZmpSegment::hold([0.0; 2], 10)], horizon: N as u32 };
     let before = baseline.state();
     assert!(baseline.update(&bad).is_err());
     assert_eq!(baseline.state(), before);

@@ -1,17 +1,17 @@
 //! Synchronisation of the two planes (Ruscelli et al. 2021, sec. 5, Fig. 3-4): α_lat is
 //! driven by α_sag, the ZMP preview window is built from the footholds the sagittal plane
-//! plans, and the lateral CoM is joined with the sagittal reference into the full Cartesian
-//! reference (CoM, both feet 6-D, waist orientation) in the world frame.
+//! plans, and the preview controller's CoM is joined with the sagittal reference into the
+//! full Cartesian reference (CoM, both feet 6-D, waist orientation) in the world frame.
 //!
 //! The sync service calls [`Sync::preview`] on every `GaitState`; the lateral service calls
 //! [`compose`] after its preview-control update, so one tick flows footstep → sync →
 //! lateral → wbik without a round trip.
 
 use nalgebra::Vector2;
-use wpg_common::geometry::{left_normal, tangent, yaw_quaternion};
+use wpg_common::geometry::{left_normal, yaw_quaternion};
 use wpg_common::msgs::{
-    CartesianRef, FootPose, GaitState, LateralInput, LateralState, Pose, PreviewWindow,
-    SagittalState, ZmpSegment, ZmpTail,
+    CartTableState, CartesianRef, FootPose, GaitState, LateralInput, Pose, SagittalState,
+    ZmpSegment,
 };
 
 /// Why a gait state cannot be turned into a preview window.
@@ -23,8 +23,8 @@ pub enum SyncError {
     EmptyPlan,
     #[error("ZMP plan segment {index} is invalid: {reason}")]
     BadSegment { index: usize, reason: String },
-    #[error("an alternating tail needs at least two segments")]
-    ShortTail,
+    #[error("the ZMP plan covers {covered} ticks, less than the current phase's {phase}")]
+    ShortPlan { covered: u64, phase: u32 },
 }
 
 /// Lateral phase α_lat ∈ (0, 1] (sec. 5): the progress of the current support phase,
@@ -53,10 +53,10 @@ impl Sync {
         self.horizon
     }
 
-    /// One tick: α_lat from α_sag and the ZMP preview window from the footholds (sec. 5):
-    /// first the current stance foot until the impact, then the swing foot's goal, then the
-    /// repeating left/right tail (or the feet midpoint when the walk ends). `out` is
-    /// overwritten, its allocations reused.
+    /// One tick: α_lat from α_sag and the ZMP preview window from the footholds (sec. 5): the
+    /// plan from the first tick of the current support phase, slid by α_lat — the current
+    /// stance, the next footholds, held at the last one's end when the plan is shorter than
+    /// the horizon. `out` is overwritten, its allocations reused.
     pub fn preview(&self, gait: &GaitState, out: &mut LateralInput) -> Result<(), SyncError> {
         let s = &gait.sagittal;
         let plan = &gait.zmp_plan;
@@ -64,52 +64,56 @@ impl Sync {
             return Err(SyncError::EmptyPlan);
         }
         for (index, seg) in plan.segments.iter().enumerate() {
-            if !seg.zmp.is_finite() || seg.ticks == 0 {
+            let finite = seg.start.iter().chain(&seg.end).all(|v| v.is_finite());
+            if !finite || seg.ticks == 0 {
                 return Err(SyncError::BadSegment {
                     index,
-                    reason: format!("zmp {} m over {} ticks", seg.zmp, seg.ticks),
+                    reason: format!(
+                        "from {:?} to {:?} m over {} ticks",
+                        seg.start, seg.end, seg.ticks
+                    ),
                 });
             }
         }
-        if plan.tail == ZmpTail::Alternate && plan.segments.len() < 2 {
-            return Err(SyncError::ShortTail);
-        }
-        let first = plan.segments[0];
-        if s.phase_tick == 0 || s.phase_tick > s.phase_ticks || s.phase_ticks != first.ticks {
+        if s.phase_tick == 0 || s.phase_tick > s.phase_ticks {
             return Err(SyncError::PhaseTick { tick: s.phase_tick, ticks: s.phase_ticks });
+        }
+        let covered: u64 = plan.segments.iter().map(|g| u64::from(g.ticks)).sum();
+        if covered < u64::from(s.phase_ticks) {
+            return Err(SyncError::ShortPlan { covered, phase: s.phase_ticks });
         }
         let alpha = alpha_lat(s);
         // Samples of the current support phase already behind us: the window slides with α_lat.
-        let behind = (alpha * f64::from(first.ticks)).round() as u32 - 1;
+        let mut behind = (alpha * f64::from(s.phase_ticks)).round() as u32 - 1;
 
         let window = &mut out.window;
         window.horizon = self.horizon;
         window.segments.clear();
         let mut filled = 0u32;
-        let mut push = |zmp: f64, ticks: u32, window: &mut PreviewWindow| -> bool {
-            let take = ticks.min(self.horizon - filled);
-            if take > 0 {
-                window.segments.push(ZmpSegment { zmp, ticks: take });
-                filled += take;
-            }
-            filled == self.horizon
-        };
-        let mut done = push(first.zmp, first.ticks - behind, window);
-        for seg in &plan.segments[1..] {
-            if done {
+        let mut last = plan.segments[0].start;
+        for seg in &plan.segments {
+            if filled == self.horizon {
                 break;
             }
-            done = push(seg.zmp, seg.ticks, window);
-        }
-        let k = plan.segments.len();
-        let mut i = 0usize;
-        while !done {
-            let seg = match plan.tail {
-                ZmpTail::Hold => plan.segments[k - 1],
-                ZmpTail::Alternate => plan.segments[k - 2 + i % 2],
+            if behind >= seg.ticks {
+                behind -= seg.ticks;
+                last = seg.end;
+                continue;
+            }
+            let rest = seg.skip(behind);
+            behind = 0;
+            let take = rest.ticks.min(self.horizon - filled);
+            let piece = if take == rest.ticks {
+                rest
+            } else {
+                ZmpSegment { start: rest.start, end: rest.sample(take - 1), ticks: take }
             };
-            done = push(seg.zmp, seg.ticks, window);
-            i += 1;
+            window.segments.push(piece);
+            filled += take;
+            last = piece.end;
+        }
+        if filled < self.horizon {
+            window.segments.push(ZmpSegment::hold(last, self.horizon - filled));
         }
         out.header.clone_from(&gait.header);
         out.sagittal.clone_from(s);
@@ -119,36 +123,37 @@ impl Sync {
     }
 }
 
+/// Lateral coordinate of world point `p` [m] in the walking frame of `s`: its offset from the
+/// template CoM point along the path's left normal n(ψ) [m] — the paper's lateral plane
+/// (sec. 4, Fig. 12), where the sole centres sit at ±d/2 and the CoM swings between them.
+pub fn lateral_offset(s: &SagittalState, p: [f64; 2]) -> f64 {
+    (Vector2::from(p) - Vector2::from(s.com_sag)).dot(&left_normal(s.heading))
+}
+
 fn foot_pose(f: &FootPose) -> Pose {
     Pose { position: [f.x, f.y, f.z], orientation: yaw_quaternion(f.yaw) }
 }
 
-/// Join the lateral CoM with the sagittal reference (DESIGN §2): the CoM is the sagittal CoM
-/// point plus the lateral swing along the path's left normal n(ψ),
-/// c = c_sag + (y − y_origin)·n(ψ), ċ = ċ_sag + ẏ·n(ψ) − (y − y_origin)·ψ̇·t(ψ),
-/// at the constant height `com_z`; feet and waist (yaw = heading) come from the sagittal plane.
-pub fn compose(input: &LateralInput, lateral: &LateralState, out: &mut CartesianRef) {
+/// Join the preview controller's CoM with the sagittal reference (DESIGN §2): the CoM is the
+/// cart-table CoM of both axes at the constant height `com_z`; feet and waist yaw come from
+/// the sagittal plane.
+pub fn compose(input: &LateralInput, cart_table: &CartTableState, out: &mut CartesianRef) {
     let s = &input.sagittal;
-    let n = left_normal(s.heading);
-    let t = tangent(s.heading);
-    let e = lateral.y - s.lateral_origin;
-    let com = Vector2::from(s.com_sag) + n * e;
-    let com_vel = Vector2::from(s.com_sag_vel) + n * lateral.y_vel - t * (e * s.heading_rate);
     out.header.clone_from(&input.header);
     out.sagittal.clone_from(s);
     out.alpha_lat = input.alpha_lat;
-    out.lateral = *lateral;
-    out.com = [com.x, com.y, s.com_z];
-    out.com_vel = [com_vel.x, com_vel.y, 0.0];
+    out.cart_table = *cart_table;
+    out.com = [cart_table.com[0], cart_table.com[1], s.com_z];
+    out.com_vel = [cart_table.com_vel[0], cart_table.com_vel[1], 0.0];
     out.t_world_lsole = foot_pose(&s.lfoot);
     out.t_world_rsole = foot_pose(&s.rfoot);
-    out.waist_orientation = yaw_quaternion(s.heading);
+    out.waist_orientation = yaw_quaternion(s.waist_yaw);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use wpg_common::msgs::{Header, Support, WalkState, ZmpPlan};
+    use wpg_common::msgs::{Header, PreviewWindow, Support, WalkState, ZmpPlan};
 
     fn sagittal(phase_tick: u32, phase_ticks: u32) -> SagittalState {
         let foot = FootPose { x: 0.0, y: 0.1, z: 0.0, yaw: 0.0 };
@@ -163,11 +168,11 @@ mod tests {
             phase_ticks,
             heading: 0.0,
             heading_rate: 0.0,
+            waist_yaw: 0.0,
             com_sag: [0.0, 0.0],
             com_sag_vel: [0.35, 0.0],
             com_sag_acc: [0.0, 0.0],
             com_z: 0.9,
-            lateral_origin: 0.0,
             lfoot: foot,
             rfoot: FootPose { y: -0.1, ..foot },
             stride_cmd: 0.28,
@@ -175,11 +180,11 @@ mod tests {
         }
     }
 
-    fn gait(phase_tick: u32, tail: ZmpTail, segments: Vec<ZmpSegment>) -> GaitState {
+    fn gait(phase_tick: u32, phase_ticks: u32, segments: Vec<ZmpSegment>) -> GaitState {
         GaitState {
             header: Header::new("r", 10, 0.01, 0),
-            sagittal: sagittal(phase_tick, segments[0].ticks),
-            zmp_plan: ZmpPlan { segments, tail },
+            sagittal: sagittal(phase_tick, phase_ticks),
+            zmp_plan: ZmpPlan { segments },
             plan_version: 1,
         }
     }
@@ -194,83 +199,87 @@ mod tests {
         }
     }
 
-    #[test]
-    fn window_slides_with_alpha_lat_and_repeats_the_tail() {
-        let seg = |zmp, ticks| ZmpSegment { zmp, ticks };
-        let g = gait(11, ZmpTail::Alternate, vec![seg(0.1, 40), seg(-0.1, 40), seg(0.1, 40)]);
-        let sync = Sync::new(200);
-        let mut out = empty_input();
-        sync.preview(&g, &mut out).unwrap();
-        let y = out.window.samples();
-        assert_eq!(y.len(), 200);
-        // 30 samples of the stance left (ticks 11..=40), then 40 of the goal, then alternation.
-        assert!(y[..30].iter().all(|&v| v == 0.1));
-        assert!(y[30..70].iter().all(|&v| v == -0.1));
-        assert!(y[70..110].iter().all(|&v| v == 0.1));
-        assert!(y[110..150].iter().all(|&v| v == -0.1));
-        assert!(y[150..190].iter().all(|&v| v == 0.1));
-        assert!(y[190..].iter().all(|&v| v == -0.1));
-        assert!((out.alpha_lat - 11.0 / 40.0).abs() < 1e-15);
-        // At the impact tick only one stance sample remains.
-        let g = gait(40, ZmpTail::Alternate, vec![seg(0.1, 40), seg(-0.1, 40)]);
-        sync.preview(&g, &mut out).unwrap();
-        assert_eq!(out.window.segments[0], seg(0.1, 1));
-        assert_eq!(out.window.segments[1], seg(-0.1, 40));
+    fn ramp(start: [f64; 2], end: [f64; 2], ticks: u32) -> ZmpSegment {
+        ZmpSegment { start, end, ticks }
     }
 
     #[test]
-    fn hold_tail_and_malformed_plans() {
-        let seg = |zmp, ticks| ZmpSegment { zmp, ticks };
+    fn window_slides_with_alpha_lat_across_pieces_and_holds_the_end() {
+        // A step of 40 ticks: 8 of double-support ramp, 32 along the sole; then a next step.
+        let plan = vec![
+            ramp([0.0, -0.1], [0.0, 0.1], 8),
+            ramp([0.0, 0.1], [0.1, 0.1], 32),
+            ramp([0.1, 0.1], [0.1, -0.1], 8),
+            ramp([0.1, -0.1], [0.2, -0.1], 32),
+        ];
+        let sync = Sync::new(200);
+        let mut out = empty_input();
+        // Tick 11 of the step: 10 samples behind, i.e. the ramp along the sole from its 3rd.
+        sync.preview(&gait(11, 40, plan.clone()), &mut out).unwrap();
+        let y = out.window.samples();
+        assert_eq!(y.len(), 200);
+        let direct: Vec<[f64; 2]> =
+            plan.iter().flat_map(|s| (0..s.ticks).map(|j| s.sample(j))).collect();
+        for i in 0..70 {
+            assert!((y[i][0] - direct[i + 10][0]).abs() < 1e-15, "{i}");
+            assert!((y[i][1] - direct[i + 10][1]).abs() < 1e-15, "{i}");
+        }
+        // Beyond the plan: its last value held.
+        assert!(y[70..].iter().all(|p| *p == [0.2, -0.1]));
+        assert!((out.alpha_lat - 11.0 / 40.0).abs() < 1e-15);
+        // A ramp sample by sample: linear from start (excluded) to end (included).
+        assert_eq!(plan[0].sample(7), [0.0, 0.1]);
+        assert!((plan[0].sample(3)[1] - 0.0).abs() < 1e-15);
+        // At the first tick of a step nothing is behind.
+        sync.preview(&gait(1, 40, plan.clone()), &mut out).unwrap();
+        assert_eq!(out.window.segments[0], plan[0]);
+        // A window shorter than the plan cuts the last piece it reaches.
+        let short = Sync::new(50);
+        short.preview(&gait(1, 40, plan.clone()), &mut out).unwrap();
+        assert_eq!(out.window.segments.len(), 4);
+        assert_eq!(out.window.segments[3], ramp([0.1, -0.1], plan[3].sample(1), 2));
+    }
+
+    #[test]
+    fn malformed_plans_are_refused() {
         let sync = Sync::new(50);
         let mut out = empty_input();
-        sync.preview(&gait(1, ZmpTail::Hold, vec![seg(0.1, 10), seg(0.0, 1)]), &mut out).unwrap();
-        let y = out.window.samples();
-        assert!(y[..10].iter().all(|&v| v == 0.1) && y[10..].iter().all(|&v| v == 0.0));
-        let bad = gait(1, ZmpTail::Hold, vec![seg(f64::NAN, 10)]);
+        let bad = gait(1, 10, vec![ramp([f64::NAN, 0.0], [0.0, 0.0], 10)]);
         assert!(matches!(
             sync.preview(&bad, &mut out),
             Err(SyncError::BadSegment { index: 0, .. })
         ));
-        let bad = gait(11, ZmpTail::Hold, vec![seg(0.0, 10)]);
+        let bad = gait(11, 10, vec![ZmpSegment::hold([0.0; 2], 10)]);
         assert_eq!(sync.preview(&bad, &mut out), Err(SyncError::PhaseTick { tick: 11, ticks: 10 }));
-        let bad = gait(1, ZmpTail::Alternate, vec![seg(0.0, 10)]);
-        assert_eq!(sync.preview(&bad, &mut out), Err(SyncError::ShortTail));
+        let bad = gait(5, 10, vec![ZmpSegment::hold([0.0; 2], 6)]);
+        assert_eq!(
+            sync.preview(&bad, &mut out),
+            Err(SyncError::ShortPlan { covered: 6, phase: 10 })
+        );
+        let bad = gait(1, 10, vec![ZmpSegment::hold([0.0; 2], 0), ZmpSegment::hold([0.0; 2], 10)]);
+        assert!(matches!(
+            sync.preview(&bad, &mut out),
+            Err(SyncError::BadSegment { index: 0, .. })
+        ));
+        assert!(matches!(sync.preview(&gait(1, 1, vec![]), &mut out), Err(SyncError::EmptyPlan)));
     }
 
     #[test]
-    fn composition_rotates_the_lateral_swing_with_the_heading() {
+    fn composition_takes_the_cart_table_com_and_the_sagittal_feet() {
         let mut input = empty_input();
-        input.sagittal.heading = std::f64::consts::FRAC_PI_2; // walking along +y
-        input.sagittal.heading_rate = 0.5;
-        input.sagittal.com_sag = [1.0, 2.0];
-        input.sagittal.com_sag_vel = [0.0, 0.3];
-        input.sagittal.lateral_origin = 0.01;
-        let lat = LateralState {
-            y: 0.03,
-            y_vel: 0.1,
-            y_acc: 0.0,
-            zmp: 0.0,
-            zmp_ref: 0.0,
-            jerk: 0.0,
-            jerk_fb: 0.0,
-            jerk_ff: 0.0,
-        };
-        let mut out = CartesianRef {
-            header: Header::new("r", 0, 0.01, 0),
-            sagittal: input.sagittal.clone(),
-            alpha_lat: 0.0,
-            lateral: lat,
-            com: [0.0; 3],
-            com_vel: [0.0; 3],
-            t_world_lsole: foot_pose(&input.sagittal.lfoot),
-            t_world_rsole: foot_pose(&input.sagittal.rfoot),
-            waist_orientation: [0.0, 0.0, 0.0, 1.0],
-        };
-        compose(&input, &lat, &mut out);
-        // left of +y is −x: the CoM is 0.02 m towards −x.
-        assert!((out.com[0] - 0.98).abs() < 1e-15 && (out.com[1] - 2.0).abs() < 1e-15);
-        assert_eq!(out.com[2], 0.9);
-        // ċ = (0, 0.3) + 0.1·(−1, 0) − 0.02·0.5·(0, 1)
-        assert!((out.com_vel[0] + 0.1).abs() < 1e-15 && (out.com_vel[1] - 0.29).abs() < 1e-15);
+        input.sagittal.waist_yaw = std::f64::consts::FRAC_PI_2;
+        let ct =
+            CartTableState { com: [0.98, 2.0], com_vel: [-0.1, 0.29], ..CartTableState::default() };
+        let mut out = CartesianRef::empty(Header::new("r", 0, 0.01, 0), input.sagittal.clone());
+        compose(&input, &ct, &mut out);
+        assert_eq!(out.com, [0.98, 2.0, 0.9]);
+        assert_eq!(out.com_vel, [-0.1, 0.29, 0.0]);
+        assert_eq!(out.t_world_lsole.position, [0.0, 0.1, 0.0]);
+        // the waist yaw: quaternion of a quarter turn about z
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        assert!(
+            (out.waist_orientation[2] - h).abs() < 1e-15
+                && (out.waist_orientation[3] - h).abs() < 1e-15
+        );
     }
 }
