@@ -16,13 +16,14 @@ from .wire import CartesianRef, JointState
 
 Value = Union[int, float, str]
 
-#: Columns of ``trajectory.csv``, one row per tick (SI units, radians; world frame except the
-#: ``*_lat*`` columns, which are the lateral controller's own state and ZMP in its frame).
+#: Columns of ``trajectory.csv``, one row per tick (SI units, radians, world frame): the
+#: reference CoM with its acceleration, the preview controller's ZMP reference and the
+#: cart-table ZMP it tracks, both soles.
 TRAJECTORY_COLUMNS: Tuple[str, ...] = (
     "tick", "t", "state", "step", "stance", "alpha_sag", "alpha_sag_min", "alpha_sag_max",
-    "alpha_lat", "heading", "com_x", "com_y", "com_z", "com_vx", "com_vy", "com_lat",
-    "com_lat_vel", "com_lat_acc", "zmp_lat_ref", "zmp_lat", "lfoot_x", "lfoot_y", "lfoot_z",
-    "lfoot_yaw", "rfoot_x", "rfoot_y", "rfoot_z", "rfoot_yaw",
+    "alpha_lat", "heading", "com_x", "com_y", "com_z", "com_vx", "com_vy", "com_ax", "com_ay",
+    "zmp_ref_x", "zmp_ref_y", "zmp_x", "zmp_y", "lfoot_x", "lfoot_y", "lfoot_z", "lfoot_yaw",
+    "rfoot_x", "rfoot_y", "rfoot_z", "rfoot_yaw",
 )
 
 #: Columns of ``footsteps.csv``, one row per landing.
@@ -36,12 +37,12 @@ JOINTS_ERROR_COLUMNS: Tuple[str, ...] = ("err_feet", "err_com", "err_waist", "er
 def trajectory_row(r: CartesianRef) -> Tuple[Value, ...]:
     """The ``trajectory.csv`` row of one reference."""
     s = r.sagittal
-    lat = r.lateral
+    c = r.cart_table
     return (
         r.header.tick, r.header.t, s.state.name, s.step, s.support.letter,
         s.alpha_sag, s.alpha_sag_min, s.alpha_sag_max, r.alpha_lat, s.heading,
         r.com[0], r.com[1], r.com[2], r.com_vel[0], r.com_vel[1],
-        lat.y, lat.y_vel, lat.y_acc, lat.zmp_ref, lat.zmp,
+        c.com_acc[0], c.com_acc[1], c.zmp_ref[0], c.zmp_ref[1], c.zmp[0], c.zmp[1],
         s.lfoot.x, s.lfoot.y, s.lfoot.z, s.lfoot.yaw,
         s.rfoot.x, s.rfoot.y, s.rfoot.z, s.rfoot.yaw,
     )
