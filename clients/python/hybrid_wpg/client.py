@@ -40,6 +40,7 @@ from .wire import (
     Refused,
     RobotInfo,
     ServiceStatus,
+    SimState,
     Snapshot,
     Start,
     Steer,
@@ -75,6 +76,7 @@ STREAMS: Dict[str, Tuple[Callable[[str], str], type]] = {
     "reference": (keys.REFERENCE.key, CartesianRef),
     "joints": (keys.JOINTS.key, JointState),
     "snapshot": (keys.SNAPSHOT.key, Snapshot),
+    "sim_state": (keys.SIM_STATE.key, SimState),
     "status": (keys.status_all, ServiceStatus),
 }
 
@@ -366,6 +368,11 @@ class Client:
     def on_gait_state(self, callback: Callable[[GaitState], Any]) -> Subscription:
         """Every sagittal state and ZMP plan (footstep service, once per tick)."""
         return self.subscribe("gait_state", callback)
+
+    def on_sim_state(self, callback: Callable[[SimState], Any]) -> Subscription:
+        """Every measured state of the robot: base, joints, CoM, foot contacts, CoP, fall
+        (simulator or robot driver, once per tick after that tick's joints were applied)."""
+        return self.subscribe("sim_state", callback)
 
     def on_ack(self, callback: Callable[[CommandAck], Any]) -> Subscription:
         """Every command acknowledgement, whoever sent the command."""

@@ -17,7 +17,7 @@ import zenoh
 
 from conftest import GOLDEN
 from hybrid_wpg import Client, ClientError, keys, wire
-from hybrid_wpg.client import AckTimeoutError, StreamTimeoutError, session_config
+from hybrid_wpg.client import STREAMS, AckTimeoutError, StreamTimeoutError, session_config
 
 ROBOT = "humanoid28"
 #: Offset of `id` in a CommandAck payload: prefix, header (robot "humanoid28", tick, t, origin).
@@ -84,6 +84,7 @@ class FakeServices:
         self.token = self.session.liveliness().declare_token(keys.alive(ROBOT, "footstep"))
         self.ack_pub = self.session.declare_publisher(keys.ACK.key(ROBOT))
         self.ref_pub = self.session.declare_publisher(keys.REFERENCE.key(ROBOT))
+        self.sim_pub = self.session.declare_publisher(keys.SIM_STATE.key(ROBOT))
         self.cmd_sub = self.session.declare_subscriber(keys.COMMAND.key(ROBOT), self.on_command)
         self.info = self.session.declare_queryable(
             keys.ROBOT_INFO.key(ROBOT), lambda q: q.reply(q.key_expr, golden("RobotInfo"))
@@ -188,6 +189,39 @@ def test_streams_and_callbacks_deliver_in_order(endpoint: str, services: FakeSer
         warnings = [r.getMessage() for r in caplog.records if r.name == "hybrid_wpg"]
         assert sum("TruncatedError" in w or "ends early" in w for w in warnings) == 2
         assert sum("where CartesianRef was expected" in w for w in warnings) == 2
+
+
+def test_sim_states_reach_their_callback_and_stream(endpoint: str, services: FakeServices) -> None:
+    # The Python simulator's payload: encoded here, decoded by the client.
+    state = wire.decode_sim_state(golden("SimState"))
+    with Client(robot=ROBOT, connect=[endpoint]) as c:
+        seen: List[wire.SimState] = []
+        done = threading.Event()
+
+        def on_sim_state(s: wire.SimState) -> None:
+            seen.append(s)
+            done.set()
+
+        subscription = c.on_sim_state(on_sim_state)
+        with c.stream("sim_state", timeout=2.0) as states:
+            deadline = time.monotonic() + 2.0
+            while not services.sim_pub.matching_status.matching and time.monotonic() < deadline:  # type: ignore[attr-defined]
+                time.sleep(0.01)
+            time.sleep(0.2)  # both subscriptions known to the publisher
+            services.sim_pub.put(wire.encode_sim_state(state))
+            assert next(states) == state
+            assert done.wait(2.0)
+        subscription.close()
+        assert seen == [state]
+
+
+def test_every_published_topic_is_a_stream() -> None:
+    # Every data topic of keys.py but the queryable robot description, with its message type.
+    streams = {(key_of("r"), cls.__name__) for key_of, cls in STREAMS.values()}
+    for topic in keys.ALL_TOPICS:
+        if topic is not keys.ROBOT_INFO:
+            assert (topic.key("r"), topic.message) in streams, topic
+    assert (keys.status_all("r"), "ServiceStatus") in streams
 
 
 def test_a_command_nobody_listens_to_is_an_error(endpoint: str) -> None:
