@@ -1,4 +1,4 @@
-"""Live plot of a walking robot: CoM path and footsteps from above, lateral ZMP reference vs tracked."""
+"""Live plot of a walking robot: CoM path and footsteps from above, ZMP reference vs tracked (world y)."""
 
 # Needs the `plot` extra: pip install './clients/python[plot]'.
 
@@ -28,7 +28,8 @@ class Recorder:
     def on_reference(self, r: CartesianRef) -> None:
         with self.lock:
             self.com.append((r.com[0], r.com[1]))
-            self.lateral.append((r.header.t, r.lateral.zmp_ref, r.lateral.zmp, r.lateral.y))
+            c = r.cart_table
+            self.lateral.append((r.header.t, c.zmp_ref[1], c.zmp[1], c.com[1]))
             landing = landing_of(r.header.tick, r.sagittal)
             if landing is not None:
                 self.landings.append(landing)
@@ -55,8 +56,8 @@ def main() -> None:
     left, = top.plot([], [], "bs", label="left foot landings")
     right, = top.plot([], [], "rs", label="right foot landings")
     top.legend(loc="upper left")
-    lat.set(title="lateral plane (controller frame)", xlabel="t [s]", ylabel="y [m]")
-    ref_line, = lat.plot([], [], "g-", drawstyle="steps-post", label="ZMP reference")
+    lat.set(title="cart-table model, world y", xlabel="t [s]", ylabel="y [m]")
+    ref_line, = lat.plot([], [], "g-", label="ZMP reference")
     zmp_line, = lat.plot([], [], "m-", label="ZMP tracked")
     y_line, = lat.plot([], [], "k--", lw=1, label="CoM")
     lat.legend(loc="upper left")
