@@ -269,7 +269,9 @@ def test_reset_places_the_robot_in_xyzw(humanoid):
 
 
 def test_servo_law_after_one_step(humanoid):
-    """tau = clip(kp (q_ref - q) + kd (qd_ref - qd), +-effort), at the measured state."""
+    """tau = clip(kp (q_ref(t) - q) + kd (qd_ref - qd), +-effort) at the measured state, with
+    the target moving on at qd_ref: q_ref(t) = q_ref + qd_ref (t - t_k + h/2), h the physics
+    step (each step's force uses the target at the step's midpoint)."""
     sim = humanoid
     pose, q0 = sim.home_pose()
     sim.reset(pose, q0)
@@ -278,18 +280,23 @@ def test_servo_law_after_one_step(humanoid):
     q_ref = q0 + rng.uniform(-0.002, 0.002, n)
     q_ref[:3] += 0.05  # far enough to saturate the left hip joints (1000 N·m > 250 N·m)
     qd_ref = rng.uniform(-0.05, 0.05, n)
-    s = sim.step(q_ref, qd_ref, sim.model.opt.timestep)
+    h = sim.model.opt.timestep
+    s = sim.step(q_ref, qd_ref, h)
     kp = np.array([sim.cfg.robot.servos[j].kp for j in sim.joint_names])
     kd = np.array([sim.cfg.robot.servos[j].kd for j in sim.joint_names])
     effort = np.array([sim.cfg.robot.servos[j].effort for j in sim.joint_names])
-    raw = kp * (q_ref - s.q) + kd * (qd_ref - s.qd)
+    target = q_ref + qd_ref * (h + h / 2)
+    raw = kp * (target - s.q) + kd * (qd_ref - s.qd)
     expected = np.clip(raw, -effort, effort)
     assert np.allclose(s.tau, expected, rtol=1e-12, atol=1e-9)
     saturated = np.abs(raw) > effort
     assert saturated[:3].all() and not saturated.all()
     assert np.all(np.abs(s.tau) <= effort + 1e-12)
     # The velocity feed-forward is part of the law (not MuJoCo's position actuator).
-    assert not np.allclose(expected[~saturated], (kp * (q_ref - s.q) - kd * s.qd)[~saturated])
+    assert not np.allclose(expected[~saturated], (kp * (target - s.q) - kd * s.qd)[~saturated])
+    # ... and so is the moving target (holding q_ref would give other torques).
+    held = np.clip(kp * (q_ref - s.q) + kd * (qd_ref - s.qd), -effort, effort)
+    assert not np.allclose(held[~saturated], expected[~saturated], rtol=1e-9, atol=1e-6)
     # MuJoCo applies exactly these torques to the joints.
     dofs = [sim.model.joint(j).dofadr[0] for j in sim.joint_names]
     assert np.allclose(sim.data.qfrc_actuator[dofs], s.tau, rtol=1e-12, atol=1e-9)

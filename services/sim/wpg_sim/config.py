@@ -378,11 +378,15 @@ def load_robot(path: Path | str) -> RobotInfo:
 
 
 _SERVO_KEYS = {
-    # key: (unit, meaning) -- every key is >= 0 and finite.
+    # key: unit -- every key is finite and >= 0, kp > 0 (a position servo needs stiffness).
     "kp": "N·m/rad",
     "kd": "N·m·s/rad",
     "armature": "kg·m²",
 }
+
+
+def _servo_number(t: "_Table", k: str, unit: str) -> float:
+    return t.number(k, lo=0.0, positive=(k == "kp"), unit=unit)
 
 
 def _servos(top: _Table, info: _Urdf, urdf: Path) -> dict[str, JointServo]:
@@ -390,7 +394,7 @@ def _servos(top: _Table, info: _Urdf, urdf: Path) -> dict[str, JointServo]:
         raise top.error("servo", "missing: the simulator needs the joints' servo gains "
                                  "(kp [N·m/rad], kd [N·m·s/rad], armature [kg·m²])")
     servo = top.sub("servo")
-    default = {k: servo.number(k, lo=0.0, unit=u) for k, u in _SERVO_KEYS.items()}
+    default = {k: _servo_number(servo, k, u) for k, u in _SERVO_KEYS.items()}
     overrides = servo.sub("joints", {})
     per_joint: dict[str, dict[str, float]] = {}
     for joint in overrides.table:
@@ -399,8 +403,7 @@ def _servos(top: _Table, info: _Urdf, urdf: Path) -> dict[str, JointServo]:
                 joint, f"unknown joint (the revolute joints of {_show(urdf)} are "
                        f"{', '.join(info.joints)})")
         t = overrides.sub(joint)
-        per_joint[joint] = {k: t.number(k, lo=0.0, unit=u)
-                            for k, u in _SERVO_KEYS.items() if t.has(k)}
+        per_joint[joint] = {k: _servo_number(t, k, u) for k, u in _SERVO_KEYS.items() if t.has(k)}
         t.finish()
     overrides.finish()
     servo.finish()

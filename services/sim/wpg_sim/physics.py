@@ -5,15 +5,19 @@ so the sole frames can be read), a free joint on the root link, a floor plane at
 URDF's collision shapes (self collisions as configured; MuJoCo never collides a link with its
 parent), one servo per revolute joint with the configured rotor inertia (armature).
 
-Servo: ``tau = clip(kp (q_ref - q) + kd (qd_ref - qd), -effort, effort)`` with ``effort``
-the URDF limit. It is a MuJoCo *general* actuator per joint: fixed gain 1 on a control
-``u = kp q_ref + kd qd_ref`` [N·m] that :meth:`Simulator.step` sets once per tick, affine bias
-``-kp q - kd qd``, force clamped to ±effort. MuJoCo evaluates the law at every physics step from
-the current q, qd (exact feed-forward and clipping, no per-step Python), and the
-``implicitfast`` integrator treats its ``-kd qd`` term implicitly, which keeps the stiff servos
-on the light wrist links stable. (MuJoCo's ``position`` actuator has no velocity
-feed-forward; computing the torque in Python each physics step would make the damping
-explicit and cost a Python round trip per step.)
+Servo: ``tau = clip(kp (q_ref(t) - q) + kd (qd_ref - qd), -effort, effort)`` with ``effort``
+the URDF limit. The generator's joints of tick k are the pose at time t_k with the velocity
+qd_ref; over the tick's period the target moves on at that velocity, q_ref(t) = q_k +
+qd_ref (t - t_k) (a first-order hold, as a robot driver interpolates position + velocity
+set-points: holding q_k would lag the reference by up to a tick, about 1 deg of knee at
+100 Hz). It is a MuJoCo *general* actuator per joint with an integrator activation: the
+activation a starts each tick at ``q_k + (kd/kp) qd_ref`` and integrates the control
+``u = qd_ref``, the force is ``kp a - kp q - kd qd`` (fixed gain kp, affine bias), clamped to
+±effort. MuJoCo evaluates the law at every physics step from the current q, qd (exact
+feed-forward and clipping, no per-step Python), and the ``implicitfast`` integrator treats its
+``-kd qd`` term implicitly, which keeps the stiff servos on the light wrist links stable.
+(MuJoCo's ``position`` actuator has no velocity feed-forward; computing the torque in Python
+each physics step would make the damping explicit and cost a Python round trip per step.)
 
 Conventions, all SI: positions [m], angles [rad], forces [N], torques [N·m], time [s].
 Quaternions are ``[x, y, z, w]`` (the project's wire convention; MuJoCo stores ``w`` first).
@@ -168,11 +172,13 @@ class Simulator:
             joint = by_name[name]
             joint.armature = s.armature
             gain = np.zeros(10)
-            gain[0] = 1.0
+            gain[0] = s.kp
             bias = np.zeros(10)
             bias[1], bias[2] = -s.kp, -s.kd
             spec.add_actuator(
                 name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                dyntype=mujoco.mjtDyn.mjDYN_INTEGRATOR,
+                actlimited=mujoco.mjtLimited.mjLIMITED_FALSE,
                 gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=gain,
                 biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=bias,
                 ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
@@ -192,6 +198,7 @@ class Simulator:
         self._vadr = np.array([m.jnt_dofadr[j] for j in hinges])
         act_of = {m.actuator(a).name: a for a in range(m.nu)}
         self._act = np.array([act_of[n] for n in self.joint_names])
+        self._actadr = np.array([m.actuator_actadr[a] for a in self._act])
         servos = [robot.servos[n] for n in self.joint_names]
         self.kp = np.array([s.kp for s in servos])
         self.kd = np.array([s.kd for s in servos])
@@ -277,13 +284,19 @@ class Simulator:
         return self._measure()
 
     def _set_targets(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> None:
-        self.data.ctrl[self._act] = self.kp * q_ref + self.kd * qd_ref
+        """Servo targets from now on: ``q_ref`` [rad] moving at ``qd_ref`` [rad/s]. The
+        activation is set half a physics step ahead, so each step's force uses the target at
+        the step's midpoint."""
+        half = 0.5 * self.model.opt.timestep
+        self.data.act[self._actadr] = q_ref + (half + self.kd / self.kp) * qd_ref
+        self.data.ctrl[self._act] = qd_ref
 
     def step(self, q_ref: np.ndarray, qd_ref: np.ndarray, duration_s: float) -> MeasuredState:
-        """Hold the servo targets ``q_ref`` [rad] and ``qd_ref`` [rad/s] (in
-        :attr:`joint_names` order) for ``duration_s`` [s], a whole number of physics steps
-        (one generator tick), applying the disturbances active at each physics step. Returns
-        the state at the end of the period."""
+        """Servo the joints towards ``q_ref`` [rad] moving at ``qd_ref`` [rad/s] (in
+        :attr:`joint_names` order, the pose and velocity of one generator tick) for
+        ``duration_s`` [s], a whole number of physics steps (the tick period), applying the
+        disturbances active at each physics step. Returns the state at the end of the
+        period."""
         n = len(self.joint_names)
         q_ref = np.asarray(q_ref, dtype=float)
         qd_ref = np.asarray(qd_ref, dtype=float)

@@ -4,8 +4,8 @@ Input (written by ``wpg sim --ik --out DIR``): ``joints.csv`` with the columns
 ``tick,t,x,y,z,qx,qy,qz,qw,<one per joint, URDF names>,err_feet,err_com,err_waist,err_torso,
 err_posture``. The base pose of tick 0 places the robot (the IK puts the soles on z = 0); the
 later base poses are not used. Joint columns are matched to the model by name. Every tick k
-holds the servo targets ``q_ref = q_k`` and ``qd_ref = (q_k - q_{k-1}) / period`` (0 at tick 0)
-for one tick period, the joint velocity the networked IK publishes.
+servos the joints to ``q_k`` moving on at ``qd_ref = (q_k - q_{k-1}) / period`` (0 at tick 0)
+over one tick period (:meth:`Simulator.step`), the joint velocity the networked IK publishes.
 
 Optional reference, ``trajectory.csv`` (same run): its ``step``, ``heading`` [rad] and
 ``com_x, com_y, com_z`` [m] columns give the step number of a fall and the final CoM and heading
@@ -28,7 +28,7 @@ period (``t = t_k + period``), SI units, world frame:
     rfoot_...                    the same for the right foot
     cop_x, cop_y                 CoP of all floor contacts (= ZMP) [m] (empty when airborne)
     tilt                         base (root link) tilt from the vertical [rad]
-    q_err_max                    largest |q - q_ref| over the joints [rad]
+    q_err_max                    largest |q - q_{k+1}| over the joints [rad]
     fallen                       0 upright, 1 fallen (sticky)
 
 Verdict: upright to the end or fallen (when, tick, step of the reference, why); the CoM and
@@ -37,9 +37,8 @@ more than ``DRIFT_M`` off the reference horizontally; the measured CoP against t
 in single support (one foot carrying ``SINGLE_SUPPORT`` of the load), how often the stance
 foot's CoP is on its sole's edge and how far the sole tilts (the foot tipping over an edge:
 the reference asks for more ankle torque than the sole can take); the largest base tilt; the worst joint
-tracking error, |q - q_ref| at the end of each tick against the target held during it (with a
-sample-and-hold target this includes up to one tick of motion: about 1 deg at 100 Hz, 0.4 deg
-at 1 kHz on the shipped walks).
+tracking error, |q - q_{k+1}| at the end of tick k's period against the reference of that
+instant.
 """
 
 from __future__ import annotations
@@ -328,7 +327,9 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
         q_prev = q_ref
         s = sim.step(q_ref, qd_ref, dt)
         ticks += 1
-        err = np.abs(s.q - q_ref)
+        # The state is measured at the end of the period: compare with the reference of then.
+        q_then = joints.q[k + 1] if k + 1 < len(joints.tick) else q_ref + qd_ref * dt
+        err = np.abs(s.q - q_then)
         j = int(np.argmax(err))
         if not s.fallen:
             if err[j] > worst:
