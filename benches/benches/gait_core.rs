@@ -49,7 +49,7 @@ impl Baseline {
         self.footstep.next_tick(cmds, &mut self.gait, &mut self.events);
         self.sync.preview(&self.gait, &mut self.input).unwrap();
         let l = self.lateral.update(&self.input.window).unwrap();
-        compose(&self.input, &l, &mut self.reference);
+        compose(&self.input, &l, &Default::default(), &mut self.reference);
     }
 }
 
@@ -81,9 +81,14 @@ fn main() {
         let body = wpg::robot::RobotBody::load(&stack.robot, &stack.robot_path).unwrap();
         let geometry = body.gait_geometry().unwrap();
         let start = Command { robot: stack.robot.name.clone(), ..start.clone() };
-        let mut ours =
-            Pipeline::new(&stack.robot.name, stack.gait.clone(), &stack.lateral, geometry.clone())
-                .unwrap();
+        let mut ours = Pipeline::new(
+            &stack.robot.name,
+            stack.gait.clone(),
+            &stack.lateral,
+            geometry.clone(),
+            stack.robot.multibody.clone(),
+        )
+        .unwrap();
         let mut base = Baseline::new(&stack, geometry);
         // Into steady walking: start, weight shift and a few steps.
         let warm = u64::from(stack.gait.shift_ticks + 4 * stack.gait.step_ticks);

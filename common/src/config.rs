@@ -328,6 +328,24 @@ pub struct RobotConfig {
     /// (`services/sim`), which is its only user.
     #[serde(default)]
     pub servo: Option<toml::Table>,
+    /// The whole-body ZMP error of the swing leg's motion as a linear map of its features,
+    /// identified on this robot by `wpg robot calibrate`; without it the gait does not
+    /// compensate the multibody dynamics.
+    #[serde(default)]
+    pub multibody: Option<MultibodyConfig>,
+}
+
+/// `[multibody]` of a robot config: the whole-body ZMP error e (whole-body ZMP minus the
+/// cart-table ZMP of the same CoM motion, in the stance sole's frame) that the swing leg's
+/// motion causes, e = W·φ with φ the eight swing features of `wpg_footstep::multibody`
+/// (swing-foot acceleration and its products with the foot's offset from the CoM).
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MultibodyConfig {
+    /// Row of W giving e along the stance sole (x) [m per feature unit].
+    pub zmp_error_x: [f64; 8],
+    /// Row of W giving e across the stance sole (y, left) [m per feature unit].
+    pub zmp_error_y: [f64; 8],
 }
 
 /// URDF frames (links) the gait and the IK act on.
@@ -366,6 +384,11 @@ pub struct IkConfig {
     pub gain_waist: f64,
     pub gain_torso: f64,
     pub gain_posture: f64,
+    /// Level 3 also holds the centroidal yaw momentum at that of the robot turning rigidly with
+    /// the waist reference: the free joints (arms, torso yaw) swing so that the legs' yaw
+    /// momentum does not become a yaw moment on the stance foot (default false).
+    #[serde(default)]
+    pub yaw_momentum: bool,
     /// Damping of the least-squares solves (singularity robustness) [–].
     pub damping: f64,
     /// Solver passes per tick (re-linearised Gauss-Newton iterations).
@@ -434,6 +457,19 @@ impl RobotConfig {
         check(path, "ik.iterations", (1..=20).contains(&ik.iterations), || {
             format!("{} is outside [1, 20]", ik.iterations)
         })?;
+        if let Some(m) = &self.multibody {
+            for (row, values) in [("zmp_error_x", &m.zmp_error_x), ("zmp_error_y", &m.zmp_error_y)]
+            {
+                for (i, v) in values.iter().enumerate() {
+                    check(
+                        path,
+                        &format!("multibody.{row}[{i}]"),
+                        v.is_finite() && v.abs() < 1.0,
+                        || format!("{v} is not a plausible coefficient (finite, |w| < 1)"),
+                    )?;
+                }
+            }
+        }
         Ok(())
     }
 }

@@ -164,6 +164,8 @@ pub struct SagittalState {
     /// over that step and the next, so that the upper body's yaw acceleration (which the
     /// stance foot's friction must react) stays low; it ends on the heading.
     pub waist_yaw: f64,
+    /// Its rate [rad/s].
+    pub waist_yaw_rate: f64,
     /// CoM of the sagittal template (the compass walker, sec. 3): on the path midway between
     /// the feet, moving at the commanded speed; α_sag is its tilt over the stance ankle, and
     /// its progress along the stance sole is the sagittal part of the ZMP reference. World
@@ -199,6 +201,7 @@ impl Default for SagittalState {
             heading: 0.0,
             heading_rate: 0.0,
             waist_yaw: 0.0,
+            waist_yaw_rate: 0.0,
             com_sag: [0.0; 2],
             com_sag_vel: [0.0; 2],
             com_sag_acc: [0.0; 2],
@@ -261,6 +264,11 @@ impl ZmpSegment {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ZmpPlan {
     pub segments: Vec<ZmpSegment>,
+    /// The whole-body ZMP error the planned swing-leg motion will cause (whole-body ZMP minus
+    /// the cart-table ZMP of the same CoM motion), predicted from the robot's multibody model,
+    /// as pieces from the same first tick, 0 beyond; empty when the robot has no such model.
+    /// The preview controller's second stage cancels it.
+    pub compensation: Vec<ZmpSegment>,
 }
 
 /// Footstep → sync, once per tick (`keys::gait_state`).
@@ -279,6 +287,9 @@ pub struct GaitState {
 pub struct PreviewWindow {
     /// Consecutive pieces; their lengths sum to exactly `horizon` samples.
     pub segments: Vec<ZmpSegment>,
+    /// The predicted whole-body ZMP error over the same samples (`ZmpPlan::compensation`):
+    /// pieces summing to `horizon` samples, or empty (no compensation).
+    pub compensation: Vec<ZmpSegment>,
     /// N, the preview horizon [samples].
     pub horizon: u32,
 }
@@ -308,7 +319,11 @@ impl LateralInput {
             header,
             sagittal,
             alpha_lat: 0.0,
-            window: PreviewWindow { segments: Vec::with_capacity(16), horizon },
+            window: PreviewWindow {
+                segments: Vec::with_capacity(16),
+                compensation: Vec::with_capacity(64),
+                horizon,
+            },
             plan_version: 0,
         }
     }
@@ -343,9 +358,13 @@ pub struct CartesianRef {
     pub sagittal: SagittalState,
     /// Lateral phase α_lat the preview window slid with this tick (sec. 5).
     pub alpha_lat: f64,
-    /// The preview controller's cart-table state: the CoM below and its ZMP.
+    /// The preview controller's cart-table state (first stage): the gait's CoM pattern and its
+    /// ZMP, on the soles.
     pub cart_table: CartTableState,
-    /// CoM position, world [m].
+    /// The second stage: the CoM offset that cancels the predicted whole-body ZMP error of the
+    /// swing motion (its `zmp` tracks minus that error); zero without a multibody model.
+    pub compensation: CartTableState,
+    /// CoM position, world [m]: the pattern plus the compensation's offset.
     pub com: [f64; 3],
     /// CoM velocity, world [m/s].
     pub com_vel: [f64; 3],
@@ -365,6 +384,7 @@ impl CartesianRef {
             sagittal,
             alpha_lat: 0.0,
             cart_table: CartTableState::default(),
+            compensation: CartTableState::default(),
             com: [0.0; 3],
             com_vel: [0.0; 3],
             t_world_lsole: Pose::default(),

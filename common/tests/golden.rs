@@ -30,6 +30,7 @@ fn sagittal() -> SagittalState {
         heading: -0.51,
         heading_rate: -1.25,
         waist_yaw: -0.45,
+        waist_yaw_rate: -0.6,
         com_sag: [1.234_5, -0.25],
         com_sag_vel: [0.35, -0.02],
         com_sag_acc: [0.1, 0.0],
@@ -45,6 +46,14 @@ fn segs() -> Vec<ZmpSegment> {
     vec![
         ZmpSegment { start: [1.0, -0.05], end: [1.1, 0.103_15], ticks: 8 },
         ZmpSegment { start: [1.1, 0.103_15], end: [1.24, 0.103_15], ticks: 61 },
+    ]
+}
+
+fn comp() -> Vec<ZmpSegment> {
+    vec![
+        ZmpSegment::hold([0.0, 0.0], 8),
+        ZmpSegment { start: [0.0, 0.0], end: [0.061, -0.004], ticks: 4 },
+        ZmpSegment { start: [0.061, -0.004], end: [0.0, 0.0], ticks: 57 },
     ]
 }
 
@@ -86,14 +95,14 @@ fn golden_vectors_of_every_message() {
     check(GaitState {
         header: header(44),
         sagittal: sagittal(),
-        zmp_plan: ZmpPlan { segments: segs() },
+        zmp_plan: ZmpPlan { segments: segs(), compensation: comp() },
         plan_version: 12,
     });
     check(LateralInput {
         header: header(45),
         sagittal: sagittal(),
         alpha_lat: 0.3,
-        window: PreviewWindow { segments: segs(), horizon: 69 },
+        window: PreviewWindow { segments: segs(), compensation: comp(), horizon: 69 },
         plan_version: 12,
     });
     check(CartesianRef {
@@ -110,7 +119,17 @@ fn golden_vectors_of_every_message() {
             jerk_fb: [-0.5, -1.0],
             jerk_ff: [1.0, 4.5],
         },
-        com: [1.2, -0.24, 0.885_8],
+        compensation: CartTableState {
+            com: [0.004, -0.001],
+            com_vel: [-0.03, 0.002],
+            com_acc: [0.6, -0.05],
+            zmp: [-0.05, 0.003],
+            zmp_ref: [-0.052, 0.004],
+            jerk: [-12.0, 1.5],
+            jerk_fb: [2.0, -0.5],
+            jerk_ff: [-14.0, 2.0],
+        },
+        com: [1.204, -0.241, 0.885_8],
         com_vel: [0.34, -0.07, 0.0],
         t_world_lsole: Pose {
             position: [1.3, -0.15, 0.031_2],

@@ -102,6 +102,11 @@ enum Cmd {
         #[command(flatten)]
         node: NodeArgs,
     },
+    /// Robot configuration tools.
+    Robot {
+        #[command(subcommand)]
+        command: RobotCmd,
+    },
     /// Print the messages on a key expression as JSON lines (e.g. 'wpg/humanoid28/**').
     Echo {
         key_expr: String,
@@ -111,6 +116,34 @@ enum Cmd {
         #[command(flatten)]
         node: NodeArgs,
     },
+}
+
+#[derive(Subcommand)]
+enum RobotCmd {
+    /// Identify the swing leg's whole-body ZMP error on the robot (a calibration walk through
+    /// the IK) and print the `[multibody]` section of its config.
+    Calibrate {
+        /// Robot config (config/robots/*.toml).
+        #[arg(long)]
+        robot: PathBuf,
+        /// Gait settings of the calibration walk.
+        #[arg(long, default_value = "config/gait.toml")]
+        gait: PathBuf,
+        /// Preview controller settings.
+        #[arg(long, default_value = "config/lateral.toml")]
+        lateral: PathBuf,
+    },
+}
+
+fn robot(command: RobotCmd) -> Result<()> {
+    match command {
+        RobotCmd::Calibrate { robot, gait, lateral } => {
+            let stack = wpg_common::config::Stack::load(&robot, &gait, &lateral)?;
+            let c = wpg::calibrate::calibrate(&stack)?;
+            print!("{}", wpg::calibrate::toml_section(&c));
+            Ok(())
+        }
+    }
 }
 
 fn sim(scenario: PathBuf, out: PathBuf, ik: bool, no_plots: bool) -> Result<()> {
@@ -313,6 +346,7 @@ async fn run(cli: Cli) -> Result<ExitCode> {
             session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
             Ok(ExitCode::SUCCESS)
         }
+        Cmd::Robot { command } => robot(command).map(|()| ExitCode::SUCCESS),
         Cmd::Echo { key_expr, count, node } => {
             let session = node.open().await?;
             wpg::introspect::echo(&session, &key_expr, count).await?;

@@ -2,7 +2,7 @@
 //! per tick, calling exactly the library functions the services call. Used by `wpg sim`,
 //! the tests, the benchmarks, and as the reference the networked run must reproduce.
 
-use wpg_common::config::{GaitParams, LateralParams};
+use wpg_common::config::{GaitParams, LateralParams, MultibodyConfig};
 use wpg_common::msgs::{CartesianRef, Command, GaitState, Header, LateralInput};
 use wpg_common::robot::GaitGeometry;
 use wpg_footstep::{Footstep, FootstepError, GaitModel, TickEvents};
@@ -32,18 +32,20 @@ pub struct Pipeline {
 }
 
 impl Pipeline {
-    /// Build the gait core for `robot` standing at its home posture. Computes the preview
-    /// gains (KKT, checked against Riccati and eq. 13).
+    /// Build the gait core for `robot` standing at its home posture, compensating the swing
+    /// leg's whole-body ZMP error with `multibody` if given. Computes the preview gains (KKT,
+    /// checked against Riccati and eq. 13).
     pub fn new(
         robot: &str,
         gait: GaitParams,
         lateral: &LateralParams,
         geometry: GaitGeometry,
+        multibody: Option<MultibodyConfig>,
     ) -> Result<Self, PipelineError> {
         let dt = gait.dt;
         let h_com = geometry.h_com();
         let home_com = [geometry.home_com[0], geometry.home_com[1]];
-        let model = GaitModel::new(gait, geometry, lateral);
+        let model = GaitModel::new(gait, geometry, lateral).with_multibody(multibody);
         let footstep = Footstep::new(robot, model)?;
         let lateral = PreviewController::new(lateral, dt, h_com, home_com)?;
         let sync = Sync::new(lateral.model().horizon() as u32);
@@ -67,7 +69,7 @@ impl Pipeline {
         self.footstep.next_tick(commands, &mut self.gait, &mut self.events);
         self.sync.preview(&self.gait, &mut self.input)?;
         let cart_table = self.lateral.update(&self.input.window)?;
-        compose(&self.input, &cart_table, &mut self.reference);
+        compose(&self.input, &cart_table.pattern, &cart_table.compensation, &mut self.reference);
         Ok(&self.reference)
     }
 

@@ -16,7 +16,7 @@ use crate::plots::{self, PlotData};
 use crate::record;
 use crate::robot::{Ik, RobotBody};
 use crate::script::ScriptPlayer;
-use wpg_wbik::{CentroidalModel, ZmpSettings, whole_body_zmp};
+use wpg_wbik::{ZmpSettings, whole_body_zmp};
 
 /// Everything a scenario run produced, tick by tick.
 pub struct ScenarioRun {
@@ -45,9 +45,14 @@ pub fn simulate(scenario: &Scenario, with_ik: bool) -> Result<ScenarioRun> {
     let body = RobotBody::load(&stack.robot, &stack.robot_path)?;
     let geometry = body.gait_geometry()?;
     let robot = stack.robot.name.as_str();
-    let mut pipeline =
-        Pipeline::new(robot, stack.gait.clone(), &stack.lateral, geometry.clone())
-            .with_context(|| format!("building the gait for {}", scenario.path.display()))?;
+    let mut pipeline = Pipeline::new(
+        robot,
+        stack.gait.clone(),
+        &stack.lateral,
+        geometry.clone(),
+        stack.robot.multibody.clone(),
+    )
+    .with_context(|| format!("building the gait for {}", scenario.path.display()))?;
     let mut ik = if with_ik { Some(Ik::new(&body, &stack.robot, stack.gait.dt)?) } else { None };
     let mut player = ScriptPlayer::new(robot, &scenario.script);
     let mut run = ScenarioRun {
@@ -83,10 +88,9 @@ pub fn simulate(scenario: &Scenario, with_ik: bool) -> Result<ScenarioRun> {
         }
     }
     let whole_body = if run.joints.len() >= 3 {
-        let centroidal = CentroidalModel::load(&body.model, &stack.robot, &stack.robot_path)?;
         let settings =
             ZmpSettings { gravity: stack.lateral.gravity, ..ZmpSettings::new(stack.gait.dt) };
-        let samples = whole_body_zmp(&body.model, &centroidal, &run.joints, &settings)?;
+        let samples = whole_body_zmp(&body.model, body.model.centroidal(), &run.joints, &settings)?;
         Some(samples.iter().map(feasibility::GroundReaction::of).collect::<Vec<_>>())
     } else {
         None

@@ -19,12 +19,13 @@
 
 pub mod limits;
 pub mod machine;
+pub mod multibody;
 pub mod plan;
 pub mod template;
 pub mod trajectory;
 
 use nalgebra::Vector2;
-use wpg_common::geometry::{min_jerk, rotate, tangent};
+use wpg_common::geometry::rotate;
 use wpg_common::msgs::{
     AckOutcome, Command, CommandAck, CommandKind, FootPose, GaitState, Header, SagittalState, Side,
     Support, WalkState, ZmpPlan, ZmpSegment,
@@ -33,7 +34,7 @@ use wpg_common::msgs::{
 use crate::machine::{StopRequest, on_phase_end, on_stop};
 use crate::plan::side_index;
 pub use crate::plan::{GaitModel, PlanInput, SteerLimit, StepKind, StepPlan, plan_step};
-use crate::template::alpha_of_offset;
+use crate::trajectory::WaistTurn;
 
 /// A foot touching down.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -100,7 +101,7 @@ pub enum FootstepError {
 }
 
 /// Version of the [`Footstep::snapshot`] encoding.
-pub const SNAPSHOT_FORMAT: u32 = 3;
+pub const SNAPSHOT_FORMAT: u32 = 4;
 
 /// Most steps the ZMP plan looks ahead (the preview horizon is a few steps long; this only
 /// bounds the loop for degenerate configurations).
@@ -136,8 +137,9 @@ pub struct Footstep {
     com_vel: Vector2<f64>,
     /// Heading at the start of the phase [rad].
     heading: f64,
-    /// Heading change of the previous step [rad]: the waist's turn still finishing.
-    prev_turn: f64,
+    /// Heading changes of the two previous steps [rad], the last one first: the waist's turns
+    /// still finishing (`trajectory::WaistTurn`).
+    prev_turns: [f64; 2],
     /// ZMP reference where the current phase begins (the end of the previous one), world
     /// xy [m].
     zmp_start: [f64; 2],
@@ -201,7 +203,7 @@ impl Footstep {
             com: Vector2::new(g.home_com[0], g.home_com[1]),
             com_vel: Vector2::zeros(),
             heading: 0.0,
-            prev_turn: 0.0,
+            prev_turns: [0.0; 2],
             zmp_start: [g.home_com[0], g.home_com[1]],
             stride: p.stride_initial,
             feet_distance: p.feet_distance_initial,
@@ -233,7 +235,8 @@ impl Footstep {
         let same = fs.robot == robot
             && fs.model.params == model.params
             && fs.model.geometry == model.geometry
-            && fs.model.gravity == model.gravity;
+            && fs.model.gravity == model.gravity
+            && fs.model.multibody == model.multibody;
         if same { Ok(fs) } else { Err(FootstepError::SnapshotMismatch) }
     }
 
@@ -264,7 +267,10 @@ impl Footstep {
         GaitState {
             header: Header::new(&self.robot, 0, self.model.params.dt, 0),
             sagittal: SagittalState::default(),
-            zmp_plan: ZmpPlan { segments: Vec::with_capacity(32) },
+            zmp_plan: ZmpPlan {
+                segments: Vec::with_capacity(32),
+                compensation: Vec::with_capacity(64),
+            },
             plan_version: 0,
         }
     }
@@ -384,7 +390,7 @@ impl Footstep {
                 self.com = plan.com.p1;
                 self.com_vel = plan.com.v1;
                 self.heading = plan.heading_end();
-                self.prev_turn = plan.heading.phi;
+                self.prev_turns = [plan.heading.phi, self.prev_turns[0]];
                 self.zmp_start = self.zmp_ref_at(&plan, plan.ticks);
                 self.state = end.state;
                 if let Some(input) = input {
@@ -472,7 +478,7 @@ impl Footstep {
             steer: 0.0,
         };
         let first = plan_step(&self.model, &input);
-        self.prev_turn = 0.0;
+        self.prev_turns = [0.0; 2];
         self.phase = Phase::Shift { first, ticks: p.shift_ticks };
         self.phase_tick = 1;
         self.state = WalkState::Starting;
@@ -621,6 +627,14 @@ impl Footstep {
         }
     }
 
+    /// The waist's turn profile: ramps as long as the double support, at least a tenth of a
+    /// step.
+    fn waist_turn(&self) -> WaistTurn {
+        let p = &self.model.params;
+        let ramp = f64::from(p.ds_ticks.max(p.step_ticks.div_ceil(10))) * p.dt;
+        WaistTurn { step: self.model.step_duration(), ramp }
+    }
+
     /// ZMP reference standing on `feet` at heading `heading` [rad]: where the home posture
     /// puts the CoM over its feet, so that standing still moves nothing, world xy [m].
     fn standing_zmp(&self, feet: &[FootPose; 2], heading: f64) -> [f64; 2] {
@@ -666,6 +680,7 @@ impl Footstep {
                 s.heading = self.heading;
                 s.heading_rate = 0.0;
                 s.waist_yaw = self.heading;
+                s.waist_yaw_rate = 0.0;
                 s.com_sag = self.com.into();
                 s.com_sag_vel = [0.0; 2];
                 s.com_sag_acc = [0.0; 2];
@@ -674,26 +689,14 @@ impl Footstep {
                 let t = f64::from(self.phase_tick) * dt;
                 let c = plan.com.at(t);
                 let (psi, psi_rate, _) = plan.heading.at(t);
-                let alpha_heading = plan.heading_end();
-                let alpha = alpha_of_offset(
-                    (c.p - plan.stance_ankle).dot(&tangent(alpha_heading)),
-                    self.model.h_sag,
-                );
+                let alpha = plan.alpha_at(self.phase_tick, self.model.h_sag);
                 if self.phase_tick <= plan.ds_ticks {
                     // Double support: the swing foot waits at its lift-off pose.
                     s.support = Support::Double;
                 } else {
                     // The swing foot follows α_sag (the virtual constraint) over the single
-                    // support, from lift-off (α_lift) to the impact (α_max).
-                    let span = plan.alpha_max - plan.alpha_lift;
-                    let tau = if self.phase_tick >= plan.ticks {
-                        1.0
-                    } else if span.abs() > 1e-9 {
-                        ((alpha - plan.alpha_lift) / span).clamp(0.0, 1.0).max(self.tau_prev)
-                    } else {
-                        f64::from(self.phase_tick - plan.ds_ticks)
-                            / f64::from(plan.ticks - plan.ds_ticks)
-                    };
+                    // support, from lift-off (α_lift) to the impact (α_max); never backwards.
+                    let tau = plan.swing_tau(self.phase_tick, self.model.h_sag).max(self.tau_prev);
                     self.tau_prev = tau;
                     let swing = plan.swing.at(tau);
                     match plan.swing_side() {
@@ -707,22 +710,29 @@ impl Footstep {
                 s.alpha_sag_max = plan.alpha_max;
                 s.heading = psi;
                 s.heading_rate = psi_rate;
-                // Each turn φ_k spreads over steps k and k + 1 with a minimum-jerk blend of
-                // 2D: ψ_waist = ψ_k + φ_k·s(τ/2) − φ_{k−1}·(1 − s((τ + 1)/2)), τ = t/D.
-                let tau = t / plan.com.duration;
-                let blend = |x: f64| min_jerk(x).0;
-                s.waist_yaw = plan.heading.psi0 + plan.heading.phi * blend(0.5 * tau)
-                    - self.prev_turn * (1.0 - blend(0.5 * (tau + 1.0)));
+                // The waist's share of the turns φ_k, φ_{k−1}, φ_{k−2} still under way:
+                // ψ_waist = ψ_k + φ_k·S(t) − φ_{k−1}·(1 − S(t + D)) − φ_{k−2}·(1 − S(t + 2D)).
+                let d = plan.com.duration;
+                let turn = self.waist_turn();
+                let (k0, k1, k2) = (turn.at(t), turn.at(t + d), turn.at(t + 2.0 * d));
+                let [p1, p2] = self.prev_turns;
+                s.waist_yaw = plan.heading.psi0 + plan.heading.phi * k0.0
+                    - p1 * (1.0 - k1.0)
+                    - p2 * (1.0 - k2.0);
+                s.waist_yaw_rate = plan.heading.phi * k0.1 + p1 * k1.1 + p2 * k2.1;
                 s.com_sag = c.p.into();
                 s.com_sag_vel = c.v.into();
                 s.com_sag_acc = c.a.into();
             }
         }
         if self.zmp_cache.as_ref().is_none_or(|(v, _)| *v != self.plan_version) {
-            let mut plan = self
-                .zmp_cache
-                .take()
-                .map_or_else(|| ZmpPlan { segments: Vec::with_capacity(32) }, |(_, p)| p);
+            let mut plan = self.zmp_cache.take().map_or_else(
+                || ZmpPlan {
+                    segments: Vec::with_capacity(32),
+                    compensation: Vec::with_capacity(64),
+                },
+                |(_, p)| p,
+            );
             self.fill_zmp_plan(&mut plan);
             self.zmp_cache = Some((self.plan_version, plan));
         }
@@ -739,6 +749,7 @@ impl Footstep {
     /// the feet midpoint.
     fn fill_zmp_plan(&self, plan: &mut ZmpPlan) {
         plan.segments.clear();
+        plan.compensation.clear();
         let mid = self.standing_zmp(&self.feet, self.heading);
         let (first, start, shift) = match &self.phase {
             Phase::Standing => {
@@ -750,6 +761,9 @@ impl Footstep {
         };
         if shift > 0 {
             plan.segments.push(ZmpSegment::hold(mid, shift));
+        }
+        if shift > 0 && self.model.multibody.is_some() {
+            plan.compensation.push(ZmpSegment::hold([0.0; 2], shift));
         }
         let need = self.phase_ticks() + self.model.preview_ticks;
         let mut covered = shift;
@@ -769,6 +783,7 @@ impl Footstep {
                 end: impact,
                 ticks: step.ticks - step.ds_ticks,
             });
+            self.push_compensation(&step, &mut plan.compensation);
             covered += step.ticks;
             prev = impact;
             let end = on_phase_end(state, step.speed_end, &self.model);
@@ -789,6 +804,34 @@ impl Footstep {
             }
             state = end.state;
             step = plan_step(&self.model, &input);
+        }
+    }
+}
+
+/// Pieces of the predicted whole-body ZMP error over one single support: a polyline through
+/// this many points of it.
+const COMPENSATION_PIECES: u32 = 8;
+
+impl Footstep {
+    /// The predicted whole-body ZMP error of `step` (`StepPlan::swing_zmp_error`) appended
+    /// to `out` as pieces: 0 through the double support, a polyline over the single support.
+    /// Nothing without a multibody model.
+    fn push_compensation(&self, step: &StepPlan, out: &mut Vec<ZmpSegment>) {
+        if self.model.multibody.is_none() {
+            return;
+        }
+        if step.ds_ticks > 0 {
+            out.push(ZmpSegment::hold([0.0; 2], step.ds_ticks));
+        }
+        let ss = step.ticks - step.ds_ticks;
+        let pieces = COMPENSATION_PIECES.min(ss);
+        let mut start = step.swing_zmp_error(step.ds_ticks, &self.model);
+        let mut at = step.ds_ticks;
+        for i in 1..=pieces {
+            let next = step.ds_ticks + (ss * i).div_ceil(pieces);
+            let end = step.swing_zmp_error(next, &self.model);
+            out.push(ZmpSegment { start, end, ticks: next - at });
+            (start, at) = (end, next);
         }
     }
 }

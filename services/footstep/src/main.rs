@@ -206,7 +206,8 @@ async fn run(args: Args) -> Result<()> {
     let robot = stack.robot.name.clone();
     let dt = stack.gait.dt;
     let geometry = RobotModel::load(&stack.robot, &stack.robot_path)?.gait_geometry();
-    let model = GaitModel::new(stack.gait.clone(), geometry, &stack.lateral);
+    let model = GaitModel::new(stack.gait.clone(), geometry, &stack.lateral)
+        .with_multibody(stack.robot.multibody.clone());
     let session = args.node.open().await?;
 
     // Resume from the last snapshot if the cache has one of this robot and model.

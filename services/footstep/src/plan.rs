@@ -2,12 +2,13 @@
 //! eq. 15-16), smooth speed changes (eq. 19) and the capture-point check (eq. 20).
 
 use nalgebra::Vector2;
-use wpg_common::config::{GaitParams, LateralParams};
+use wpg_common::config::{GaitParams, LateralParams, MultibodyConfig};
 use wpg_common::geometry::{left_normal, rotate, tangent};
 use wpg_common::msgs::{FootPose, Side};
 use wpg_common::robot::GaitGeometry;
 
 use crate::limits::{capture_point, eq19_max_accel, lipm_omega, steer_geometric_limit};
+use crate::multibody::{features_at, zmp_error};
 use crate::template::{alpha_max_of_stride, alpha_of_offset, stride_of_alpha_max};
 use crate::trajectory::{CubicHermite2, HeadingBlend, SwingTrajectory};
 
@@ -32,11 +33,14 @@ pub struct GaitModel {
     /// N, the preview horizon of the ZMP preview controller [ticks]: how far ahead the ZMP
     /// plan must reach.
     pub preview_ticks: u32,
+    /// The robot's swing-leg ZMP model (`crate::multibody`); `None`: no compensation.
+    pub multibody: Option<MultibodyConfig>,
 }
 
 impl GaitModel {
     /// The gait of `geometry` with `params`; gravity and the preview horizon come from the
-    /// preview controller's parameters (one source of truth).
+    /// preview controller's parameters (one source of truth). No multibody compensation
+    /// (see [`Self::with_multibody`]).
     pub fn new(params: GaitParams, geometry: GaitGeometry, lateral: &LateralParams) -> Self {
         let gravity = lateral.gravity;
         let preview_ticks = lateral.horizon;
@@ -56,7 +60,13 @@ impl GaitModel {
             feet_distance_min,
             omega,
             preview_ticks,
+            multibody: None,
         }
+    }
+
+    /// The same gait compensating the swing leg's whole-body ZMP error with `multibody`.
+    pub fn with_multibody(self, multibody: Option<MultibodyConfig>) -> Self {
+        GaitModel { multibody, ..self }
     }
 
     /// Step duration D [s].
@@ -187,6 +197,59 @@ impl StepPlan {
     /// Time of tick `tick` of the step since its start [s] (tick 0 is the previous impact).
     fn time_of(&self, tick: u32) -> f64 {
         self.com.duration * f64::from(tick) / f64::from(self.ticks)
+    }
+
+    /// Swing phase τ ∈ [0, 1] at tick `tick` of the step (0 through the double support): the
+    /// virtual constraint, τ = (α − α_lift)/(α_max − α_lift) with α the template's tilt over
+    /// the stance ankle (h_sag [m]: ankle → CoM height); by time over the single support when
+    /// α does not move.
+    pub fn swing_tau(&self, tick: u32, h_sag: f64) -> f64 {
+        if tick <= self.ds_ticks {
+            return 0.0;
+        }
+        if tick >= self.ticks {
+            return 1.0;
+        }
+        let span = self.alpha_max - self.alpha_lift;
+        if span.abs() > 1e-9 {
+            ((self.alpha_at(tick, h_sag) - self.alpha_lift) / span).clamp(0.0, 1.0)
+        } else {
+            f64::from(tick - self.ds_ticks) / f64::from(self.ticks - self.ds_ticks)
+        }
+    }
+
+    /// α_sag at tick `tick` of the step [rad] (h_sag [m]).
+    pub fn alpha_at(&self, tick: u32, h_sag: f64) -> f64 {
+        let c = self.com.at(self.time_of(tick)).p;
+        alpha_of_offset((c - self.stance_ankle).dot(&tangent(self.heading_end())), h_sag)
+    }
+
+    /// The swing foot's pose at tick `tick` of the step (h_sag [m]).
+    pub fn swing_at(&self, tick: u32, h_sag: f64) -> FootPose {
+        self.swing.at(self.swing_tau(tick, h_sag))
+    }
+
+    /// The whole-body ZMP error (`crate::multibody`) the swing leg causes at tick `tick` of
+    /// the step, world xy [m]; zero in double support. `dt` the tick period [s].
+    pub fn swing_zmp_error(&self, tick: u32, model: &GaitModel) -> [f64; 2] {
+        let Some(w) = &model.multibody else { return [0.0; 2] };
+        if tick <= self.ds_ticks {
+            return [0.0; 2];
+        }
+        let h = model.h_sag;
+        let at = |k: u32| self.swing_at(k.min(self.ticks), h);
+        let com = self.com.at(self.time_of(tick)).p;
+        let yaw = self.stance_pose.yaw;
+        let phi = features_at(
+            &at(tick - 1),
+            &at(tick),
+            &at(tick + 1),
+            com,
+            yaw,
+            model.params.dt,
+            self.swing_side(),
+        );
+        rotate(zmp_error(w, &phi), yaw).into()
     }
 
     /// ZMP reference at tick `tick` of the step, world xy [m]: on the stance sole's centre

@@ -73,9 +73,55 @@ impl HeadingBlend {
     }
 }
 
+/// The waist's share of one turn (not in the paper): its yaw rate ramps up over the double
+/// support that starts the turning step, holds through the two single supports, and ramps
+/// down over the double support two steps later. The upper body's yaw then accelerates and
+/// decelerates while both feet are on the ground, whose friction can react the yaw moment
+/// (I_zz·ψ̈: about 45 N·m for 30° on humanoid28), and turns at a constant rate while one foot
+/// alone carries the robot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WaistTurn {
+    /// D, the step duration [s].
+    pub step: f64,
+    /// Duration of each ramp [s], > 0.
+    pub ramp: f64,
+}
+
+impl WaistTurn {
+    /// Fraction S ∈ [0, 1] of the turn done `t` [s] after the start of the turning step, and
+    /// its rate S' [1/s]: S' = ρ·r(t/ramp) over the first ramp (r(x) = 3x² − 2x³), ρ = 1/(2D)
+    /// until 2D, ρ·(1 − r) over the second ramp; ∫S' = ρ·2D = 1.
+    pub fn at(&self, t: f64) -> (f64, f64) {
+        let (d2, r) = (2.0 * self.step, self.ramp);
+        let rho = 1.0 / d2;
+        let rise = |x: f64| x * x * (3.0 - 2.0 * x);
+        let area = |x: f64| x * x * x * (1.0 - 0.5 * x);
+        if t <= 0.0 {
+            (0.0, 0.0)
+        } else if t < r {
+            let x = t / r;
+            (rho * r * area(x), rho * rise(x))
+        } else if t < d2 {
+            (rho * (0.5 * r + t - r), rho)
+        } else if t < d2 + r {
+            let x = (t - d2) / r;
+            (rho * (d2 - 0.5 * r + r * (x - area(x))), rho * (1.0 - rise(x)))
+        } else {
+            (1.0, 0.0)
+        }
+    }
+}
+
+/// Part of the swing, in phase τ, over which the foot turns: it yaws only once clear of the
+/// ground (at τ = 0.2 the sole is a quarter of the clearance up), so that a turning foot does
+/// not twist against the floor at lift-off and touch-down (in physics that twist makes the
+/// stance foot slip in yaw).
+pub const SWING_YAW_PHASE: (f64, f64) = (0.2, 0.8);
+
 /// The swing-foot primitive (sec. 3.2): a polynomial in the phase τ ∈ [0, 1] with zero
 /// velocity and acceleration at lift-off and touch-down.
-/// - xy and yaw: minimum-jerk blend s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ from start to goal;
+/// - xy: minimum-jerk blend s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ from start to goal;
+/// - yaw: the same blend over [`SWING_YAW_PHASE`] only;
 /// - z: z0 + clearance·64 τ³(1 − τ)³, apex `clearance` at τ = ½.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SwingTrajectory {
@@ -99,9 +145,15 @@ impl SwingTrajectory {
             x: self.start.x + s * (self.goal.x - self.start.x),
             y: self.start.y + s * (self.goal.y - self.start.y),
             z: self.start.z + s * (self.goal.z - self.start.z) + self.clearance * bump,
-            yaw: self.start.yaw + s * dyaw,
+            yaw: self.start.yaw + min_jerk(yaw_phase(tau)).0 * dyaw,
         }
     }
+}
+
+/// τ mapped onto [`SWING_YAW_PHASE`]: 0 before it, 1 after.
+fn yaw_phase(tau: f64) -> f64 {
+    let (a, b) = SWING_YAW_PHASE;
+    ((tau - a) / (b - a)).clamp(0.0, 1.0)
 }
 
 #[cfg(test)]
@@ -168,6 +220,30 @@ mod tests {
             let (x0, x1) = (sw.at(tau).x, sw.at(tau + e).x);
             assert!(((x1 - x0) / e).abs() < 1e-6);
         }
+        // The foot turns only in mid-swing, fully.
+        assert_eq!(sw.at(0.15).yaw, sw.start.yaw);
+        assert!((sw.at(0.5).yaw - 0.15).abs() < 1e-15);
+        assert!((sw.at(0.85).yaw - 0.3).abs() < 1e-15);
+    }
+
+    #[test]
+    fn waist_turn_ramps_in_double_support_and_completes() {
+        let w = WaistTurn { step: 0.4, ramp: 0.08 };
+        assert_eq!(w.at(0.0), (0.0, 0.0));
+        assert_eq!(w.at(2.0), (1.0, 0.0));
+        // Constant rate 1/(2D) in the single supports, continuous everywhere.
+        assert!((w.at(0.3).1 - 1.25).abs() < 1e-15 && (w.at(0.7).1 - 1.25).abs() < 1e-15);
+        let e = 1e-9;
+        for t in [0.08, 0.8, 0.88] {
+            let (a, b) = (w.at(t - e), w.at(t + e));
+            assert!((a.0 - b.0).abs() < 1e-8 && (a.1 - b.1).abs() < 1e-6, "{t}");
+        }
+        // S' is the derivative of S (central differences), and S ends at 1.
+        for t in [0.01, 0.05, 0.2, 0.81, 0.85] {
+            let fd = (w.at(t + 1e-6).0 - w.at(t - 1e-6).0) / 2e-6;
+            assert!((fd - w.at(t).1).abs() < 1e-6, "{t}: {fd}");
+        }
+        assert!((w.at(0.88).0 - 1.0).abs() < 1e-15);
     }
 
     #[test]

@@ -181,22 +181,42 @@ pub(crate) fn advance(
 }
 
 /// Check a preview window against the horizon N: declared horizon N, segment lengths summing
-/// to exactly N, every value finite. Returns Y_ref[0], the first sample, world xy [m].
+/// to exactly N (the compensation's too, unless it is empty), every value finite. Returns
+/// Y_ref[0], the first sample, world xy [m].
 pub fn check_window(window: &PreviewWindow, horizon: usize) -> Result<[f64; 2], LateralError> {
     if window.horizon as usize != horizon {
         return Err(LateralError::WindowHorizon { declared: window.horizon, expected: horizon });
     }
-    let covered: u64 = window.segments.iter().map(|s| u64::from(s.ticks)).sum();
+    check_pieces(&window.segments, horizon)?;
+    if !window.compensation.is_empty() {
+        check_pieces(&window.compensation, horizon)?;
+    }
+    // `covered` = N ≥ 1, so a non-empty segment exists.
+    Ok(window.segments.iter().find(|s| s.ticks > 0).map_or([0.0; 2], |s| s.sample(0)))
+}
+
+/// Pieces covering exactly `horizon` samples with finite values.
+fn check_pieces(pieces: &[ZmpSegment], horizon: usize) -> Result<(), LateralError> {
+    let covered: u64 = pieces.iter().map(|s| u64::from(s.ticks)).sum();
     if covered != horizon as u64 {
         return Err(LateralError::WindowLength { covered, expected: horizon });
     }
-    for (index, s) in window.segments.iter().enumerate() {
+    for (index, s) in pieces.iter().enumerate() {
         if let Some(&value) = s.start.iter().chain(&s.end).find(|v| !v.is_finite()) {
             return Err(LateralError::NonFiniteReference { index, value });
         }
     }
-    // `covered` = N ≥ 1, so a non-empty segment exists.
-    Ok(window.segments.iter().find(|s| s.ticks > 0).map_or([0.0; 2], |s| s.sample(0)))
+    Ok(())
+}
+
+/// The two stages' states after one tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PreviewOutput {
+    /// First stage: the cart-table CoM pattern tracking the ZMP plan.
+    pub pattern: CartTableState,
+    /// Second stage: the CoM offset whose cart-table ZMP tracks minus the predicted
+    /// whole-body ZMP error (zero when the window has no compensation).
+    pub compensation: CartTableState,
 }
 
 /// The preview controller (sec. 4) on both horizontal world axes: constant gains of eq. 12
@@ -214,6 +234,10 @@ pub struct PreviewController {
     model: PreviewModel,
     /// x = [c [m], ċ [m/s], c̈ [m/s²]] for world x (index 0) and y (index 1).
     x: [Vector3<f64>; 2],
+    /// The second stage's state (Kajita et al. 2003's ZMP compensation): the CoM offset δ,
+    /// its rate and acceleration, per axis, driven by the same gains towards the cart-table
+    /// ZMP −e that cancels the predicted whole-body ZMP error e.
+    x_comp: [Vector3<f64>; 2],
 }
 
 impl PreviewController {
@@ -233,7 +257,8 @@ impl PreviewController {
             });
         }
         let x = com0.map(|c| Vector3::new(c, 0.0, 0.0));
-        Ok(Self { model: PreviewModel::new(params, dt, h_com)?, x })
+        let x_comp = [Vector3::zeros(); 2];
+        Ok(Self { model: PreviewModel::new(params, dt, h_com)?, x, x_comp })
     }
 
     /// The read-only model and gains.
@@ -241,33 +266,46 @@ impl PreviewController {
         &self.model
     }
 
-    /// The current state of each axis [c [m], ċ [m/s], c̈ [m/s²]].
-    pub fn state(&self) -> [[f64; 3]; 2] {
-        self.x.map(|x| [x[0], x[1], x[2]])
+    /// The current state of each axis [c [m], ċ [m/s], c̈ [m/s²]], of the first stage and of
+    /// the compensation.
+    pub fn state(&self) -> ([[f64; 3]; 2], [[f64; 3]; 2]) {
+        let of = |x: &[Vector3<f64>; 2]| x.map(|x| [x[0], x[1], x[2]]);
+        (of(&self.x), of(&self.x_comp))
     }
 
-    /// Resume from a state published earlier (a restarted service picks up its last output).
-    /// A non-finite state is refused and the current one kept.
-    pub fn set_state(&mut self, x: [[f64; 3]; 2]) -> Result<(), LateralError> {
-        if let Some(&value) = x.iter().flatten().find(|v| !v.is_finite()) {
+    /// Resume from a state published earlier (a restarted service picks up its last output):
+    /// the first stage's and the compensation's. A non-finite state is refused and the
+    /// current one kept.
+    pub fn set_state(
+        &mut self,
+        pattern: [[f64; 3]; 2],
+        compensation: [[f64; 3]; 2],
+    ) -> Result<(), LateralError> {
+        if let Some(&value) = pattern.iter().chain(&compensation).flatten().find(|v| !v.is_finite())
+        {
             return Err(LateralError::InvalidParameter {
                 name: "state",
                 value,
                 requirement: "finite",
             });
         }
-        self.x = x.map(Vector3::from);
+        self.x = pattern.map(Vector3::from);
+        self.x_comp = compensation.map(Vector3::from);
         Ok(())
     }
 
     /// One tick: u = K_fb·x + K_ff·Y_ref (eq. 12) on each axis, K_ff·Y_ref evaluated from the
-    /// window's pieces through prefix sums of K_ff (O(segments)), then x ← A·x + B·u (eq. 8).
-    /// A malformed window (see [`check_window`]) is refused and leaves the state untouched.
-    /// Allocates nothing.
-    pub fn update(&mut self, window: &PreviewWindow) -> Result<CartTableState, LateralError> {
+    /// window's pieces through prefix sums of K_ff (O(segments)), then x ← A·x + B·u (eq. 8);
+    /// the same for the compensation stage with Y_ref = −e. A malformed window (see
+    /// [`check_window`]) is refused and leaves the state untouched. Allocates nothing.
+    pub fn update(&mut self, window: &PreviewWindow) -> Result<PreviewOutput, LateralError> {
         let zmp_ref = check_window(window, self.model.horizon())?;
         let jerk_ff = self.model.k_ff_dot_segments(&window.segments);
-        Ok(self.model.advance(&mut self.x, jerk_ff, zmp_ref))
+        let pattern = self.model.advance(&mut self.x, jerk_ff, zmp_ref);
+        let e_ff = self.model.k_ff_dot_segments(&window.compensation);
+        let e0 = window.compensation.first().map_or([0.0; 2], |s| s.sample(0));
+        let compensation = self.model.advance(&mut self.x_comp, e_ff.map(|v| -v), e0.map(|v| -v));
+        Ok(PreviewOutput { pattern, compensation })
     }
 
     /// The same tick from the N samples Y_ref[0..N] (world xy) [m] by a plain dot product
@@ -311,7 +349,7 @@ mod tests {
             .iter()
             .map(|&(a, b, ticks)| ZmpSegment { start: [0.0, a], end: [0.0, b], ticks })
             .collect();
-        PreviewWindow { segments, horizon: 200 }
+        PreviewWindow { segments, compensation: Vec::new(), horizon: 200 }
     }
 
     /// Constant pieces (value, ticks) on the y axis.
@@ -339,7 +377,7 @@ mod tests {
                 segments.push(ZmpSegment { start: [p(), p()], end: [p(), p()], ticks });
                 left -= ticks;
             }
-            let w = PreviewWindow { segments, horizon: 200 };
+            let w = PreviewWindow { segments, compensation: Vec::new(), horizon: 200 };
             check_window(&w, 200).unwrap();
             let samples = w.samples();
             let fast = model.k_ff_dot_segments(&w.segments);
@@ -374,7 +412,7 @@ mod tests {
                 v = -v;
             }
             let w = window(&segs);
-            let sa = a.update(&w).unwrap();
+            let sa = a.update(&w).unwrap().pattern;
             let sb = b.update_dense(&w.samples()).unwrap();
             assert!((sa.jerk_ff[1] - sb.jerk_ff[1]).abs() < 1e-11, "tick {tick}");
             assert!((sa.com[1] - sb.com[1]).abs() < 1e-13, "tick {tick}");
@@ -390,16 +428,17 @@ mod tests {
         let v = 0.35;
         let dt = 0.01;
         let mut c = PreviewController::new(&params(200), dt, 0.887, [0.0; 2]).unwrap();
-        c.set_state([[0.0, v, 0.0], [0.0; 3]]).unwrap();
+        c.set_state([[0.0, v, 0.0], [0.0; 3]], [[0.0; 3]; 2]).unwrap();
         let w = PreviewWindow {
             segments: vec![ZmpSegment {
                 start: [0.0, 0.0],
                 end: [v * 200.0 * dt, 0.0],
                 ticks: 200,
             }],
+            compensation: Vec::new(),
             horizon: 200,
         };
-        let s = c.update(&w).unwrap();
+        let s = c.update(&w).unwrap().pattern;
         assert!(s.jerk[0].abs() < 1e-9, "{s:?}");
         assert!((s.com[0] - v * dt).abs() < 1e-12 && (s.zmp[0] - v * dt).abs() < 1e-12);
     }
@@ -418,7 +457,7 @@ mod tests {
             Err(LateralError::WindowLength { covered: 201, expected: 200 })
         );
         assert_eq!(
-            c.update(&PreviewWindow { segments: vec![], horizon: 200 }),
+            c.update(&PreviewWindow { segments: vec![], compensation: vec![], horizon: 200 }),
             Err(LateralError::WindowLength { covered: 0, expected: 200 })
         );
         let overflow = steps(&[(0.1, u32::MAX), (0.1, u32::MAX), (0.1, 202)]);
@@ -444,7 +483,7 @@ mod tests {
         ));
         assert_eq!(c.state(), before);
         // A zero-length first segment is legal; Y_ref[0] is the first sample's value.
-        let s = c.update(&steps(&[(0.3, 0), (0.1, 200)])).unwrap();
+        let s = c.update(&steps(&[(0.3, 0), (0.1, 200)])).unwrap().pattern;
         assert_eq!(s.zmp_ref, [0.0, 0.1]);
         assert_ne!(c.state(), before);
     }
@@ -455,7 +494,7 @@ mod tests {
         let w = steps(&[(0.05, 200)]);
         let mut last = None;
         for _ in 0..1000 {
-            last = Some(c.update(&w).unwrap());
+            last = Some(c.update(&w).unwrap().pattern);
         }
         let s = last.unwrap();
         assert!((s.com[1] - 0.05).abs() < 1e-9, "y = {}", s.com[1]);

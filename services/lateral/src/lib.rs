@@ -26,7 +26,9 @@ mod gains;
 mod lipm;
 
 pub use baseline::ResolvingController;
-pub use controller::{GAIN_AGREEMENT_TOLERANCE, PreviewController, PreviewModel, check_window};
+pub use controller::{
+    GAIN_AGREEMENT_TOLERANCE, PreviewController, PreviewModel, PreviewOutput, check_window,
+};
 pub use error::LateralError;
 pub use gains::{
     KKT_BACKWARD_ERROR_TOLERANCE, KktGains, PreviewGains, PreviewProblem, check_stability,

@@ -59,7 +59,7 @@ impl Stage for LateralStage {
         let out = self
             .out
             .get_or_insert_with(|| CartesianRef::empty(msg.header.clone(), msg.sagittal.clone()));
-        wpg_sync::compose(&msg, &cart_table, out);
+        wpg_sync::compose(&msg, &cart_table.pattern, &cart_table.compensation, out);
         self.last = Some(tick);
         health.set_degraded(None);
         Some(out)
@@ -81,8 +81,10 @@ async fn run(args: Args) -> Result<()> {
     )
     .await?;
     if let Some(r) = &previous {
-        let c = &r.cart_table;
-        controller.set_state([0, 1].map(|a| [c.com[a], c.com_vel[a], c.com_acc[a]]))?;
+        let state = |c: &wpg_common::msgs::CartTableState| {
+            [0, 1].map(|a| [c.com[a], c.com_vel[a], c.com_acc[a]])
+        };
+        controller.set_state(state(&r.cart_table), state(&r.compensation))?;
         eprintln!(
             "[lateral] resuming after tick {} from the last published reference",
             r.header.tick

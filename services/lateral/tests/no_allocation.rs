@@ -48,13 +48,13 @@ fn update_does_not_allocate() {
                     .into_iter()
                     .map(|(zmp, ticks)| ZmpSegment { start: [0.0, -zmp], end: [0.14, zmp], ticks })
                     .collect();
-            PreviewWindow { segments, horizon: 200 }
+            PreviewWindow { segments, compensation: Vec::new(), horizon: 200 }
         })
         .collect();
     let before = ALLOCATIONS.with(Cell::get);
     let mut y_sum = 0.0;
     for w in windows.iter().cycle().take(400) {
-        y_sum += c.update(w).map(|s| s.com[1]).unwrap_or(f64::NAN);
+        y_sum += c.update(w).map(|s| s.pattern.com[1]).unwrap_or(f64::NAN);
     }
     let after = ALLOCATIONS.with(Cell::get);
     assert!(y_sum.is_finite());

@@ -43,7 +43,7 @@ fn window_at(t: usize) -> PreviewWindow {
             _ => segments.push(ZmpSegment { start: [zmp_x_at(k - 1), p[1]], end: p, ticks: 1 }),
         }
     }
-    PreviewWindow { segments, horizon: N as u32 }
+    PreviewWindow { segments, compensation: Vec::new(), horizon: N as u32 }
 }
 
 /// Condensed form of eq. 11: X = Φ·x_t + Γ·U, minimise ‖√Q(C̄·X − Y)‖² + ‖√R·U‖², i.e. the
@@ -114,7 +114,7 @@ fn controller_equals_receding_horizon_dense_least_squares() {
     for t in 0..400 {
         let window = window_at(t);
         let samples = window.samples();
-        let s = controller.update(&window).unwrap();
+        let s = controller.update(&window).unwrap().pattern;
         for axis in 0..2 {
             let y: Vec<f64> = samples.iter().map(|p| p[axis]).collect();
             let u = dense.first_input(&x[axis], &y);
@@ -131,7 +131,7 @@ fn controller_equals_receding_horizon_dense_least_squares() {
     // The CoM swings between the footholds, well inside ±0.1 m (a physical sanity check), and
     // follows the sagittal ramp: at steady speed it is the ZMP (zero acceleration).
     assert!(y_max > 0.01 && y_max < 0.1 && y_min < -0.01 && y_min > -0.1, "{y_min} … {y_max}");
-    let s = controller.state();
+    let (s, _) = controller.state();
     assert!((s[0][1] - 0.35).abs() < 1e-3, "sagittal speed {}", s[0][1]);
     println!("worst |Δc| = {worst:e} m, |Δu| = {worst_u:e} m/s³, swing {y_min:.4} … {y_max:.4} m");
 }
@@ -143,7 +143,7 @@ fn resolving_baseline_equals_the_controller() {
     let mut worst: f64 = 0.0;
     for t in 0..150 {
         let window = window_at(t);
-        let a = controller.update(&window).unwrap();
+        let a = controller.update(&window).unwrap().pattern;
         let b = baseline.update(&window).unwrap();
         for axis in 0..2 {
             assert!((a.com[axis] - b.com[axis]).abs() < 1e-12, "tick {t}: {a:?} vs {b:?}");
@@ -157,10 +157,15 @@ fn resolving_baseline_equals_the_controller() {
         assert_eq!(a.zmp_ref, b.zmp_ref);
     }
     println!("worst |Δu_fb|, |Δu_ff| = {worst:e} m/s³");
-    for (a, b) in controller.state().iter().flatten().zip(baseline.state().iter().flatten()) {
-        assert!((a - b).abs() < 1e-11, "{:?} vs {:?}", controller.state(), baseline.state());
+    let (pattern, _) = controller.state();
+    for (a, b) in pattern.iter().flatten().zip(baseline.state().iter().flatten()) {
+        assert!((a - b).abs() < 1e-11, "{pattern:?} vs {:?}", baseline.state());
     }
-    let bad = PreviewWindow { segments: vec![ZmpSegment::hold([0.0; 2], 10)], horizon: N as u32 };
+    let bad = PreviewWindow {
+        segments: vec![ZmpSegment::hold([0.0; 2], 10)],
+        compensation: Vec::new(),
+        horizon: N as u32,
+    };
     let before = baseline.state();
     assert!(baseline.update(&bad).is_err());
     assert_eq!(baseline.state(), before);

@@ -63,13 +63,15 @@ impl Sync {
         if plan.segments.is_empty() {
             return Err(SyncError::EmptyPlan);
         }
-        for (index, seg) in plan.segments.iter().enumerate() {
+        let n = plan.segments.len();
+        for (index, seg) in plan.segments.iter().chain(&plan.compensation).enumerate() {
             let finite = seg.start.iter().chain(&seg.end).all(|v| v.is_finite());
             if !finite || seg.ticks == 0 {
+                let what = if index < n { "ZMP plan" } else { "compensation" };
                 return Err(SyncError::BadSegment {
-                    index,
+                    index: if index < n { index } else { index - n },
                     reason: format!(
-                        "from {:?} to {:?} m over {} ticks",
+                        "{what} piece from {:?} to {:?} m over {} ticks",
                         seg.start, seg.end, seg.ticks
                     ),
                 });
@@ -84,36 +86,20 @@ impl Sync {
         }
         let alpha = alpha_lat(s);
         // Samples of the current support phase already behind us: the window slides with α_lat.
-        let mut behind = (alpha * f64::from(s.phase_ticks)).round() as u32 - 1;
+        let behind = (alpha * f64::from(s.phase_ticks)).round() as u32 - 1;
 
         let window = &mut out.window;
         window.horizon = self.horizon;
-        window.segments.clear();
-        let mut filled = 0u32;
-        let mut last = plan.segments[0].start;
-        for seg in &plan.segments {
-            if filled == self.horizon {
-                break;
-            }
-            if behind >= seg.ticks {
-                behind -= seg.ticks;
-                last = seg.end;
-                continue;
-            }
-            let rest = seg.skip(behind);
-            behind = 0;
-            let take = rest.ticks.min(self.horizon - filled);
-            let piece = if take == rest.ticks {
-                rest
-            } else {
-                ZmpSegment { start: rest.start, end: rest.sample(take - 1), ticks: take }
-            };
-            window.segments.push(piece);
-            filled += take;
-            last = piece.end;
-        }
-        if filled < self.horizon {
-            window.segments.push(ZmpSegment::hold(last, self.horizon - filled));
+        slide(&plan.segments, behind, self.horizon, None, &mut window.segments);
+        window.compensation.clear();
+        if !plan.compensation.is_empty() {
+            slide(
+                &plan.compensation,
+                behind,
+                self.horizon,
+                Some([0.0; 2]),
+                &mut window.compensation,
+            );
         }
         out.header.clone_from(&gait.header);
         out.sagittal.clone_from(s);
@@ -130,21 +116,67 @@ pub fn lateral_offset(s: &SagittalState, p: [f64; 2]) -> f64 {
     (Vector2::from(p) - Vector2::from(s.com_sag)).dot(&left_normal(s.heading))
 }
 
+/// The `horizon` samples of `plan` after its first `behind` into `out` (overwritten): the
+/// pieces cut to the window, then `beyond` (default: the last value) for what the plan does
+/// not cover.
+fn slide(
+    plan: &[ZmpSegment],
+    mut behind: u32,
+    horizon: u32,
+    beyond: Option<[f64; 2]>,
+    out: &mut Vec<ZmpSegment>,
+) {
+    out.clear();
+    let mut filled = 0u32;
+    let mut last = plan.first().map_or([0.0; 2], |s| s.start);
+    for seg in plan {
+        if filled == horizon {
+            break;
+        }
+        if behind >= seg.ticks {
+            behind -= seg.ticks;
+            last = seg.end;
+            continue;
+        }
+        let rest = seg.skip(behind);
+        behind = 0;
+        let take = rest.ticks.min(horizon - filled);
+        let piece = if take == rest.ticks {
+            rest
+        } else {
+            ZmpSegment { start: rest.start, end: rest.sample(take - 1), ticks: take }
+        };
+        out.push(piece);
+        filled += take;
+        last = piece.end;
+    }
+    if filled < horizon {
+        out.push(ZmpSegment::hold(beyond.unwrap_or(last), horizon - filled));
+    }
+}
+
 fn foot_pose(f: &FootPose) -> Pose {
     Pose { position: [f.x, f.y, f.z], orientation: yaw_quaternion(f.yaw) }
 }
 
 /// Join the preview controller's CoM with the sagittal reference (DESIGN §2): the CoM is the
-/// cart-table CoM of both axes at the constant height `com_z`; feet and waist yaw come from
-/// the sagittal plane.
-pub fn compose(input: &LateralInput, cart_table: &CartTableState, out: &mut CartesianRef) {
+/// cart-table CoM pattern plus the second stage's multibody compensation, on both axes, at the
+/// constant height `com_z`; feet and waist yaw come from the sagittal plane.
+pub fn compose(
+    input: &LateralInput,
+    cart_table: &CartTableState,
+    compensation: &CartTableState,
+    out: &mut CartesianRef,
+) {
     let s = &input.sagittal;
     out.header.clone_from(&input.header);
     out.sagittal.clone_from(s);
     out.alpha_lat = input.alpha_lat;
     out.cart_table = *cart_table;
-    out.com = [cart_table.com[0], cart_table.com[1], s.com_z];
-    out.com_vel = [cart_table.com_vel[0], cart_table.com_vel[1], 0.0];
+    out.compensation = *compensation;
+    let (c, d) = (cart_table, compensation);
+    out.com = [c.com[0] + d.com[0], c.com[1] + d.com[1], s.com_z];
+    out.com_vel = [c.com_vel[0] + d.com_vel[0], c.com_vel[1] + d.com_vel[1], 0.0];
     out.t_world_lsole = foot_pose(&s.lfoot);
     out.t_world_rsole = foot_pose(&s.rfoot);
     out.waist_orientation = yaw_quaternion(s.waist_yaw);
@@ -169,6 +201,7 @@ mod tests {
             heading: 0.0,
             heading_rate: 0.0,
             waist_yaw: 0.0,
+            waist_yaw_rate: 0.0,
             com_sag: [0.0, 0.0],
             com_sag_vel: [0.35, 0.0],
             com_sag_acc: [0.0, 0.0],
@@ -184,7 +217,7 @@ mod tests {
         GaitState {
             header: Header::new("r", 10, 0.01, 0),
             sagittal: sagittal(phase_tick, phase_ticks),
-            zmp_plan: ZmpPlan { segments },
+            zmp_plan: ZmpPlan { segments, compensation: Vec::new() },
             plan_version: 1,
         }
     }
@@ -194,7 +227,7 @@ mod tests {
             header: Header::new("r", 0, 0.01, 0),
             sagittal: sagittal(1, 1),
             alpha_lat: 0.0,
-            window: PreviewWindow { segments: Vec::new(), horizon: 0 },
+            window: PreviewWindow { segments: Vec::new(), compensation: Vec::new(), horizon: 0 },
             plan_version: 0,
         }
     }
@@ -271,9 +304,19 @@ mod tests {
         let ct =
             CartTableState { com: [0.98, 2.0], com_vel: [-0.1, 0.29], ..CartTableState::default() };
         let mut out = CartesianRef::empty(Header::new("r", 0, 0.01, 0), input.sagittal.clone());
-        compose(&input, &ct, &mut out);
+        let comp = CartTableState {
+            com: [0.01, -0.005],
+            com_vel: [0.02, 0.0],
+            ..CartTableState::default()
+        };
+        compose(&input, &ct, &CartTableState::default(), &mut out);
         assert_eq!(out.com, [0.98, 2.0, 0.9]);
         assert_eq!(out.com_vel, [-0.1, 0.29, 0.0]);
+        // The second stage's offset adds to the pattern.
+        compose(&input, &ct, &comp, &mut out);
+        assert_eq!(out.com, [0.99, 1.995, 0.9]);
+        assert!((out.com_vel[0] + 0.08).abs() < 1e-15 && out.com_vel[1] == 0.29);
+        assert_eq!(out.compensation, comp);
         assert_eq!(out.t_world_lsole.position, [0.0, 0.1, 0.0]);
         // the waist yaw: quaternion of a quarter turn about z
         let h = std::f64::consts::FRAC_1_SQRT_2;

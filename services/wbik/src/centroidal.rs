@@ -86,10 +86,9 @@
 //! (here world axes), and rotor inertia (`armature`) is joint-space inertia that no link
 //! carries, so it changes joint torques but not the centroidal momentum nor the ZMP.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use nalgebra::{Isometry3, Matrix3, SymmetricEigen, Translation3, Vector2, Vector3};
-use wpg_common::config::RobotConfig;
 use wpg_common::msgs::{JointState, Pose};
 
 use crate::kinematics::KinematicsData;
@@ -142,19 +141,6 @@ pub struct CentroidalModel {
 }
 
 impl CentroidalModel {
-    /// Read the robot config's URDF (`config.urdf`, relative to `config_path`) and build the
-    /// inertias of `model`, which must have been loaded from the same files.
-    pub fn load(
-        model: &RobotModel,
-        config: &RobotConfig,
-        config_path: &Path,
-    ) -> Result<CentroidalModel, CentroidalError> {
-        let path = config.urdf_path(config_path);
-        let urdf = urdf_rs::read_file(&path)
-            .map_err(|e| CentroidalError::Urdf { path: path.clone(), message: e.to_string() })?;
-        Self::new(model, &urdf)
-    }
-
     /// Merge the `<inertial>` of every link of `urdf` into the bodies of `model` (built from
     /// that URDF). Checks every inertia tensor: finite, symmetric by construction, principal
     /// moments ≥ 0 and satisfying the triangle inequality I_1 + I_2 ≥ I_3 (a physical rigid

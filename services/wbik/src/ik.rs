@@ -16,6 +16,14 @@
 //!   in the lateral plane of the heading frame). The authors' stack drives the torso roll
 //!   relative to the waist instead; ours is what the paper states ("keeping the torso
 //!   perpendicular to the ground") and does not depend on the waist's own error.
+//!   With `IkConfig::yaw_momentum` a second row holds the centroidal yaw momentum L_z = A_L,z·v (the z row of the centroidal momentum
+//!   matrix, [`crate::MomentumJacobian`]) at I_zz ω_waist, that of the robot turning rigidly
+//!   with the waist reference (I_zz its yaw inertia about the CoM, ω_waist =
+//!   `SagittalState::waist_yaw_rate`): the swinging legs' yaw momentum is taken up by the free
+//!   joints (the arms swing against the legs, as people's do) instead of by a yaw moment on
+//!   the stance foot, which its friction must supply and which makes the stance foot slip in
+//!   physics. The row is scaled by 1 / I_zz(home) to be an angle like the torso roll's. Not in
+//!   the paper.
 //! - **Level 4**: every joint towards the posture target (`RobotConfig::home` unless set).
 //!
 //! Gains λ are per tick: at the start of a tick each task's target is moved the fraction λ of
@@ -41,8 +49,10 @@ use nalgebra::{Isometry3, Matrix3xX, Matrix6xX, UnitQuaternion, Vector3};
 use wpg_common::config::{IkConfig, IkSolver};
 use wpg_common::msgs::{CartesianRef, Header, IkStatus, JointState, Pose, TaskErrors};
 
+use crate::centroidal::CentroidalModel;
 use crate::kinematics::{KinematicsData, integrate};
 use crate::model::{FrameId, RobotModel};
+use crate::momentum::MomentumJacobian;
 use crate::nullspace::NullspaceSolver;
 use crate::qp::{ClarabelStack, QpFailure};
 use crate::spatial::{log_so3, quat_from_xyzw, quat_to_xyzw, scale_rotation};
@@ -174,6 +184,20 @@ struct Reference {
     com: Vector3<f64>,
     waist: UnitQuaternion<f64>,
     heading: f64,
+    /// Waist yaw rate [rad/s].
+    waist_yaw_rate: f64,
+}
+
+/// The level-3 yaw-momentum task's model and workspace (module doc).
+struct YawMomentum {
+    centroidal: CentroidalModel,
+    jacobian: MomentumJacobian,
+    /// A_L at the current iterate (3 × nv) [kg·m² per unit of v].
+    a: Matrix3xX<f64>,
+    /// Row scale: the yaw inertia about the CoM at home [kg·m²].
+    inertia_home: f64,
+    /// This tick's target L_z [kg·m²/s].
+    target: f64,
 }
 
 /// Whole-body IK state: the robot's configuration, solver and buffers (the mutable "data"
@@ -204,6 +228,7 @@ pub struct WholeBodyIk {
     backend: Backend,
     result: IkResult,
     spare_reason: String,
+    momentum: Option<YawMomentum>,
 }
 
 impl WholeBodyIk {
@@ -223,7 +248,18 @@ impl WholeBodyIk {
             waist: data.t_world_frame(model, f.waist).rotation,
         };
         let targets = Targets { higher, torso_roll: 0.0, heading: 0.0, posture: q.clone() };
-        let stack = Stack::new(nq);
+        let momentum = match config.yaw_momentum {
+            false => None,
+            true => {
+                let centroidal = model.centroidal().clone();
+                let mut jacobian = MomentumJacobian::new(model);
+                let mut a = Matrix3xX::zeros(nv);
+                jacobian.compute(model, &centroidal, &data, &mut a);
+                let inertia_home = jacobian.yaw_inertia(&data);
+                Some(YawMomentum { centroidal, jacobian, a, inertia_home, target: 0.0 })
+            }
+        };
+        let stack = Stack::new(nq, 1 + usize::from(momentum.is_some()));
         let mut ik = WholeBodyIk {
             config: config.clone(),
             data,
@@ -234,16 +270,12 @@ impl WholeBodyIk {
             predicted: higher,
             feet_met: false,
             t_world_base_start: t_world_base,
-            stack,
             j6: Matrix6xX::zeros(nv),
             j3: Matrix3xX::zeros(nv),
             delta: vec![0.0; nv],
             delta_prev: vec![0.0; nv],
             step: vec![0.0; nv],
-            backend: Backend::Nullspace(Box::new(NullspaceSolver::new(
-                &Stack::new(nq),
-                config.damping,
-            ))),
+            backend: Backend::Nullspace(Box::new(NullspaceSolver::new(&stack, config.damping))),
             result: IkResult {
                 base: pose_of(&t_world_base),
                 q: q.clone(),
@@ -258,7 +290,9 @@ impl WholeBodyIk {
                 solve_time: Duration::ZERO,
             },
             spare_reason: String::with_capacity(256),
+            momentum,
             q,
+            stack,
         };
         ik.targets.torso_roll = ik.torso_roll(model, 0.0).0;
         ik.build_stack(model, SETUP_DT, false);
@@ -496,6 +530,10 @@ impl WholeBodyIk {
             waist: scale_rotation(&(reference.waist * r_waist.inverse()), c.gain_waist) * r_waist,
         };
         self.targets.heading = reference.heading;
+        if let Some(m) = &mut self.momentum {
+            m.jacobian.compute(model, &m.centroidal, &self.data, &mut m.a);
+            m.target = m.jacobian.yaw_inertia(&self.data) * reference.waist_yaw_rate;
+        }
         let (roll, _) = self.torso_roll(model, reference.heading);
         self.targets.torso_roll = (1.0 - c.gain_torso) * roll;
         for j in 0..self.q.len() {
@@ -562,6 +600,20 @@ impl WholeBodyIk {
             level.at[c] = (0..3).map(|k| grad[k] * self.j6[(3 + k, c)]).sum();
         }
         level.b[0] = if correcting { 0.0 } else { self.targets.torso_roll - roll };
+        if let Some(m) = &mut self.momentum {
+            // L_z·dt = A_z·Δ over the tick: the row A_z / I_home, aiming at target·dt / I_home.
+            // (The generic A·Δ_prev added below turns "target − current" into "target".)
+            m.jacobian.compute(model, &m.centroidal, &self.data, &mut m.a);
+            let row = &mut level.at[nv..2 * nv];
+            for (c, r) in row.iter_mut().enumerate() {
+                *r = m.a[(2, c)] / m.inertia_home;
+            }
+            level.b[1] = if correcting {
+                0.0
+            } else {
+                m.target * dt / m.inertia_home - dot(row, &self.delta_prev)
+            };
+        }
 
         let level = &mut self.stack.levels[3];
         for j in 0..self.q.len() {
@@ -790,11 +842,15 @@ fn parse_reference(r: &CartesianRef, dt: f64) -> Result<Reference, &'static str>
     if !r.sagittal.heading.is_finite() {
         return Err("sagittal.heading is not finite");
     }
+    if !r.sagittal.waist_yaw_rate.is_finite() {
+        return Err("sagittal.waist_yaw_rate is not finite");
+    }
     Ok(Reference {
         t_world_lsole,
         t_world_rsole,
         com: r.com.into(),
         waist,
         heading: r.sagittal.heading,
+        waist_yaw_rate: r.sagittal.waist_yaw_rate,
     })
 }

@@ -82,6 +82,11 @@ impl KinematicsData {
         self.com
     }
 
+    /// Pose of body `b` (model order) in world.
+    pub(crate) fn t_world_body(&self, b: usize) -> &Isometry3<f64> {
+        &self.t_world_body[b]
+    }
+
     /// The frame Jacobian of `frame` (see the module doc for the convention) into `j`
     /// (6 × (6 + n)), overwritten.
     ///

@@ -35,6 +35,7 @@ mod ik;
 mod kinematics;
 mod linalg;
 mod model;
+mod momentum;
 mod nullspace;
 mod qp;
 mod spatial;
@@ -47,5 +48,6 @@ pub use centroidal::{
 pub use ik::{IkError, IkResult, LIMIT_TOLERANCE, TASK_TOLERANCE, WholeBodyIk};
 pub use kinematics::{KinematicsData, integrate};
 pub use model::{FrameId, ModelError, RobotModel, TaskFrames};
+pub use momentum::MomentumJacobian;
 pub use nullspace::RANK_EPS;
 pub use spatial::log_so3;

@@ -21,6 +21,7 @@ use wpg_common::config::{ConfigError, RobotConfig};
 use wpg_common::msgs::FootPose;
 use wpg_common::robot::GaitGeometry;
 
+use crate::centroidal::CentroidalModel;
 use crate::kinematics::KinematicsData;
 use crate::spatial::{log_so3, urdf_pose};
 
@@ -72,6 +73,8 @@ pub enum ModelError {
     MissingFrame { role: &'static str, name: String },
     #[error("link `{link}` has an invalid inertial: {reason}")]
     BadInertial { link: String, reason: String },
+    #[error("rotational inertias: {0}")]
+    Inertias(String),
     #[error("the robot has no mass: no link has a positive <inertial> mass")]
     NoMass,
     #[error("soles not flat and level at home: {detail}")]
@@ -144,6 +147,8 @@ pub struct RobotModel {
     sole_width: f64,
     pub(crate) mass: f64,
     t_world_base_home: Isometry3<f64>,
+    /// Rotational inertias of the bodies, from the same URDF.
+    centroidal: Option<CentroidalModel>,
 }
 
 /// Limits of one joint after the robot config's overrides.
@@ -179,7 +184,15 @@ impl RobotModel {
         model.sole_length = config.sole.length_m;
         model.sole_width = config.sole.width_m;
         model.t_world_base_home = model.place_base_at_home()?;
+        model.centroidal = Some(
+            CentroidalModel::new(&model, urdf).map_err(|e| ModelError::Inertias(e.to_string()))?,
+        );
         Ok(model)
+    }
+
+    /// The bodies' rotational inertias (read from the URDF with the model).
+    pub fn centroidal(&self) -> &CentroidalModel {
+        self.centroidal.as_ref().expect("RobotModel::from_urdf sets the inertias")
     }
 
     /// Robot name (`RobotConfig::name`).
@@ -517,6 +530,7 @@ impl<'a> Tree<'a> {
             sole_width: 0.0,
             mass: 0.0,
             t_world_base_home: Isometry3::identity(),
+            centroidal: None,
         };
         // Mass moments Σ m·c per body, in the body frame, divided by the mass at the end.
         let mut moments = vec![Vector3::zeros()];

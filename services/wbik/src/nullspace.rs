@@ -278,7 +278,7 @@ mod tests {
     /// A random stack for 16 joints: dense levels 1-3, posture level 4, box ±`bound`.
     fn random_stack(seed: u64, bound: f64) -> Stack {
         let mut rng = Lcg(seed);
-        let mut stack = Stack::new(16);
+        let mut stack = Stack::new(16, 1);
         for level in &mut stack.levels[..3] {
             level.at.iter_mut().for_each(|a| *a = rng.next());
             level.b.iter_mut().for_each(|b| *b = 0.2 * rng.next());

@@ -4,8 +4,12 @@
 //! velocity limits of this tick.
 
 /// The four priority levels of eq. 14, highest first.
-pub const LEVEL_NAMES: [&str; 4] =
-    ["level 1 (feet)", "level 2 (CoM + waist)", "level 3 (torso roll)", "level 4 (posture)"];
+pub const LEVEL_NAMES: [&str; 4] = [
+    "level 1 (feet)",
+    "level 2 (CoM + waist)",
+    "level 3 (torso roll, yaw momentum)",
+    "level 4 (posture)",
+];
 
 /// One level: `m` rows; row i is `at[i·nv .. (i+1)·nv]` (so the buffer holds Aᵀ, column-major)
 /// with target `b[i]`.
@@ -40,8 +44,9 @@ pub struct Stack {
 }
 
 impl Stack {
-    /// Buffers for `nq` joints: 12 feet rows, 6 CoM + waist rows, 1 torso row, `nq` posture rows.
-    pub fn new(nq: usize) -> Self {
+    /// Buffers for `nq` joints: 12 feet rows, 6 CoM + waist rows, `level3` rows at level 3
+    /// (torso roll, and the yaw momentum if 2), `nq` posture rows.
+    pub fn new(nq: usize, level3: usize) -> Self {
         let nv = 6 + nq;
         let mut lo = vec![f64::NEG_INFINITY; nv];
         let mut hi = vec![f64::INFINITY; nv];
@@ -54,7 +59,7 @@ impl Stack {
         posture.joint_selection = true;
         Stack {
             nv,
-            levels: [Level::new(nv, 12), Level::new(nv, 6), Level::new(nv, 1), posture],
+            levels: [Level::new(nv, 12), Level::new(nv, 6), Level::new(nv, level3), posture],
             lo,
             hi,
         }

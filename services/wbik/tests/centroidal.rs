@@ -25,7 +25,7 @@ const G: f64 = STANDARD_GRAVITY;
 /// Config, model and inertias of a robot config file.
 fn load(path: &Path) -> (RobotConfig, RobotModel, CentroidalModel) {
     let (config, model) = load_robot(path);
-    let centroidal = CentroidalModel::load(&model, &config, path).unwrap_or_else(|e| panic!("{e}"));
+    let centroidal = model.centroidal().clone();
     (config, model, centroidal)
 }
 
@@ -666,4 +666,41 @@ fn update_allocates_nothing() {
     let allocations = ALLOCATIONS.with(|c| c.get()) - before;
     assert!(sum > 0.0);
     assert_eq!(allocations, 0, "{allocations} allocations in 20 updates");
+}
+
+#[test]
+fn momentum_matrix_maps_velocities_to_the_angular_momentum() {
+    // A_L·v (subtree sums, wpg_wbik::MomentumJacobian) against L_G summed body by body from
+    // the velocities (CentroidalData), random configurations and velocities of every robot;
+    // and the yaw inertia against the definition.
+    let mut rng = Rng::new(11);
+    for (name, _, model, centroidal) in all_robots() {
+        let mut jac = wpg_wbik::MomentumJacobian::new(&model);
+        let mut a = nalgebra::Matrix3xX::zeros(model.nv());
+        let mut data = CentroidalData::new(&model);
+        let mut kin = KinematicsData::new(&model);
+        for _ in 0..20 {
+            let base = random_base(&mut rng);
+            let q = random_posture(&model, &mut rng);
+            let v = random_velocity(&model, &mut rng);
+            kin.update(&model, &base, &q);
+            jac.compute(&model, &centroidal, &kin, &mut a);
+            data.update(&model, &centroidal, &base, &q, &v);
+            let l = &a * nalgebra::DVector::from_column_slice(&v);
+            let truth = data.angular_momentum();
+            let scale = 1.0 + truth.norm();
+            assert!((l - truth).norm() < 1e-11 * scale, "{name}: {l:?} vs {truth:?}");
+            // The base's linear velocity carries no angular momentum about the CoM.
+            assert!(a.columns(0, 3).norm() < 1e-12, "{name}");
+            // Yaw inertia: the angular momentum of a unit yaw rate of the rigid robot about
+            // the vertical through its CoM, Σ J_zz + m ((x − c_x)² + (y − c_y)²).
+            let c = kin.com();
+            let mut rigid = vec![0.0; model.nv()];
+            rigid[5] = 1.0;
+            // Rotating about the base origin adds a CoM translation, which carries no L_G.
+            let lz = (&a * nalgebra::DVector::from_column_slice(&rigid))[2];
+            assert!((jac.yaw_inertia(&kin) - lz).abs() < 1e-11 * (1.0 + lz.abs()), "{name}");
+            assert!(c.iter().all(|x| x.is_finite()));
+        }
+    }
 }

@@ -60,17 +60,23 @@ fn higher_levels(e: &TaskErrors) -> [f64; 4] {
     [e.feet_position, e.feet_orientation, e.com, e.waist]
 }
 
-/// Runs the same reference with the lower levels idle (λ₃ = λ₄ = 0), with a far posture
-/// target at λ₄ = 1, and with a torso task about another heading at λ₃ = 1. Returns the idle
-/// run and the largest tick-by-tick differences of the level-1 errors and of the level-2
-/// errors between the runs.
+/// Runs the same reference with the lower levels idle (λ₃ = λ₄ = 0, no yaw-momentum row),
+/// with a far posture target at λ₄ = 1, and with a torso task about another heading at λ₃ = 1.
+/// Returns the idle run and the largest tick-by-tick differences of the level-1 errors and of
+/// the level-2 errors between the runs.
 fn check_hierarchy(
     reference: &dyn Fn(usize) -> CartesianRef,
     solver: IkSolver,
     ticks: usize,
 ) -> (Vec<IkResult>, [f64; 2]) {
     let (config, model) = shipped_robot("humanoid28");
-    let idle = IkConfig { solver, gain_torso: 0.0, gain_posture: 0.0, ..config.ik.clone() };
+    let idle = IkConfig {
+        solver,
+        gain_torso: 0.0,
+        gain_posture: 0.0,
+        yaw_momentum: false,
+        ..config.ik.clone()
+    };
     let far_posture = IkConfig { gain_posture: 1.0, ..idle.clone() };
     let torso = IkConfig { gain_torso: 1.0, ..idle.clone() };
     let far = random_posture(&model, &mut Rng::new(3));
@@ -421,4 +427,72 @@ fn solvers_agree_on_the_whole_solution() {
             }
         }
     }
+}
+
+#[test]
+fn yaw_momentum_task_takes_the_legs_yaw_momentum_off_the_stance_foot() {
+    // Synthetic straight walking (common::Stepping): without the level-3 yaw-momentum row the
+    // swing leg's yaw momentum about the CoM swings back and forth every step, and its rate is
+    // a yaw moment the stance foot must react; with it the free joints (torso yaw, arms) hold
+    // L_z at the rigid value, zero here (the waist does not turn), while levels 1-2 track as
+    // before. L_z is measured on the IK's motion by the independent route (CentroidalData on
+    // finite-difference velocities).
+    let (config, model) = shipped_robot("humanoid28");
+    let stepping = Stepping::paper(model.gait_geometry(), DT);
+    let ticks = 4 * stepping.step_ticks as usize;
+    let reference = |t: usize| stepping.reference(t as u64);
+    let lz = |ik: &IkConfig| -> (Vec<f64>, f64) {
+        let out = run(&model, ik, None, &reference, ticks);
+        let mut data = wpg_wbik::CentroidalData::new(&model);
+        let pose = |r: &IkResult| {
+            let p = &r.base;
+            let [x, y, z, w] = p.orientation;
+            nalgebra::Isometry3::from_parts(
+                nalgebra::Vector3::from(p.position).into(),
+                nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z)),
+            )
+        };
+        let mut series = Vec::new();
+        let mut worst_feet: f64 = 0.0;
+        for t in 1..ticks {
+            let (a, b) = (&out[t - 1], &out[t]);
+            let (pa, pb) = (pose(a), pose(b));
+            let mut v = vec![0.0; model.nv()];
+            let lin = (pb.translation.vector - pa.translation.vector) / DT;
+            let ang = wpg_wbik::log_so3(&(pb.rotation * pa.rotation.inverse())) / DT;
+            v[..3].copy_from_slice(lin.as_slice());
+            v[3..6].copy_from_slice(ang.as_slice());
+            for j in 0..model.nq() {
+                v[6 + j] = (b.q[j] - a.q[j]) / DT;
+            }
+            data.update(&model, model.centroidal(), &pb, &b.q, &v);
+            series.push(data.angular_momentum().z);
+            worst_feet = worst_feet.max(b.errors.feet_position).max(b.errors.com);
+        }
+        (series, worst_feet)
+    };
+    let with = IkConfig { yaw_momentum: true, ..config.ik.clone() };
+    let without = IkConfig { yaw_momentum: false, ..config.ik.clone() };
+    let ((l_with, e_with), (l_without, e_without)) = (lz(&with), lz(&without));
+    // Steady steps only (from the second step): the yaw moment the stance foot reacts.
+    let rate = |l: &[f64]| -> f64 {
+        l.windows(2)
+            .skip(stepping.step_ticks as usize)
+            .map(|w| (w[1] - w[0]).abs() / DT)
+            .fold(0.0, f64::max)
+    };
+    let peak =
+        |l: &[f64]| l.iter().skip(stepping.step_ticks as usize).fold(0.0f64, |m, v| m.max(v.abs()));
+    println!(
+        "yaw momentum: peak |L_z| {:.3} → {:.3} kg·m²/s, peak |dL_z/dt| {:.1} → {:.1} N·m",
+        peak(&l_without),
+        peak(&l_with),
+        rate(&l_without),
+        rate(&l_with)
+    );
+    assert!(peak(&l_without) > 0.3, "the legs' swing does carry yaw momentum");
+    assert!(peak(&l_with) < 0.25 * peak(&l_without));
+    assert!(rate(&l_with) < 0.25 * rate(&l_without));
+    // The higher levels are met as before.
+    assert!(e_with < 1e-5 && e_without < 1e-5, "{e_with:e} {e_without:e}");
 }
