@@ -15,8 +15,11 @@ sequences to ``bytes``; every message and nested type is a frozen dataclass.
 
 Schema 2 (this module): the ZMP reference is 2-D and piecewise linear in the world frame
 (:class:`ZmpSegment`), the preview controller's state is :class:`CartTableState` on both world
-axes (``CartesianRef.cart_table``), :class:`SagittalState` carries ``waist_yaw`` instead of
-``lateral_origin``, and :class:`SimState` is the measured state of the (simulated) robot.
+axes (``CartesianRef.cart_table``), :class:`SagittalState` carries ``waist_yaw`` and
+``waist_yaw_rate`` instead of ``lateral_origin``, and :class:`SimState` is the measured state of
+the (simulated) robot. The multibody ZMP compensation (the whole-body ZMP error the swing leg
+will cause, predicted; the preview controller's second stage cancels it) travels as
+``ZmpPlan.compensation``, ``PreviewWindow.compensation`` and ``CartesianRef.compensation``.
 """
 
 from __future__ import annotations
@@ -261,6 +264,8 @@ class SagittalState:
     #: Yaw of the waist reference [rad]: the heading, with each steering step's turn spread
     #: over that step and the next (low upper-body yaw acceleration); it ends on the heading.
     waist_yaw: float
+    #: Its rate [rad/s].
+    waist_yaw_rate: float
     #: CoM of the sagittal template (the compass walker): on the path midway between the feet,
     #: moving at the commanded speed, world xy [m]. The reference CoM is the preview
     #: controller's (:attr:`CartesianRef.com`), equal to this one along the path in steady
@@ -326,6 +331,11 @@ class ZmpPlan:
     last piece the reference holds that piece's end."""
 
     segments: Tuple[ZmpSegment, ...]
+    #: The whole-body ZMP error the planned swing-leg motion will cause (whole-body ZMP minus
+    #: the cart-table ZMP of the same CoM motion), predicted from the robot's multibody model,
+    #: as pieces from the same first tick, 0 beyond; empty when the robot has no such model.
+    #: The preview controller's second stage cancels it.
+    compensation: Tuple[ZmpSegment, ...]
 
 
 @dataclass(frozen=True)
@@ -335,6 +345,9 @@ class PreviewWindow:
 
     #: Consecutive pieces; their lengths sum to exactly ``horizon`` samples.
     segments: Tuple[ZmpSegment, ...]
+    #: The predicted whole-body ZMP error over the same samples (``ZmpPlan.compensation``):
+    #: pieces summing to ``horizon`` samples, or empty (no compensation).
+    compensation: Tuple[ZmpSegment, ...]
     #: N, the preview horizon [samples].
     horizon: int
 
@@ -568,11 +581,16 @@ class CartesianRef:
     sagittal: SagittalState
     #: Lateral phase α_lat the preview window slid with this tick.
     alpha_lat: float
-    #: The preview controller's cart-table state: the CoM below and its ZMP.
+    #: The preview controller's cart-table state (first stage): the gait's CoM pattern and
+    #: its ZMP, on the soles.
     cart_table: CartTableState
-    #: CoM position, world [m].
+    #: The second stage: the CoM offset that cancels the predicted whole-body ZMP error of the
+    #: swing motion (its ``zmp`` tracks minus that error); zero without a multibody model.
+    compensation: CartTableState
+    #: CoM position, world [m]: the pattern plus the compensation's offset
+    #: (``cart_table.com + compensation.com`` in x and y).
     com: Tuple[float, float, float]
-    #: CoM velocity, world [m/s].
+    #: CoM velocity, world [m/s]: the two stages' sum in x and y, 0 in z.
     com_vel: Tuple[float, float, float]
     #: Left sole pose in world.
     t_world_lsole: Pose
@@ -867,6 +885,7 @@ def _sagittal(r: _Reader) -> SagittalState:
         heading=r.f64(),
         heading_rate=r.f64(),
         waist_yaw=r.f64(),
+        waist_yaw_rate=r.f64(),
         com_sag=r.f64x2(),
         com_sag_vel=r.f64x2(),
         com_sag_acc=r.f64x2(),
@@ -887,11 +906,13 @@ _ZMP_SEGMENT_SIZE = 36
 
 
 def _zmp_plan(r: _Reader) -> ZmpPlan:
-    return ZmpPlan(segments=r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE))
+    return ZmpPlan(segments=r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE),
+                   compensation=r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE))
 
 
 def _preview_window(r: _Reader) -> PreviewWindow:
-    return PreviewWindow(segments=r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE), horizon=r.u32())
+    return PreviewWindow(segments=r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE),
+                         compensation=r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE), horizon=r.u32())
 
 
 def _cart_table_state(r: _Reader) -> CartTableState:
@@ -978,6 +999,7 @@ def _cartesian_ref(r: _Reader) -> CartesianRef:
         sagittal=_sagittal(r),
         alpha_lat=r.f64(),
         cart_table=_cart_table_state(r),
+        compensation=_cart_table_state(r),
         com=r.f64x3(),
         com_vel=r.f64x3(),
         t_world_lsole=_pose(r),

@@ -35,7 +35,10 @@ def test_rows_of_the_golden_messages() -> None:
     assert len(row) == len(record.TRAJECTORY_COLUMNS)
     named = dict(zip(record.TRAJECTORY_COLUMNS, row))
     assert (named["tick"], named["state"], named["step"], named["stance"]) == (46, "Walking", 7, "R")
-    assert (named["com_y"], named["rfoot_yaw"]) == (-0.24, -0.52)
+    # The CoM columns are the reference's (the pattern plus the multibody compensation); the
+    # acceleration and ZMP columns are the first preview stage's, as record.rs writes them.
+    assert (named["com_x"], named["com_y"], named["rfoot_yaw"]) == (1.204, -0.241, -0.52)
+    assert (named["com_x"], named["com_y"], named["com_z"]) == r.com
     assert (named["com_ax"], named["com_ay"]) == r.cart_table.com_acc == (0.05, 0.2)
     assert (named["zmp_ref_x"], named["zmp_ref_y"]) == r.cart_table.zmp_ref == (1.19, -0.27)
     assert (named["zmp_x"], named["zmp_y"]) == r.cart_table.zmp == (1.195, -0.26)

@@ -208,7 +208,25 @@ def test_golden_preview_window_samples() -> None:
     assert samples[:8] == tuple(first.sample(j) for j in range(8))
     assert samples[7] == first.end == second.start
     assert samples[-1] == second.end == (1.24, 0.10315)
-    assert window.segments == wire.decode_gait_state(golden("GaitState")).zmp_plan.segments
+    plan = wire.decode_gait_state(golden("GaitState")).zmp_plan
+    assert window.segments == plan.segments
+    # The predicted whole-body ZMP error: pieces summing to the horizon too (golden.rs builds
+    # the plan and the window from the same pieces, segs() and comp()).
+    assert window.compensation == plan.compensation
+    assert sum(s.ticks for s in window.compensation) == window.horizon
+    assert [s.ticks for s in window.compensation] == [8, 4, 57]
+    assert window.compensation[1].end == window.compensation[2].start == (0.061, -0.004)
+
+
+def test_golden_reference_com_is_the_pattern_plus_the_compensation() -> None:
+    # CartesianRef.com = cart_table.com + compensation.com (wpg_sync::compose), at com_z.
+    r = wire.decode_cartesian_ref(golden("CartesianRef"))
+    assert r.cart_table.com == (1.2, -0.24)
+    assert r.compensation.com == (0.004, -0.001)
+    assert r.com == (r.cart_table.com[0] + r.compensation.com[0],
+                     r.cart_table.com[1] + r.compensation.com[1], r.sagittal.com_z)
+    assert r.compensation.zmp_ref == (-0.052, 0.004)
+    assert r.sagittal.waist_yaw_rate == -0.6
 
 
 def test_header_new_computes_t_from_the_tick() -> None:
@@ -276,24 +294,32 @@ def test_wire_md_lists_every_message_type_with_its_key() -> None:
 
 def test_the_documented_offsets_of_schema_2() -> None:
     # common/wire.md, "Shared pieces" and "Messages": payload offset = 4 + body offset; the
-    # golden robot "humanoid28" gives H = 42, their support is Single (d = 4), k = 2, J = 3.
-    P, H, d, k, J = wire.PREFIX_LEN, 32 + len("humanoid28"), 4, 2, 3
+    # golden robot "humanoid28" gives H = 42, their support is Single (d = 4), k = 2 ZMP
+    # pieces and c = 3 compensation pieces, J = 3.
+    P, H, d, k, c, J = wire.PREFIX_LEN, 32 + len("humanoid28"), 4, 2, 3, 3
 
     def at(name: str, fmt: str, offset: int) -> Any:
         return struct.unpack_from(fmt, golden(name), P + offset)[0]
 
     gait = wire.decode_gait_state(golden("GaitState"))
-    assert len(golden("GaitState")) == P + H + 220 + d + 36 * k
+    assert len(golden("GaitState")) == P + H + 236 + d + 36 * (k + c)
     assert at("GaitState", "<d", H + 60 + d) == gait.sagittal.waist_yaw
-    assert at("GaitState", "<Q", H + 204 + d) == k
-    assert at("GaitState", "<I", H + 204 + d + 8 + 32) == gait.zmp_plan.segments[0].ticks
-    assert at("GaitState", "<Q", H + 212 + d + 36 * k) == gait.plan_version
-    assert len(golden("LateralInput")) == P + H + 232 + d + 36 * k
-    assert at("LateralInput", "<I", H + 212 + d + 8 + 36 * k) == 69  # horizon
+    assert at("GaitState", "<d", H + 68 + d) == gait.sagittal.waist_yaw_rate
+    assert at("GaitState", "<d", H + 204 + d) == gait.sagittal.feet_distance_cmd
+    assert at("GaitState", "<Q", H + 212 + d) == k
+    assert at("GaitState", "<I", H + 212 + d + 8 + 32) == gait.zmp_plan.segments[0].ticks
+    assert at("GaitState", "<Q", H + 220 + d + 36 * k) == c
+    assert at("GaitState", "<d", H + 228 + d + 36 * k + 36 + 16) == gait.zmp_plan.compensation[1].end[0]
+    assert at("GaitState", "<Q", H + 228 + d + 36 * (k + c)) == gait.plan_version
+    assert len(golden("LateralInput")) == P + H + 248 + d + 36 * (k + c)
+    assert at("LateralInput", "<Q", H + 220 + d + 8 + 36 * k) == c
+    assert at("LateralInput", "<I", H + 220 + d + 16 + 36 * (k + c)) == 69  # horizon
     ref = wire.decode_cartesian_ref(golden("CartesianRef"))
-    assert len(golden("CartesianRef")) == P + H + 532 + d
-    assert at("CartesianRef", "<d", H + 212 + d + 64 + 8) == ref.cart_table.zmp_ref[1]
-    assert at("CartesianRef", "<d", H + 500 + d + 16) == ref.waist_orientation[2]
+    assert len(golden("CartesianRef")) == P + H + 668 + d
+    assert at("CartesianRef", "<d", H + 220 + d + 64 + 8) == ref.cart_table.zmp_ref[1]
+    assert at("CartesianRef", "<d", H + 348 + d) == ref.compensation.com[0]
+    assert at("CartesianRef", "<d", H + 476 + d) == ref.com[0]
+    assert at("CartesianRef", "<d", H + 636 + d + 16) == ref.waist_orientation[2]
     sim = wire.decode_sim_state(golden("SimState"))
     feet = H + 176 + 24 * J
     assert at("SimState", "<Q", H + 104) == J
