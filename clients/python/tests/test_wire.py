@@ -6,7 +6,7 @@ import json
 import math
 import re
 import struct
-from dataclasses import replace
+from dataclasses import fields, replace
 from typing import Any, Dict, List, Optional, Tuple
 
 import pytest
@@ -328,6 +328,96 @@ def test_the_documented_offsets_of_schema_2() -> None:
     assert at("SimState", "<B", feet + 121 + 105) == 1  # cop Some
     assert at("SimState", "<Q", feet + 226 + 17 + 1) == len(sim.fall or "") == 35
     assert len(golden("SimState")) == P + 577
+
+
+#: The golden vectors' variable parts (common/wire.md, "Shared pieces"): H the Header's size
+#: (robot "humanoid28"), d the Single support's side tag, k ZMP pieces, c compensation pieces.
+GOLDEN_SIZES = {"H": 32 + len("humanoid28"), "d": 4, "k": 2, "c": 3}
+
+
+def md_size(expr: str) -> int:
+    """A wire.md offset or size such as ``H + 16 + 36k + 36c``, with the golden values."""
+    total = 0
+    for term in expr.split("+"):
+        m = re.fullmatch(r"\s*(\d*)([Hdkc]?)\s*", term)
+        assert m is not None and term.strip(), f"cannot read {expr!r}"
+        count, name = m.groups()
+        total += (int(count) if count else 1) * (GOLDEN_SIZES[name] if name else 1)
+    return total
+
+
+def md_table(doc: str, title: str) -> Tuple[str, List[Tuple[int, int, str, List[str]]]]:
+    """wire.md's table under ``**title** (...)`` (and the paragraph that may follow): the
+    heading's parenthesis, then (offset, size, field name, other cells) per row."""
+    m = re.search(rf"^\*\*{title}\*\* \(([^)]*)\).*\n(?:[^\n|*].*\n)*\n((?:\|.*\n)+)", doc,
+                  re.MULTILINE)
+    assert m is not None, f"wire.md has no table of {title}"
+    rows = []
+    for line in m.group(2).splitlines()[2:]:
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        field = re.match(r"\w+", cells[2])
+        assert field is not None, line
+        rows.append((md_size(cells[0]), md_size(cells[1]), field.group(0), cells[3:]))
+    return m.group(1), rows
+
+
+def field_names(cls: type) -> List[str]:
+    return [f.name for f in fields(cls)]
+
+
+#: How wire.md's table of each struct is checked: its type, the golden vector that holds one,
+#: and the body offset of that struct (or struct field) in it.
+MD_STRUCTS = [
+    (wire.SagittalState, "GaitState", lambda m: m.sagittal, "H"),
+    (wire.ZmpPlan, "GaitState", lambda m: m.zmp_plan, "H + 212 + d"),
+    (wire.PreviewWindow, "LateralInput", lambda m: m.window, "H + 220 + d"),
+    (wire.CartTableState, "CartesianRef", lambda m: m.cart_table, "H + 220 + d"),
+    (wire.CartTableState, "CartesianRef", lambda m: m.compensation, "H + 348 + d"),
+    (wire.GaitState, "GaitState", lambda m: m, "0"),
+    (wire.LateralInput, "LateralInput", lambda m: m, "0"),
+    (wire.CartesianRef, "CartesianRef", lambda m: m, "0"),
+]
+
+
+@pytest.mark.parametrize("cls, name, part, at", MD_STRUCTS,
+                         ids=[f"{c.__name__}@{n}:{a}" for c, n, _, a in MD_STRUCTS])
+def test_wire_md_tables_against_the_golden_vectors(cls: type, name: str, part: Any, at: str) -> None:
+    """Each changed table of common/wire.md, read as written: its fields are the dataclass's in
+    order, each row starts where the previous one ends, the sizes add up to the heading's (and,
+    for a message, to its golden vector), and the bytes at each documented offset of a golden
+    vector are the decoded field (scalars, [f64; 2] and Vec counts)."""
+    doc = (REPO / "common" / "wire.md").read_text()
+    heading, rows = md_table(doc, cls.__name__)
+    assert [f for _, _, f, _ in rows] == field_names(cls)
+    offset = 0
+    for start, size, f, _ in rows:
+        assert start == offset, f"{cls.__name__}.{f} at {start}, the previous field ends at {offset}"
+        offset += size
+    assert md_size(heading.split(" bytes")[0]) == offset
+    data = golden(name)
+    base = wire.PREFIX_LEN + md_size(at)
+    if cls.__name__ == name:
+        assert len(data) == base + offset
+        m = re.search(rf"`{name}\.bin`: 4 \+ (\d+)", heading)
+        assert m is not None and int(m.group(1)) == offset
+    value = part(wire.decode(data, getattr(wire, name)))
+    checked = 0
+    for start, size, f, cells in rows:
+        want = getattr(value, f)
+        if isinstance(want, float):
+            got: Any = struct.unpack_from("<d", data, base + start)[0]
+        elif isinstance(want, int) and not isinstance(want, bool):
+            got = struct.unpack_from({4: "<I", 8: "<Q"}[size], data, base + start)[0]
+        elif isinstance(want, tuple) and size == 16 and all(isinstance(v, float) for v in want):
+            got = struct.unpack_from("<2d", data, base + start)
+        elif isinstance(want, tuple) and cells[:1] == ["Vec<ZmpSegment>"]:
+            got, want = struct.unpack_from("<Q", data, base + start)[0], len(want)
+            assert size == 8 + 36 * got
+        else:
+            continue
+        assert got == want, f"{cls.__name__}.{f} at {start}"
+        checked += 1
+    assert checked >= 1
 
 
 # -- refusals ---------------------------------------------------------------------------------
