@@ -17,8 +17,9 @@ from .wire import CartesianRef, JointState
 Value = Union[int, float, str]
 
 #: Columns of ``trajectory.csv``, one row per tick (SI units, radians, world frame): the
-#: reference CoM with its acceleration, the preview controller's ZMP reference and the
-#: cart-table ZMP it tracks, both soles.
+#: reference CoM and its velocity (``CartesianRef.com``: the pattern plus the multibody
+#: compensation), then the first preview stage's (``cart_table``) CoM acceleration, ZMP
+#: reference and the cart-table ZMP it tracks, both soles.
 TRAJECTORY_COLUMNS: Tuple[str, ...] = (
     "tick", "t", "state", "step", "stance", "alpha_sag", "alpha_sag_min", "alpha_sag_max",
     "alpha_lat", "heading", "com_x", "com_y", "com_z", "com_vx", "com_vy", "com_ax", "com_ay",
