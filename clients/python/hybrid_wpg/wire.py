@@ -1304,6 +1304,21 @@ def encode_sim_state(state: SimState) -> bytes:
     return w.payload()
 
 
+def encode_service_status(status: ServiceStatus) -> bytes:
+    """The payload of ``status``, as ``wpg_common::wire::encode`` writes it (a Python service's
+    health report, shown by ``wpg status``)."""
+    w = _Writer(ServiceStatus.TYPE_ID)
+    w.header(status.header)
+    w.string(status.service)
+    w.f64(status.rate_hz)
+    for name in ("last_tick", "lost", "duplicated", "reordered", "late"):
+        w.u64(getattr(status, name), name)
+    w.f64(status.latency_p50_us)
+    w.f64(status.latency_p99_us)
+    w.option(status.degraded, w.string)
+    return w.payload()
+
+
 # ---------------------------------------------------------------------------------------------
 # JSON view
 

@@ -110,10 +110,18 @@ def test_steer_golden_vector_is_ten_degrees() -> None:
     assert math.radians(10.0) == STEER_PHI
 
 
-def test_python_encodes_the_command_tick_and_sim_state_golden_vectors() -> None:
+def test_python_encodes_the_command_tick_sim_state_and_status_golden_vectors() -> None:
     assert wire.encode_command(wire.decode_command(golden("Command"))) == golden("Command")
     assert wire.encode_tick(wire.decode_tick(golden("Tick"))) == golden("Tick")
     assert wire.encode_sim_state(wire.decode_sim_state(golden("SimState"))) == golden("SimState")
+    status = golden("ServiceStatus")
+    assert wire.encode_service_status(wire.decode_service_status(status)) == status
+
+
+def test_service_status_encoder_refuses_a_negative_counter() -> None:
+    s = wire.decode_service_status(golden("ServiceStatus"))
+    with pytest.raises(ValueError, match="lost"):
+        wire.encode_service_status(replace(s, lost=-1))
 
 
 def sim_state() -> SimState:

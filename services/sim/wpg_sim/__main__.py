@@ -1,9 +1,12 @@
-"""``python -m wpg_sim play|render``: the simulated robot from the command line.
+"""``python -m wpg_sim play|render|serve``: the simulated robot from the command line.
 
     python -m wpg_sim play DIR_OR_JOINTS_CSV [--trajectory trajectory.csv]
                            [--scenario S.toml | --robot R.toml [--sim sim.toml]] [--out sim.csv]
     python -m wpg_sim render DIR_OR_JOINTS_CSV --out walk.gif [--width W --height H --fps F
                            --start S --end E --mp4 walk.mp4] [--scenario ... | --robot ...]
+    python -m wpg_sim serve [--scenario S.toml | --robot R.toml [--sim sim.toml]]
+                           [--ticks issue|follow] [--realtime] [--record DIR]
+                           [--connect ENDPOINT] [--mode peer|client] [--zenoh-config FILE]
 
 ``DIR`` is the ``--out`` directory of ``wpg sim --ik``: its ``joints.csv`` is played and its
 ``trajectory.csv``, when present, is the reference. Exit status: 0 upright at the end, 1 fell,
@@ -63,11 +66,34 @@ def _parser() -> argparse.ArgumentParser:
     render.add_argument("--end", type=float, help="last rendered generator time [s]")
     render.add_argument("--after-fall", type=float, default=1.0, metavar="S",
                         help="keep rendering this long after a fall [s] (default 1)")
+    serve = sub.add_parser("serve", help="the simulated robot as a pipeline service over Zenoh "
+                                         "(wpg_sim.service)")
+    serve.add_argument("--scenario", type=Path,
+                       help="scenario file: robot config, sim file and disturbances")
+    serve.add_argument("--robot", type=Path,
+                       help=f"robot config without a scenario (default {DEFAULT_ROBOT})")
+    serve.add_argument("--sim", type=Path, help="sim file (default: as for play)")
+    # The launcher passes every service the whole stack; the simulator needs only the robot.
+    serve.add_argument("--gait", type=Path, help=argparse.SUPPRESS)
+    serve.add_argument("--lateral", type=Path, help=argparse.SUPPRESS)
+    serve.add_argument("--ticks", choices=("issue", "follow"), default="issue",
+                       help="issue the pipeline's ticks (the footstep service on --clock "
+                            "external), or follow another driver's (default issue)")
+    serve.add_argument("--realtime", action="store_true",
+                       help="with --ticks issue: no faster than the wall clock")
+    serve.add_argument("--record", type=Path, metavar="DIR",
+                       help="write the measured state as DIR/sim.csv")
+    serve.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                       help="Zenoh endpoint to connect to (repeatable; default the router "
+                            "tcp/127.0.0.1:7447)")
+    serve.add_argument("--mode", choices=("peer", "client"), help="Zenoh session mode")
+    serve.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                       help="Zenoh configuration file (JSON5)")
     return p
 
 
-def _inputs(args: argparse.Namespace):
-    """Config, simulator-independent inputs: (SimConfig, joints path, trajectory path)."""
+def _config(args: argparse.Namespace):
+    """The SimConfig of --scenario, or of --robot and --sim."""
     from . import config
 
     if args.scenario is not None and args.robot is not None:
@@ -77,12 +103,28 @@ def _inputs(args: argparse.Namespace):
         if args.sim is not None:
             cfg = config.SimConfig(robot=cfg.robot, sim=config.load_sim_settings(args.sim),
                                    disturbances=cfg.disturbances, scenario=cfg.scenario)
-    else:
-        robot = args.robot if args.robot is not None else DEFAULT_ROBOT
-        if args.robot is None and not robot.exists():
-            raise UsageError(f"{DEFAULT_ROBOT} not found here: run from the repository root "
-                             "or give --robot or --scenario")
-        cfg = config.load(robot, args.sim)
+        return cfg
+    robot = args.robot if args.robot is not None else DEFAULT_ROBOT
+    if args.robot is None and not robot.exists():
+        raise UsageError(f"{DEFAULT_ROBOT} not found here: run from the repository root "
+                         "or give --robot or --scenario")
+    return config.load(robot, args.sim)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from . import service
+    from .physics import Simulator
+
+    cfg = _config(args)
+    sim = Simulator(cfg)
+    return service.serve(sim, cfg.robot.name, args.connect, args.mode, args.zenoh_config,
+                         issue=args.ticks == "issue", realtime=args.realtime,
+                         record=args.record)
+
+
+def _inputs(args: argparse.Namespace):
+    """Config, simulator-independent inputs: (SimConfig, joints path, trajectory path)."""
+    cfg = _config(args)
     joints = args.joints / "joints.csv" if args.joints.is_dir() else args.joints
     trajectory = args.trajectory
     if trajectory is None and (joints.parent / "trajectory.csv").exists():
@@ -142,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     from .render import GLUnavailable
 
     try:
-        return _play(args) if args.command == "play" else _render(args)
+        run = {"play": _play, "render": _render, "serve": _serve}[args.command]
+        return run(args)
     except (ConfigError, PlaybackError, UsageError, GLUnavailable) as e:
         print(f"wpg_sim: error: {e}", file=sys.stderr)
         return EXIT_USAGE

@@ -5,7 +5,8 @@ Input (written by ``wpg sim --ik --out DIR``): ``joints.csv`` with the columns
 err_posture``. The base pose of tick 0 places the robot (the IK puts the soles on z = 0); the
 later base poses are not used. Joint columns are matched to the model by name. Every tick k
 servos the joints to ``q_k`` moving on at ``qd_ref = (q_k - q_{k-1}) / period`` (0 at tick 0)
-over one tick period (:meth:`Simulator.step`), the joint velocity the networked IK publishes.
+over one tick period (:meth:`Simulator.step`, :class:`JointFollower`), the joint velocity the
+networked IK publishes.
 
 Optional reference, ``trajectory.csv`` (same run): its ``step``, ``heading`` [rad] and
 ``com_x, com_y, com_z`` [m] columns give the step number of a fall and the final CoM and heading
@@ -28,7 +29,7 @@ period (``t = t_k + period``), SI units, world frame:
     rfoot_...                    the same for the right foot
     cop_x, cop_y                 CoP of all floor contacts (= ZMP) [m] (empty when airborne)
     tilt                         base (root link) tilt from the vertical [rad]
-    q_err_max                    largest |q - q_{k+1}| over the joints [rad]
+    q_err_max                    largest |q - q_target| over the joints [rad]
     fallen                       0 upright, 1 fallen (sticky)
 
 Verdict: upright to the end or fallen (when, tick, step of the reference, why); the CoM and
@@ -37,8 +38,8 @@ more than ``DRIFT_M`` off the reference horizontally; the measured CoP against t
 in single support (one foot carrying ``SINGLE_SUPPORT`` of the load), how often the stance
 foot's CoP is on its sole's edge and how far the sole tilts (the foot tipping over an edge:
 the reference asks for more ankle torque than the sole can take); the largest base tilt; the worst joint
-tracking error, |q - q_{k+1}| at the end of tick k's period against the reference of that
-instant.
+tracking error, |q - q_target| at the end of tick k's period, q_target = q_k + qd_ref·period the
+servo target of that instant.
 """
 
 from __future__ import annotations
@@ -55,8 +56,8 @@ import numpy as np
 if TYPE_CHECKING:  # no MuJoCo import here: the renderer's GL backend is chosen first
     from .physics import MeasuredState, Simulator
 
-__all__ = ["JointsFile", "PlaybackError", "Reference", "SIM_CSV_HEADER", "Verdict",
-           "play", "read_joints", "read_trajectory"]
+__all__ = ["JointFollower", "JointsFile", "PlaybackError", "Reference", "SIM_CSV_HEADER",
+           "Verdict", "play", "read_joints", "read_trajectory", "row"]
 
 _FOOT = ("x", "y", "z", "yaw", "fx", "fy", "fz", "tx", "ty", "tz", "cop_x", "cop_y")
 #: Columns of sim.csv.
@@ -248,7 +249,34 @@ class Verdict:
         return out
 
 
-def _row(tick: int, s: MeasuredState, q_err: float) -> list:
+class JointFollower:
+    """The per-tick rule of playback and of the service (module doc): the joints of one tick
+    after the other, each servoed for one period as q_k moving at (q_k − q_{k−1}) / period; the
+    first one also places the robot (base pose and joints)."""
+
+    def __init__(self, sim: Simulator, period: float) -> None:
+        self.sim = sim
+        self.period = period
+        self.q_prev: np.ndarray | None = None
+
+    def tick(self, base_pose, q: np.ndarray) -> tuple[MeasuredState, np.ndarray]:
+        """Apply the joints ``q`` [rad] (simulator order) of the next tick; the measured state
+        at the end of the period and |q − q_target| per joint [rad], q_target the servo target
+        at that instant. ``base_pose`` [x, y, z, qx, qy, qz, qw] places the robot on the first
+        tick only."""
+        if self.q_prev is None:
+            self.sim.reset(base_pose, q)
+            qd = np.zeros_like(q)
+        else:
+            qd = (q - self.q_prev) / self.period
+        self.q_prev = q
+        s = self.sim.step(q, qd, self.period)
+        return s, np.abs(s.q - (q + qd * self.period))
+
+
+def row(tick: int, s: MeasuredState, q_err: float) -> list:
+    """One ``sim.csv`` row (header :data:`SIM_CSV_HEADER`) for tick ``tick``: the state ``s``
+    and the largest joint error ``q_err`` [rad]."""
     def feet(f):
         return [*f.position, f.yaw, *f.force, *f.torque, *f.cop]
     vals = [*s.base_position, *s.base_orientation, *s.base_linear_velocity,
@@ -302,14 +330,13 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
           drift_m) -> Verdict:
     names = sim.joint_names
     dt = joints.period
-    sim.reset(joints.base[0], joints.q[0])
+    follower = JointFollower(sim, dt)
     t0 = joints.t[0]
     wall = time.perf_counter()
     fall_tick = fall_time = None
     stop_after = None
     max_tilt = worst = 0.0
     worst_joint, worst_time = names[0], 0.0
-    q_prev = joints.q[0]
     ticks = 0
     s = None
     max_com = 0.0
@@ -323,13 +350,8 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
         tick, q_ref = int(joints.tick[k]), joints.q[k]
         if end_s is not None and joints.t[k] >= end_s - 1e-9:
             break
-        qd_ref = (q_ref - q_prev) / dt if k > 0 else np.zeros_like(q_ref)
-        q_prev = q_ref
-        s = sim.step(q_ref, qd_ref, dt)
+        s, err = follower.tick(joints.base[k], q_ref)
         ticks += 1
-        # The state is measured at the end of the period: compare with the reference of then.
-        q_then = joints.q[k + 1] if k + 1 < len(joints.tick) else q_ref + qd_ref * dt
-        err = np.abs(s.q - q_then)
         j = int(np.argmax(err))
         if not s.fallen:
             if err[j] > worst:
@@ -354,7 +376,7 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
             stop_after = s.time + after_fall_s
         if start_s is None or joints.t[k] >= start_s - 1e-9:
             if writer is not None:
-                writer.writerow(_row(tick, s, float(err[j])))
+                writer.writerow(row(tick, s, float(err[j])))
             if on_state is not None:
                 on_state(tick, s)
         if stop_after is not None and s.time >= stop_after - 1e-9:
