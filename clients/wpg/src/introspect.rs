@@ -72,7 +72,11 @@ pub fn format_status(all: &BTreeMap<String, RobotStatus>) -> String {
             "p99 µs",
             "health"
         ));
-        for service in Service::PIPELINE {
+        // The pipeline always; the simulated robot (or a robot driver) when it is there.
+        let sim = (st.alive.contains(&Service::Sim)
+            || st.reports.contains_key(Service::Sim.name()))
+        .then_some(Service::Sim);
+        for service in Service::PIPELINE.into_iter().chain(sim) {
             let alive = if st.alive.contains(&service) { "yes" } else { "NO" };
             match st.reports.get(service.name()) {
                 Some(r) => s.push_str(&format!(

@@ -3,6 +3,7 @@
 //! order, prefixes their logs, restarts crashed services by their policy, and stops
 //! everything on Ctrl-C or SIGTERM.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::sync::Arc;
@@ -15,7 +16,7 @@ use tokio::sync::watch;
 use wpg_common::keys::Service;
 use wpg_node::{LastValueCache, PeerWatch};
 
-use crate::compose::{Compose, Restart, ServiceConfig};
+use crate::compose::{Compose, Restart};
 
 /// How long a dependency may take to announce itself [s] (model loading, the N = 2000 KKT).
 const DEPENDENCY_TIMEOUT: Duration = Duration::from_secs(60);
@@ -35,6 +36,10 @@ pub struct UpOptions {
     /// Replace the compose file's router endpoint (listen and every host's) with this one:
     /// several stacks on one machine, tests.
     pub router: Option<String>,
+    /// Profiles to enable: the services with one of them run too.
+    pub profiles: Vec<String>,
+    /// Arguments added to a service's, by service name (after the launcher's own).
+    pub extra_args: BTreeMap<String, Vec<String>>,
 }
 
 /// A running set of services.
@@ -46,6 +51,14 @@ pub struct Up {
     shutdown: watch::Sender<bool>,
     supervisors: Vec<(String, tokio::task::JoinHandle<()>)>,
     _cache: Option<LastValueCache>,
+}
+
+/// How a service is started.
+#[derive(Clone, Debug)]
+struct Launch {
+    program: PathBuf,
+    args: Vec<String>,
+    env: BTreeMap<String, String>,
 }
 
 /// The program of a service: next to this executable if it is there, else as given.
@@ -142,32 +155,68 @@ impl Up {
         let mut up =
             Up { compose, session, robot, shutdown, supervisors: Vec::new(), _cache: cache };
 
+        for p in &opts.profiles {
+            if !up.compose.file.services.values().any(|s| s.profiles.contains(p)) {
+                bail!("{}: no service has the profile {p:?}", opts.compose.display());
+            }
+        }
+        let mut python = None;
         for name in up.compose.order.clone() {
             let cfg = up.compose.file.services[&name].clone();
-            if !here(&cfg.host) {
+            if !here(&cfg.host) || !cfg.enabled(&opts.profiles) {
                 continue;
             }
             for dep in &cfg.depends_on {
                 let service = Service::from_name(dep);
-                wait_alive(&peers, service, dep, DEPENDENCY_TIMEOUT).await?;
+                wait_alive(&peers, service, dep, DEPENDENCY_TIMEOUT, None).await?;
             }
             let endpoint = up
                 .compose
                 .router_for(&cfg.host)
                 .unwrap_or(crate::launcher::DEFAULT_ENDPOINT)
                 .to_owned();
-            let mut args = cfg.args.clone();
-            args.extend(stack_args.iter().cloned());
-            args.extend(["--connect".into(), endpoint]);
+            let mut launch = match (&cfg.program, &cfg.python) {
+                (Some(program), _) => Launch {
+                    program: program_path(program),
+                    args: Vec::new(),
+                    env: cfg.env.clone(),
+                },
+                (None, Some(module)) => {
+                    if python.is_none() {
+                        let compose = up.compose.clone();
+                        python = Some(
+                            tokio::task::spawn_blocking(move || {
+                                crate::python_env::ensure(&compose)
+                            })
+                            .await??,
+                        );
+                    }
+                    let mut env = cfg.env.clone();
+                    // Log lines as they come, not when a pipe buffer fills.
+                    env.insert("PYTHONUNBUFFERED".into(), "1".into());
+                    Launch {
+                        program: python.clone().expect("set above"),
+                        args: vec!["-m".into(), module.clone()],
+                        env,
+                    }
+                }
+                (None, None) => unreachable!("Compose::load checks a service has a program"),
+            };
+            launch.args.extend(cfg.args.iter().cloned());
+            launch.args.extend(stack_args.iter().cloned());
+            launch.args.extend(["--connect".into(), endpoint]);
             if opts.external_clock && name == "footstep" {
-                args.extend(["--clock".into(), "external".into()]);
+                launch.args.extend(["--clock".into(), "external".into()]);
             }
-            let handle = tokio::spawn(supervise(name.clone(), cfg, args, up.shutdown.subscribe()));
+            launch.args.extend(opts.extra_args.get(&name).into_iter().flatten().cloned());
+            let handle =
+                tokio::spawn(supervise(name.clone(), cfg.restart, launch, up.shutdown.subscribe()));
             up.supervisors.push((name, handle));
         }
         // Everything this host runs must be up before we report ready.
-        for (name, _) in &up.supervisors {
-            wait_alive(&peers, Service::from_name(name), name, DEPENDENCY_TIMEOUT).await?;
+        for (name, handle) in &up.supervisors {
+            wait_alive(&peers, Service::from_name(name), name, DEPENDENCY_TIMEOUT, Some(handle))
+                .await?;
         }
         Ok(up)
     }
@@ -188,11 +237,14 @@ impl Up {
 /// Default endpoint when a host has none.
 pub const DEFAULT_ENDPOINT: &str = wpg_node::DEFAULT_ROUTER;
 
+/// Wait for `service`'s liveliness token; with its `supervisor`, fail as soon as that gave up
+/// (the service exited for good before announcing itself).
 async fn wait_alive(
     peers: &PeerWatch,
     service: Option<Service>,
     name: &str,
     timeout: Duration,
+    supervisor: Option<&tokio::task::JoinHandle<()>>,
 ) -> Result<()> {
     let Some(service) = service else {
         // Not one of the pipeline services: there is no token to wait for.
@@ -200,6 +252,9 @@ async fn wait_alive(
     };
     let deadline = tokio::time::Instant::now() + timeout;
     while !peers.alive().contains(&service) {
+        if supervisor.is_some_and(|h| h.is_finished()) {
+            bail!("{name} exited before announcing itself (its log above says why)");
+        }
         if tokio::time::Instant::now() > deadline {
             bail!("{name} did not announce itself within {} s", timeout.as_secs());
         }
@@ -218,11 +273,10 @@ fn prefix_lines(name: Arc<str>, out: impl tokio::io::AsyncRead + Unpin + Send + 
     });
 }
 
-fn spawn(name: &str, cfg: &ServiceConfig, args: &[String]) -> Result<Child> {
-    let program = program_path(&cfg.program);
-    let mut cmd = Command::new(&program);
-    cmd.args(args)
-        .envs(&cfg.env)
+fn spawn(name: &str, launch: &Launch) -> Result<Child> {
+    let mut cmd = Command::new(&launch.program);
+    cmd.args(&launch.args)
+        .envs(&launch.env)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -230,7 +284,7 @@ fn spawn(name: &str, cfg: &ServiceConfig, args: &[String]) -> Result<Child> {
     let mut child = cmd.spawn().with_context(|| {
         format!(
             "starting {name}: {} (build the services with `cargo build --release --bins`)",
-            program.display()
+            launch.program.display()
         )
     })?;
     let label: Arc<str> = Arc::from(name);
@@ -263,13 +317,13 @@ async fn terminate(name: &str, child: &mut Child) {
 /// Run one service until shutdown, restarting it by its policy.
 async fn supervise(
     name: String,
-    cfg: ServiceConfig,
-    args: Vec<String>,
+    restart: Restart,
+    launch: Launch,
     mut shutdown: watch::Receiver<bool>,
 ) {
     let mut backoff = Duration::from_millis(250);
     loop {
-        let mut child = match spawn(&name, &cfg, &args) {
+        let mut child = match spawn(&name, &launch) {
             Ok(c) => c,
             Err(e) => {
                 eprintln!("{name:>9} │ {e:#}");
@@ -290,7 +344,7 @@ async fn supervise(
             "{name:>9} │ exited: {}",
             status.map_or_else(|e| e.to_string(), |s| s.to_string())
         );
-        let again = match cfg.restart {
+        let again = match restart {
             Restart::No => false,
             Restart::OnFailure => failed,
             Restart::Always => true,
@@ -301,11 +355,7 @@ async fn supervise(
         if started.elapsed() > Duration::from_secs(10) {
             backoff = Duration::from_millis(250);
         }
-        eprintln!(
-            "{name:>9} │ restarting in {} ms ({:?} policy)",
-            backoff.as_millis(),
-            cfg.restart
-        );
+        eprintln!("{name:>9} │ restarting in {} ms ({:?} policy)", backoff.as_millis(), restart);
         tokio::select! {
             _ = tokio::time::sleep(backoff) => {},
             _ = shutdown.changed() => return,

@@ -11,6 +11,7 @@ pub mod introspect;
 pub mod launcher;
 pub mod offline;
 pub mod plots;
+pub mod python_env;
 pub mod record;
 pub mod robot;
 pub mod script;

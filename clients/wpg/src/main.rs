@@ -54,8 +54,14 @@ enum Cmd {
         /// simulator) instead of the footstep service's wall clock.
         #[arg(long)]
         external_clock: bool,
+        /// Also run the simulated robot (the compose file's "sim" profile: MuJoCo physics
+        /// servoing the model to the IK's joints), which clocks the pipeline: in real time
+        /// (steer with `wpg teleop`), or with --walk in lockstep as fast as the physics runs,
+        /// ending with a verdict (exit status 2 if the robot fell).
+        #[arg(long, conflicts_with = "external_clock")]
+        sim: bool,
         /// With --walk: write trajectory.csv, footsteps.csv and joints.csv of what the
-        /// pipeline published into this directory.
+        /// pipeline published into this directory (and with --sim the simulator's sim.csv).
         #[arg(long, value_name = "DIR")]
         record: Option<PathBuf>,
         /// Use this router endpoint instead of the compose file's (e.g. tcp/127.0.0.1:7500).
@@ -203,25 +209,54 @@ fn sim(scenario: PathBuf, out: PathBuf, ik: bool, no_plots: bool) -> Result<()> 
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-async fn up(
+/// Exit status of `wpg up --walk S --sim` when the simulated robot fell.
+const EXIT_FELL: u8 = 2;
+
+/// `wpg up`'s options.
+struct UpArgs {
     compose: PathBuf,
     host: Option<String>,
     walk: Option<PathBuf>,
     scenario: Option<PathBuf>,
     external_clock: bool,
+    sim: bool,
     record: Option<PathBuf>,
     router: Option<String>,
-) -> Result<()> {
+}
+
+async fn up(a: UpArgs) -> Result<ExitCode> {
+    let UpArgs { compose, host, walk, scenario, external_clock, sim, record, router } = a;
     if record.is_some() && walk.is_none() {
         bail!("--record needs --walk SCENARIO");
+    }
+    let clock = match (sim, external_clock) {
+        (true, _) => wpg::walk::Clock::Sim,
+        (false, true) => wpg::walk::Clock::External,
+        (false, false) => wpg::walk::Clock::Internal,
+    };
+    let mut extra_args = std::collections::BTreeMap::new();
+    if sim {
+        // With a scenario the driver issues the ticks; without, the simulator does, in real
+        // time.
+        let mut args: Vec<String> = match &walk {
+            Some(_) => vec!["--ticks".into(), "follow".into()],
+            None => vec!["--ticks".into(), "issue".into(), "--realtime".into()],
+        };
+        if let Some(dir) = &record {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let dir = std::fs::canonicalize(dir)?;
+            args.extend(["--record".into(), dir.display().to_string()]);
+        }
+        extra_args.insert("sim".to_owned(), args);
     }
     let opts = wpg::launcher::UpOptions {
         compose,
         host,
         scenario: walk.clone().or(scenario),
-        external_clock,
+        external_clock: clock != wpg::walk::Clock::Internal,
         router,
+        profiles: if sim { vec!["sim".into()] } else { Vec::new() },
+        extra_args,
     };
     let up = wpg::launcher::Up::start(&opts).await?;
     eprintln!("all services of robot {} are up", up.robot);
@@ -233,15 +268,13 @@ async fn up(
                 wpg_wbik::RobotModel::load(&scenario.stack.robot, &scenario.stack.robot_path)?
                     .joint_names()
                     .to_vec();
-            let r =
-                wpg::walk::walk(&up.session, &scenario, external_clock, record.as_deref(), &names)
-                    .await;
+            let r = wpg::walk::walk(&up.session, &scenario, clock, record.as_deref(), &names).await;
             if let Ok(s) = &r {
                 eprintln!(
                     "{} ticks, {} steps landed, {} references and {} joint messages lost",
                     s.ticks, s.landings, s.lost_references, s.lost_joints
                 );
-                if external_clock {
+                if clock != wpg::walk::Clock::Internal {
                     eprintln!(
                         "tick → joints latency: p50 {:.0} µs, p99 {:.0} µs",
                         s.latency_p50_us, s.latency_p99_us
@@ -251,16 +284,28 @@ async fn up(
                     eprintln!("wrote {}", f.display());
                 }
             }
-            r.map(|_| ())
+            r
         }
         None => {
             eprintln!("press Ctrl-C to stop; steer from another terminal with `wpg teleop`");
             wpg_node::shutdown_signal().await;
-            Ok(())
+            Ok(wpg::walk::WalkSummary::default())
         }
     };
+    // The simulator writes its sim.csv as it stops.
     up.stop().await?;
-    result
+    let summary = result?;
+    let Some(verdict) = summary.sim else {
+        return Ok(ExitCode::SUCCESS);
+    };
+    if let Some(dir) = &record {
+        eprintln!("wrote {}", dir.join("sim.csv").display());
+    }
+    eprintln!("simulated robot, {} steps landed:", summary.landings);
+    for line in verdict.lines() {
+        eprintln!("{line}");
+    }
+    Ok(if verdict.fall.is_some() { ExitCode::from(EXIT_FELL) } else { ExitCode::SUCCESS })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -299,10 +344,8 @@ async fn run(cli: Cli) -> Result<ExitCode> {
         Cmd::Sim { scenario, out, ik, no_plots } => {
             sim(scenario, out, ik, no_plots).map(|()| ExitCode::SUCCESS)
         }
-        Cmd::Up { compose, host, walk, scenario, external_clock, record, router } => {
-            up(compose, host, walk, scenario, external_clock, record, router)
-                .await
-                .map(|()| ExitCode::SUCCESS)
+        Cmd::Up { compose, host, walk, scenario, external_clock, sim, record, router } => {
+            up(UpArgs { compose, host, walk, scenario, external_clock, sim, record, router }).await
         }
         Cmd::Teleop {
             robot,

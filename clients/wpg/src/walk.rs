@@ -1,7 +1,8 @@
 //! Playing a scenario's command script through the network (`wpg up --walk`), with live
 //! progress, optionally on an external lockstep clock (the launcher acting as the
-//! simulator), optionally recording what the pipeline publishes into the same files
-//! `wpg sim` writes.
+//! simulator) or on the simulated robot's (each tick after the physics of the last, with a
+//! verdict: upright or fallen, CoM and heading against the reference), optionally recording
+//! what the pipeline publishes into the same files `wpg sim` writes.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -12,7 +13,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use wpg_common::config::Scenario;
 use wpg_common::keys::{self, Service};
 use wpg_common::msgs::{
-    CartesianRef, Command, CommandAck, GaitState, Header, JointState, Tick, WalkState,
+    CartesianRef, Command, CommandAck, GaitState, Header, JointState, SimState, Tick, WalkState,
 };
 use wpg_footstep::landing_of;
 use wpg_node::{PeerWatch, Pub, Sub, now_ns};
@@ -80,6 +81,114 @@ impl Recorder {
     }
 }
 
+/// What drives the ticks of a networked walk.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Clock {
+    /// The footstep service's own clock (`--clock internal`); the driver follows it.
+    Internal,
+    /// The driver, in lockstep: tick k + 1 once the joints of tick k are out.
+    External,
+    /// The driver, in lockstep with the simulated robot: tick k + 1 once its measured state
+    /// of tick k is out (`wpg up --walk S --sim`).
+    Sim,
+}
+
+/// A fall of the simulated robot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fall {
+    pub tick: u64,
+    /// Generator time [s].
+    pub t: f64,
+    /// Step number of the reference then.
+    pub step: u32,
+    pub reason: String,
+}
+
+/// What the simulated robot did (the verdict of `python -m wpg_sim play`, from the states it
+/// published).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SimVerdict {
+    /// Measured states taken.
+    pub states: u64,
+    pub fall: Option<Fall>,
+    /// Measured minus reference CoM at the last state, or at the fall [m].
+    pub com_error: Option<[f64; 3]>,
+    /// Base yaw minus the reference heading at the same instant, wrapped to (−π, π] [rad].
+    pub heading_error: Option<f64>,
+    /// Largest horizontal CoM error while upright [m].
+    pub max_com_error: f64,
+    /// Largest tilt of the base from the vertical while upright [rad].
+    pub max_tilt: f64,
+}
+
+/// Yaw [rad] and tilt from the vertical [rad] of a quaternion `[x, y, z, w]`.
+fn yaw_tilt(q: [f64; 4]) -> (f64, f64) {
+    let [x, y, z, w] = q;
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    let tilt = (1.0 - 2.0 * (x * x + y * y)).clamp(-1.0, 1.0).acos();
+    (yaw, tilt)
+}
+
+impl SimVerdict {
+    /// Take the measured state `s`, with the reference of the same tick when known.
+    fn take(&mut self, s: &SimState, reference: Option<&CartesianRef>) {
+        if self.fall.is_some() {
+            return;
+        }
+        self.states += 1;
+        let (yaw, tilt) = yaw_tilt(s.base.orientation);
+        if let Some(r) = reference.filter(|r| r.header.tick == s.header.tick) {
+            let e = [0, 1, 2].map(|i| s.com[i] - r.com[i]);
+            let d = yaw - r.sagittal.heading;
+            self.com_error = Some(e);
+            self.heading_error = Some(d.sin().atan2(d.cos()));
+            if s.fall.is_none() {
+                self.max_com_error = self.max_com_error.max(e[0].hypot(e[1]));
+            }
+        }
+        match &s.fall {
+            None => self.max_tilt = self.max_tilt.max(tilt),
+            Some(reason) => {
+                self.fall = Some(Fall {
+                    tick: s.header.tick,
+                    t: s.header.t,
+                    step: reference.map_or(0, |r| r.sagittal.step),
+                    reason: reason.clone(),
+                })
+            }
+        }
+    }
+
+    /// The human-readable verdict.
+    pub fn lines(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let when = match &self.fall {
+            Some(f) => {
+                out.push(format!(
+                    "FELL at t = {:.2} s (tick {}, step {}): {}",
+                    f.t, f.tick, f.step, f.reason
+                ));
+                "at the fall"
+            }
+            None => {
+                out.push(format!("UPRIGHT: walked to the end ({} ticks)", self.states));
+                "at the end"
+            }
+        };
+        if let (Some(e), Some(h)) = (self.com_error, self.heading_error) {
+            out.push(format!(
+                "  CoM error vs reference {when}: horizontal {:.4} m, vertical {:+.4} m (max horizontal while upright {:.4} m)",
+                e[0].hypot(e[1]),
+                e[2],
+                self.max_com_error
+            ));
+            out.push(format!("  heading error {when}: {:+.2}°", h.to_degrees()));
+        }
+        out.push(format!("  max base tilt: {:.2}°", self.max_tilt.to_degrees()));
+        out
+    }
+}
+
 /// What a networked walk saw.
 #[derive(Debug, Default)]
 pub struct WalkSummary {
@@ -93,12 +202,18 @@ pub struct WalkSummary {
     /// Tick → joints latency, median and p99 [µs] (external clock only).
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
+    /// With the simulated robot.
+    pub sim: Option<SimVerdict>,
 }
 
 /// One line of live progress.
 /// What the driver keeps of the references it has taken.
 struct References {
     last_tick: Option<u64>,
+    /// The last reference taken.
+    last: Option<CartesianRef>,
+    /// What the progress line says of the simulated robot ("upright", "FALLEN").
+    robot: Option<&'static str>,
     /// Consecutive Idle ticks since the script finished.
     idle_ticks: u64,
     /// Progress line: when it was last shown, references since, the rate then [Hz].
@@ -111,6 +226,8 @@ impl References {
     fn new() -> Self {
         References {
             last_tick: None,
+            last: None,
+            robot: None,
             idle_ticks: 0,
             shown: Instant::now(),
             since_shown: 0,
@@ -146,36 +263,64 @@ impl References {
             self.rate_hz = self.since_shown as f64 / self.shown.elapsed().as_secs_f64();
             self.shown = Instant::now();
             self.since_shown = 0;
-            progress(r, self.rate_hz);
+            progress(r, self.rate_hz, self.robot);
+        }
+        self.last = Some(r.clone());
+        Ok(())
+    }
+}
+
+impl References {
+    /// Take the references on `ref_sub` up to tick `tick` (waiting at most
+    /// [`TRAILING_GRACE`] for each: they come from another publisher than the message that
+    /// asked).
+    async fn catch_up(
+        &mut self,
+        tick: u64,
+        ref_sub: &Sub<CartesianRef>,
+        script_finished: bool,
+        summary: &mut WalkSummary,
+        mut recorder: Option<&mut Recorder>,
+    ) -> Result<()> {
+        while self.last_tick.is_none_or(|t| t < tick) {
+            match tokio::time::timeout(TRAILING_GRACE, ref_sub.recv()).await {
+                Ok(Some(Ok(r))) => {
+                    self.take(&r, script_finished, summary, recorder.as_deref_mut())?
+                }
+                Ok(Some(Err(_))) => continue,
+                Ok(None) | Err(_) => break,
+            }
         }
         Ok(())
     }
 }
 
-fn progress(r: &CartesianRef, rate_hz: f64) {
+fn progress(r: &CartesianRef, rate_hz: f64, robot: Option<&str>) {
     let s = &r.sagittal;
     let v = s.com_sag_vel[0].hypot(s.com_sag_vel[1]);
     eprint!(
-        "\r  t {:7.2} s │ {:<8} │ step {:>3} │ heading {:7.1}° │ CoM speed {:5.3} m/s │ {:6.1} Hz   ",
+        "\r  t {:7.2} s │ {:<8} │ step {:>3} │ heading {:7.1}° │ CoM speed {:5.3} m/s │ {:6.1} Hz{}   ",
         r.header.t,
         s.state.name(),
         s.step,
         s.heading.to_degrees(),
         v,
-        rate_hz
+        rate_hz,
+        robot.map(|r| format!(" │ robot {r}")).unwrap_or_default()
     );
 }
 
-/// Play `scenario`'s script for `robot` on `session`. With `external`, publish the clock
-/// ticks in lockstep (tick k+1 only after the joints of tick k); otherwise follow the
-/// footstep service's own clock. `joint_names` labels `joints.csv` when recording.
+/// Play `scenario`'s script for `robot` on `session`, on `clock`; a fall of the simulated
+/// robot ends the walk. `joint_names` labels `joints.csv` when recording.
 pub async fn walk(
     session: &zenoh::Session,
     scenario: &Scenario,
-    external: bool,
+    clock: Clock,
     record_dir: Option<&Path>,
     joint_names: &[String],
 ) -> Result<WalkSummary> {
+    let external = clock != Clock::Internal;
+    let with_sim = clock == Clock::Sim;
     let stack = &scenario.stack;
     let robot = stack.robot.name.as_str();
     let dt = stack.gait.dt;
@@ -185,11 +330,14 @@ pub async fn walk(
     let ack_sub = Sub::<CommandAck>::declare(session, keys::ACK.key(robot)).await?;
     let mut cmd_pub = Pub::<Command>::declare(session, keys::COMMAND.key(robot)).await?;
     let mut tick_pub = Pub::<Tick>::declare(session, keys::CLOCK.key(robot)).await?;
+    let sim_sub = Sub::<SimState>::declare(session, keys::SIM_STATE.key(robot)).await?;
     let peers = PeerWatch::start(session, robot).await?;
     let deadline = Instant::now() + Duration::from_secs(30);
-    while !peers.missing(&Service::PIPELINE).is_empty() {
+    let needed: Vec<Service> =
+        Service::PIPELINE.iter().copied().chain(with_sim.then_some(Service::Sim)).collect();
+    while !peers.missing(&needed).is_empty() {
         if Instant::now() > deadline {
-            bail!("pipeline services missing: {:?}", peers.missing(&Service::PIPELINE));
+            bail!("services missing: {:?}", peers.missing(&needed));
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
@@ -208,6 +356,10 @@ pub async fn walk(
     let mut last_joint_tick: Option<u64> = None;
     let mut first_tick: Option<u64> = None;
     let mut latencies = Vec::new();
+    let mut verdict = SimVerdict::default();
+    if with_sim {
+        refs.robot = Some("upright");
+    }
 
     let shutdown = wpg_node::shutdown_signal();
     tokio::pin!(shutdown);
@@ -230,8 +382,10 @@ pub async fn walk(
             tick_pub.put(&Tick { header: Header::new(robot, tick, dt, now_ns()) })?;
         }
         let mut resend_at = tokio::time::Instant::now() + TICK_RESEND;
-        // Collect this tick's outputs until its joint positions arrive.
+        // Collect this tick's outputs until its joint positions (and, with the simulated
+        // robot, its measured state) arrive.
         let mut until = tokio::time::Instant::now() + TICK_TIMEOUT;
+        let (mut joints_in, mut sim_in, mut walk_over) = (false, !with_sim, false);
         loop {
             tokio::select! {
                 g = gait_sub.recv() => {
@@ -268,22 +422,31 @@ pub async fn walk(
                         latencies.push(now_ns().saturating_sub(j.header.origin_ns) as f64 / 1e3);
                     }
                     // This tick's reference may trail its joints: take it before deciding.
-                    while refs.last_tick.is_none_or(|t| t < j.header.tick) {
-                        match tokio::time::timeout(TRAILING_GRACE, ref_sub.recv()).await {
-                            Ok(Some(Ok(r))) => {
-                                refs.take(&r, player.finished(), &mut summary, recorder.as_mut())?
-                            }
-                            Ok(Some(Err(_))) => continue,
-                            Ok(None) | Err(_) => break,
-                        }
-                    }
+                    refs.catch_up(j.header.tick, &ref_sub, player.finished(), &mut summary, recorder.as_mut()).await?;
                     let done = player.finished() && refs.idle_ticks > scenario.end_idle_ticks;
-                    if done || j.header.tick >= scenario.max_ticks {
+                    let end = done || j.header.tick >= scenario.max_ticks;
+                    if !external && end {
                         break 'walk;
                     }
                     if external && j.header.tick == tick {
-                        break;
+                        joints_in = true;
+                        walk_over = end;
                     }
+                }
+                s = sim_sub.recv(), if with_sim => {
+                    let Some(Ok(s)) = s else { continue };
+                    if s.header.tick != tick || sim_in {
+                        continue; // a copy, or a state of a tick before this driver's
+                    }
+                    until = tokio::time::Instant::now() + TICK_TIMEOUT;
+                    refs.catch_up(s.header.tick, &ref_sub, player.finished(), &mut summary, recorder.as_mut()).await?;
+                    verdict.take(&s, refs.last.as_ref());
+                    if let Some(f) = &verdict.fall {
+                        refs.robot = Some("FALLEN");
+                        eprintln!("\r  the robot FELL at t = {:.2} s (tick {}, step {}): {}{:20}", f.t, f.tick, f.step, f.reason, "");
+                        walk_over = true;
+                    }
+                    sim_in = true;
                 }
                 a = ack_sub.recv() => {
                     if let Some(Ok(a)) = a {
@@ -292,6 +455,9 @@ pub async fn walk(
                     }
                 }
                 _ = tokio::time::sleep_until(resend_at), if external => {
+                    if with_sim && !peers.alive().contains(&Service::Sim) {
+                        return Err(anyhow!("tick {tick}: the simulated robot left (its liveliness token is gone); the walk stops"));
+                    }
                     for c in &commands {
                         cmd_pub.put(c)?;
                     }
@@ -302,6 +468,12 @@ pub async fn walk(
                     return Err(anyhow!("tick {tick}: no joint positions within {} s", TICK_TIMEOUT.as_secs()));
                 }
                 _ = &mut shutdown => break 'walk,
+            }
+            if joints_in && sim_in {
+                if walk_over {
+                    break 'walk;
+                }
+                break;
             }
         }
         tick += 1;
@@ -326,6 +498,7 @@ pub async fn walk(
     if let Some(rec) = recorder {
         summary.files = rec.finish()?;
     }
+    summary.sim = with_sim.then_some(verdict);
     Ok(summary)
 }
 

@@ -1,0 +1,301 @@
+//! The networked pipeline walking the simulated robot (`wpg up --walk S --sim`): MuJoCo
+//! physics (services/sim) servoing `models/humanoid28` to the IK's joints, in lockstep with
+//! the scenario driver. The first `wpg up --sim` creates the Python environment of
+//! `deploy/compose.toml` (`target/venv`); the offline replays use its interpreter.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use wpg_tests::{Proc, assert_same_file, bin, free_endpoint, root, scratch, service_pid};
+
+/// Time for a walk, the first one included (it may create the Python environment).
+const WALK_TIMEOUT: Duration = Duration::from_secs(600);
+/// Horizontal CoM error and heading error at the end that count as following the
+/// reference (issue "References a robot can follow"): 10 cm, 3°.
+const COM_TOLERANCE_M: f64 = 0.10;
+const HEADING_TOLERANCE_DEG: f64 = 3.0;
+
+/// The Python interpreter of the launcher's environment.
+fn python() -> PathBuf {
+    root().join("target/venv/bin/python")
+}
+
+/// `wpg up --walk SCENARIO --sim --record DIR` to its end.
+fn walk_in_physics(scenario: &str, dir: &Path) -> (std::process::ExitStatus, String) {
+    let mut up = Proc::spawn(
+        &bin("wpg"),
+        &[
+            "up",
+            "--walk",
+            scenario,
+            "--sim",
+            "--record",
+            dir.to_str().unwrap(),
+            "--router",
+            &free_endpoint(),
+        ],
+    );
+    let status = up.wait(WALK_TIMEOUT);
+    (status, up.output())
+}
+
+/// A CSV file as columns by name.
+struct Csv {
+    header: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    fn read(path: &Path) -> Csv {
+        let text =
+            std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let mut lines = text.lines();
+        let header = lines.next().expect("header").split(',').map(str::to_owned).collect();
+        let rows = lines.map(|l| l.split(',').map(str::to_owned).collect()).collect();
+        Csv { header, rows }
+    }
+
+    fn col(&self, name: &str) -> usize {
+        self.header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"))
+    }
+
+    fn f(&self, row: &[String], name: &str) -> f64 {
+        row[self.col(name)].parse().unwrap_or_else(|_| panic!("{name}: {:?}", row[self.col(name)]))
+    }
+
+    /// The row of tick `tick`.
+    fn at_tick(&self, tick: u64) -> &[String] {
+        let c = self.col("tick");
+        self.rows.iter().find(|r| r[c] == tick.to_string()).expect("tick in the file")
+    }
+}
+
+/// Horizontal CoM error [m] and heading error [deg] of the measured state at the end of the
+/// walk against the reference of the same tick, read from the recorded files (an independent
+/// route from the verdict the launcher prints).
+fn final_errors(dir: &Path) -> (f64, f64) {
+    let sim = Csv::read(&dir.join("sim.csv"));
+    let reference = Csv::read(&dir.join("trajectory.csv"));
+    let last = sim.rows.last().expect("sim.csv has rows");
+    let tick: u64 = last[sim.col("tick")].parse().unwrap();
+    let r = reference.at_tick(tick);
+    let e = (sim.f(last, "com_x") - reference.f(r, "com_x"))
+        .hypot(sim.f(last, "com_y") - reference.f(r, "com_y"));
+    let [x, y, z, w] = ["qx", "qy", "qz", "qw"].map(|c| sim.f(last, c));
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    let d = yaw - reference.f(r, "heading");
+    (e, d.sin().atan2(d.cos()).to_degrees())
+}
+
+/// Every measured state upright (the `fallen` column is 0 throughout).
+fn never_fell(dir: &Path) -> bool {
+    let sim = Csv::read(&dir.join("sim.csv"));
+    let c = sim.col("fallen");
+    sim.rows.iter().all(|r| r[c] == "0")
+}
+
+/// A scenario walks to its end in physics through the network, with the CoM and heading on
+/// the reference; returns the recording directory.
+fn walks_upright(name: &str) -> PathBuf {
+    let dir = scratch(&format!("sim-{name}"));
+    let scenario = format!("config/scenarios/{name}.toml");
+    let (status, log) = walk_in_physics(&scenario, &dir);
+    assert!(status.success(), "{name}: exit {status}:\n{log}");
+    assert!(log.contains("UPRIGHT: walked to the end"), "{name}:\n{log}");
+    assert!(never_fell(&dir), "{name}: a fallen state in sim.csv");
+    let (com, heading) = final_errors(&dir);
+    assert!(com < COM_TOLERANCE_M, "{name}: CoM {com:.3} m off the reference at the end");
+    assert!(
+        heading.abs() < HEADING_TOLERANCE_DEG,
+        "{name}: heading {heading:+.2}° off the reference at the end"
+    );
+    // The verdict the launcher printed says the same as the files.
+    let printed = log
+        .lines()
+        .find_map(|l| l.split("at the end: horizontal ").nth(1))
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse::<f64>().ok())
+        .unwrap_or_else(|| panic!("{name}: no CoM error in the verdict:\n{log}"));
+    assert!((printed - com).abs() < 1e-4, "{name}: verdict {printed} m, files {com} m");
+    dir
+}
+
+/// `python -m wpg_sim play` of a joints.csv; its output and exit status.
+fn play(joints_dir: &Path, scenario: &str, out: &Path) -> (std::process::ExitStatus, String) {
+    let mut p = Proc::spawn(
+        &python(),
+        &[
+            "-m",
+            "wpg_sim",
+            "play",
+            joints_dir.to_str().unwrap(),
+            "--scenario",
+            scenario,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    let status = p.wait(Duration::from_secs(300));
+    (status, p.output())
+}
+
+/// The networked physics walk and the offline `joints.csv` played in the same physics: the
+/// same verdict and the same measured state, bit for bit (the physics is deterministic and
+/// both feed it the same f64 joints: `wpg sim --ik` equals the network run byte for byte).
+fn network_equals_offline_replay(name: &str) {
+    let dir = walks_upright(name);
+    let scenario = format!("config/scenarios/{name}.toml");
+    let off = dir.join("offline");
+    let mut sim = Proc::spawn(
+        &bin("wpg"),
+        &["sim", "--scenario", &scenario, "--ik", "--no-plots", "--out", off.to_str().unwrap()],
+    );
+    assert!(sim.wait(Duration::from_secs(300)).success(), "{}", sim.output());
+    let (status, out) = play(&off, &scenario, &off.join("sim.csv"));
+    assert!(status.success(), "{name}: offline replay fell:\n{out}");
+    assert!(out.contains("UPRIGHT: walked to the end"), "{out}");
+    assert_same_file(&dir.join("sim.csv"), &off.join("sim.csv"));
+}
+
+#[test]
+fn hardware_steer10_in_physics_through_the_network_equals_the_offline_replay() {
+    network_equals_offline_replay("hardware_steer10");
+}
+
+#[test]
+fn straight_32_steps_in_physics_through_the_network_equal_the_offline_replay() {
+    network_equals_offline_replay("straight32");
+}
+
+/// The scenarios walked upright below; `push_fall` falls on purpose.
+const WALKING: [&str; 8] = [
+    "paper_fig10",
+    "hardware_steer10",
+    "straight32",
+    "stride_sweep",
+    "feet_distance",
+    "turn30_every_other",
+    "turn30_max_stride",
+    "walk_1khz",
+];
+
+#[test]
+fn every_shipped_scenario_is_walked_in_physics_by_a_test() {
+    let mut shipped: Vec<String> = std::fs::read_dir(root().join("config/scenarios"))
+        .unwrap()
+        .filter_map(|e| {
+            let p = e.unwrap().path();
+            (p.extension()? == "toml").then(|| p.file_stem().unwrap().to_string_lossy().into())
+        })
+        .collect();
+    shipped.sort();
+    let mut tested: Vec<String> =
+        WALKING.iter().chain(&["push_fall"]).map(|s| s.to_string()).collect();
+    tested.sort();
+    assert_eq!(shipped, tested, "a scenario without a physics test (add it to WALKING)");
+}
+
+macro_rules! walks_upright {
+    ($($test:ident: $name:literal),* $(,)?) => {$(
+        #[test]
+        fn $test() {
+            assert!(WALKING.contains(&$name));
+            walks_upright($name);
+        }
+    )*};
+}
+
+walks_upright! {
+    paper_fig10_walks_upright_in_physics: "paper_fig10",
+    stride_sweep_walks_upright_in_physics: "stride_sweep",
+    feet_distance_walks_upright_in_physics: "feet_distance",
+    turn30_every_other_walks_upright_in_physics: "turn30_every_other",
+    turn30_max_stride_walks_upright_in_physics: "turn30_max_stride",
+    walk_1khz_walks_upright_in_physics: "walk_1khz",
+}
+
+#[test]
+fn a_push_far_too_large_is_detected_as_a_fall_and_exits_non_zero() {
+    let dir = scratch("sim-push");
+    let (status, log) = walk_in_physics("config/scenarios/push_fall.toml", &dir);
+    assert_eq!(status.code(), Some(2), "exit status 2 for a fall:\n{log}");
+    let fell = log.lines().find(|l| l.starts_with("FELL at t = ")).unwrap_or_else(|| {
+        panic!("no fall in the verdict:\n{log}");
+    });
+    // The push starts at 2.0 s: the fall comes after it, within the walk.
+    let t: f64 = fell["FELL at t = ".len()..].split(' ').next().unwrap().parse().unwrap();
+    assert!((2.0..6.0).contains(&t), "{fell}");
+    let sim = Csv::read(&dir.join("sim.csv"));
+    assert_eq!(sim.rows.last().unwrap()[sim.col("fallen")], "1", "sim.csv ends fallen");
+}
+
+#[test]
+fn a_killed_simulator_is_reported_and_a_restarted_one_refuses_to_resume() {
+    // `wpg up --sim`: the simulator clocks the pipeline in real time; steer it with teleop.
+    let endpoint = free_endpoint();
+    let mut up = Proc::spawn(&bin("wpg"), &["up", "--sim", "--router", &endpoint]);
+    up.wait_for("press Ctrl-C to stop", WALK_TIMEOUT);
+    let mut start = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
+    assert!(start.wait(Duration::from_secs(30)).success(), "{}", start.output());
+    std::thread::sleep(Duration::from_secs(3));
+    // It shows in `wpg status`, ticking at the gait's 100 Hz.
+    let mut status = Proc::spawn(&bin("wpg"), &["status", "--connect", &endpoint]);
+    assert!(status.wait(Duration::from_secs(30)).success());
+    let table = status.output();
+    let row = table.lines().find(|l| l.trim_start().starts_with("sim ")).unwrap_or_else(|| {
+        panic!("no sim row:\n{table}");
+    });
+    let cols: HashMap<usize, &str> = row.split_whitespace().enumerate().collect();
+    assert_eq!(cols[&1], "yes", "{row}");
+    let rate: f64 = cols[&2].parse().unwrap();
+    assert!((90.0..110.0).contains(&rate), "{row}");
+    assert!(row.ends_with("ok"), "{row}");
+
+    // Killed mid-walk: the launcher says so and does not restart it.
+    let pid = service_pid(&up, "sim").expect("sim pid");
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL)
+        .unwrap();
+    up.wait_for("sim │ exited: signal: 9", Duration::from_secs(30));
+
+    // A new simulator would start a fresh physics under a walking reference: it reads the
+    // generator's last state from the router's cache and refuses.
+    let mut again = Proc::spawn(
+        &python(),
+        &[
+            "-m",
+            "wpg_sim",
+            "serve",
+            "--connect",
+            &endpoint,
+            "--robot",
+            "config/robots/humanoid28.toml",
+        ],
+    );
+    let code = again.wait(Duration::from_secs(60)).code();
+    let out = again.output();
+    assert_eq!(code, Some(3), "{out}");
+    assert!(
+        out.contains("refusing to start") && out.contains("mid-walk (Walking at tick"),
+        "{out}"
+    );
+    assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
+    assert!(!up.output().contains("sim │ restarting"), "{}", up.output());
+}
+
+#[test]
+fn a_simulator_killed_during_a_scenario_stops_the_walk_with_the_reason() {
+    let endpoint = free_endpoint();
+    let mut up = Proc::spawn(
+        &bin("wpg"),
+        &["up", "--walk", "config/scenarios/paper_fig10.toml", "--sim", "--router", &endpoint],
+    );
+    up.wait_for("step 3 landed", WALK_TIMEOUT);
+    let pid = service_pid(&up, "sim").expect("sim pid");
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL)
+        .unwrap();
+    let status = up.wait(Duration::from_secs(60));
+    let log = up.output();
+    assert!(!status.success(), "{log}");
+    assert!(log.contains("the simulated robot left"), "{log}");
+}
