@@ -19,12 +19,13 @@ Value = Union[int, float, str]
 #: Columns of ``trajectory.csv``, one row per tick (SI units, radians, world frame): the
 #: reference CoM and its velocity (``CartesianRef.com``: the pattern plus the multibody
 #: compensation), then the first preview stage's (``cart_table``) CoM acceleration, ZMP
-#: reference and the cart-table ZMP it tracks, both soles.
+#: reference and the cart-table ZMP it tracks, both soles, and the second stage's CoM offset
+#: (``compensation.com``: the pattern's CoM is ``com - comp``).
 TRAJECTORY_COLUMNS: Tuple[str, ...] = (
     "tick", "t", "state", "step", "stance", "alpha_sag", "alpha_sag_min", "alpha_sag_max",
     "alpha_lat", "heading", "com_x", "com_y", "com_z", "com_vx", "com_vy", "com_ax", "com_ay",
     "zmp_ref_x", "zmp_ref_y", "zmp_x", "zmp_y", "lfoot_x", "lfoot_y", "lfoot_z", "lfoot_yaw",
-    "rfoot_x", "rfoot_y", "rfoot_z", "rfoot_yaw",
+    "rfoot_x", "rfoot_y", "rfoot_z", "rfoot_yaw", "comp_x", "comp_y",
 )
 
 #: Columns of ``footsteps.csv``, one row per landing.
@@ -46,6 +47,7 @@ def trajectory_row(r: CartesianRef) -> Tuple[Value, ...]:
         c.com_acc[0], c.com_acc[1], c.zmp_ref[0], c.zmp_ref[1], c.zmp[0], c.zmp[1],
         s.lfoot.x, s.lfoot.y, s.lfoot.z, s.lfoot.yaw,
         s.rfoot.x, s.rfoot.y, s.rfoot.z, s.rfoot.yaw,
+        r.compensation.com[0], r.compensation.com[1],
     )
 
 

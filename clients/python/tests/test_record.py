@@ -42,6 +42,7 @@ def test_rows_of_the_golden_messages() -> None:
     assert (named["com_ax"], named["com_ay"]) == r.cart_table.com_acc == (0.05, 0.2)
     assert (named["zmp_ref_x"], named["zmp_ref_y"]) == r.cart_table.zmp_ref == (1.19, -0.27)
     assert (named["zmp_x"], named["zmp_y"]) == r.cart_table.zmp == (1.195, -0.26)
+    assert (named["comp_x"], named["comp_y"]) == r.compensation.com[:2]
     j = wire.decode_joint_state((GOLDEN / "JointState.bin").read_bytes())
     row = record.joints_row(j)
     assert len(row) == len(record.joints_columns(["q"] * len(j.q)))

@@ -279,10 +279,11 @@ impl GroundReaction {
     }
 }
 
-/// Header of `zmp.csv`, one row per tick: the cart-table and whole-body ZMP against the
-/// support polygon, margins positive inside [m] (fore-aft/sideways: to the stance sole's
-/// edges, empty in double support; whole-body columns empty without the IK).
-pub const ZMP_HEADER: &str = "tick,t,state,step,support,class,near_switch,zmp_ref_x,zmp_ref_y,cart_zmp_x,cart_zmp_y,cart_margin,cart_fore_aft,cart_sideways,wb_zmp_x,wb_zmp_y,wb_margin,wb_fore_aft,wb_sideways,wb_yaw_moment,wb_friction";
+/// Header of `zmp.csv`, one row per tick: the commanded stride [m], the cart-table and
+/// whole-body ZMP against the support polygon, margins positive inside [m] (fore-aft/sideways:
+/// to the stance sole's edges, empty in double support; whole-body columns empty without the
+/// IK).
+pub const ZMP_HEADER: &str = "tick,t,state,step,stride,support,class,near_switch,zmp_ref_x,zmp_ref_y,cart_zmp_x,cart_zmp_y,cart_margin,cart_fore_aft,cart_sideways,wb_zmp_x,wb_zmp_y,wb_margin,wb_fore_aft,wb_sideways,wb_yaw_moment,wb_friction";
 
 /// The feasibility of a run, tick by tick. `whole_body`: the ground reaction of the IK's motion
 /// per tick (same length as `references`), if the run went through the IK.
@@ -326,11 +327,12 @@ pub fn write_zmp_row(
     let wb = row.whole_body_margins;
     writeln!(
         w,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         r.header.tick,
         r.header.t,
         r.sagittal.state.name(),
         r.sagittal.step,
+        r.sagittal.stride_cmd,
         r.sagittal.support.letter(),
         row.class.name(),
         u8::from(row.near_switch),

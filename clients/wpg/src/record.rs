@@ -6,9 +6,11 @@ use wpg_common::msgs::{CartesianRef, JointState};
 use wpg_footstep::Landing;
 
 /// Header of `trajectory.csv`, one row per tick (SI units, radians, world frame): the
-/// reference CoM with its acceleration, the preview controller's ZMP reference and the
-/// cart-table ZMP it tracks, both soles.
-pub const TRAJECTORY_HEADER: &str = "tick,t,state,step,stance,alpha_sag,alpha_sag_min,alpha_sag_max,alpha_lat,heading,com_x,com_y,com_z,com_vx,com_vy,com_ax,com_ay,zmp_ref_x,zmp_ref_y,zmp_x,zmp_y,lfoot_x,lfoot_y,lfoot_z,lfoot_yaw,rfoot_x,rfoot_y,rfoot_z,rfoot_yaw";
+/// reference CoM and its velocity (the pattern plus the multibody compensation), the first
+/// preview stage's CoM acceleration, ZMP reference and the cart-table ZMP it tracks (eq. 10),
+/// both soles, and the second stage's CoM offset (`comp_x, comp_y`: the pattern's CoM is
+/// `com − comp`).
+pub const TRAJECTORY_HEADER: &str = "tick,t,state,step,stance,alpha_sag,alpha_sag_min,alpha_sag_max,alpha_lat,heading,com_x,com_y,com_z,com_vx,com_vy,com_ax,com_ay,zmp_ref_x,zmp_ref_y,zmp_x,zmp_y,lfoot_x,lfoot_y,lfoot_z,lfoot_yaw,rfoot_x,rfoot_y,rfoot_z,rfoot_yaw,comp_x,comp_y";
 
 /// Header of `footsteps.csv`, one row per landing.
 pub const FOOTSTEPS_HEADER: &str = "step,tick,t,side,x,y,yaw";
@@ -23,7 +25,7 @@ pub fn write_trajectory_row(w: &mut impl Write, r: &CartesianRef) -> io::Result<
     let c = &r.cart_table;
     writeln!(
         w,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         r.header.tick,
         r.header.t,
         s.state.name(),
@@ -53,6 +55,8 @@ pub fn write_trajectory_row(w: &mut impl Write, r: &CartesianRef) -> io::Result<
         s.rfoot.y,
         s.rfoot.z,
         s.rfoot.yaw,
+        r.compensation.com[0],
+        r.compensation.com[1],
     )
 }
 

@@ -221,3 +221,184 @@ fn faster_gait_swings_less() {
     // REFERENCE-CODE 11.4: ≈ 0.019 m at 0.4 s, ≈ 0.027 m at 0.5 s.
     assert!((fast - 0.019).abs() < 0.003 && (slow - 0.027).abs() < 0.004, "{fast} {slow}");
 }
+
+/// A CSV file of `wpg sim`, by column name.
+struct Csv {
+    header: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    fn read(path: &Path) -> Csv {
+        let text =
+            std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let mut lines = text.lines();
+        let header = lines.next().unwrap().split(',').map(str::to_owned).collect();
+        Csv { header, rows: lines.map(|l| l.split(',').map(str::to_owned).collect()).collect() }
+    }
+
+    fn column(&self, name: &str) -> Vec<&str> {
+        let c = self.header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no {name}"));
+        self.rows.iter().map(|r| r[c].as_str()).collect()
+    }
+
+    fn floats(&self, name: &str) -> Vec<f64> {
+        self.column(name).iter().map(|v| v.parse().unwrap_or(f64::NAN)).collect()
+    }
+}
+
+/// The signed margin [m] of `p` in the convex hull of `points`, by brute force: a pair of
+/// points is a hull edge when every point lies on its left; the margin is the least signed
+/// distance to those edges (the same convention as `feasibility::Polygon::margin`, computed
+/// without its monotone chain).
+fn hull_margin(points: &[Vector2<f64>], p: Vector2<f64>) -> f64 {
+    let mut margin = f64::INFINITY;
+    for (i, a) in points.iter().enumerate() {
+        for (j, b) in points.iter().enumerate() {
+            let e = b - a;
+            if i == j || e.norm() < 1e-12 {
+                continue;
+            }
+            let left = |q: &Vector2<f64>| (e.x * (q.y - a.y) - e.y * (q.x - a.x)) / e.norm();
+            if points.iter().all(|q| left(q) >= -1e-12) {
+                margin = margin.min(left(&p));
+            }
+        }
+    }
+    margin
+}
+
+/// The CoM acceleration [m/s²] of the preview controller's cart (eq. 9: a triple integrator
+/// whose jerk is constant over each tick) from its positions alone: such a path is a C² cubic
+/// spline in time, so the second differences satisfy the spline relation
+/// (a_{k−1} + 4a_k + a_{k+1}) / 6 = (c_{k+1} − 2c_k + c_{k−1}) / dt², solved here for a with
+/// a_0 = a_{n−1} = 0. The file does not start or end exactly at rest (the preview reacts to the
+/// plan from the first tick on), but an error at an end fades by 2 − √3 ≈ 0.27 per tick:
+/// [`SPLINE_EDGE`] ticks in, it is below 1e-12 m/s².
+const SPLINE_EDGE: usize = 25;
+
+fn cart_acceleration(c: &[Vector2<f64>], dt: f64) -> Vec<Vector2<f64>> {
+    let n = c.len();
+    let mut a = vec![Vector2::zeros(); n];
+    // Thomas algorithm on the tridiagonal system of the interior ticks 1..n−1.
+    let (mut diag, mut rhs) = (vec![4.0; n], vec![Vector2::zeros(); n]);
+    for k in 1..n - 1 {
+        rhs[k] = 6.0 * (c[k + 1] - 2.0 * c[k] + c[k - 1]) / (dt * dt);
+    }
+    for k in 2..n - 1 {
+        let w = 1.0 / diag[k - 1];
+        diag[k] -= w;
+        rhs[k] = rhs[k] - rhs[k - 1] * w;
+    }
+    for k in (1..n - 1).rev() {
+        a[k] = (rhs[k] - a[k + 1]) / diag[k];
+    }
+    a
+}
+
+/// The bound of `cart_table_zmp_stays_in_the_support_polygon`, read from the files `wpg sim`
+/// writes: as `zmp.csv` states it, and recomputed from `trajectory.csv` alone — the pattern's
+/// CoM (`com − comp`), its acceleration from the positions ([`cart_acceleration`]),
+/// ZMP = c − (h/g) c̈ (eq. 6), the stance sole from the foot pose columns or the hull of both
+/// soles.
+#[test]
+fn cart_table_bound_holds_in_zmp_csv_and_recomputed_from_trajectory_csv() {
+    let out = std::env::temp_dir().join(format!("wpg-zmp-files-{}", std::process::id()));
+    for path in scenarios() {
+        let (s, run) = run(&path);
+        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+        let dir = out.join(&name);
+        wpg::sim::write_outputs(&s, &run, &dir, false).unwrap();
+        let zmp = Csv::read(&dir.join("zmp.csv"));
+        let traj = Csv::read(&dir.join("trajectory.csv"));
+        assert_eq!(zmp.rows.len(), traj.rows.len(), "{name}");
+        let stride = zmp.floats("stride");
+        let (dt, grav) = (s.stack.gait.dt, s.stack.lateral.gravity);
+        let h = run.geometry.h_com();
+        let (len, wid) = (run.geometry.sole_length, run.geometry.sole_width);
+        let half_window = (0.015 / dt).round() as usize;
+
+        // (a) zmp.csv as written.
+        let near = zmp.column("near_switch");
+        let (margin, sideways) = (zmp.floats("cart_margin"), zmp.floats("cart_sideways"));
+        for k in 0..zmp.rows.len() {
+            if near[k] == "1" {
+                continue;
+            }
+            assert!(
+                sideways[k].is_nan() || sideways[k] >= 0.005,
+                "{name}: zmp.csv row {k}: sideways {}",
+                sideways[k]
+            );
+            if stride[k] <= 0.4 + 1e-9 {
+                assert!(margin[k] >= 0.0, "{name}: zmp.csv row {k}: margin {}", margin[k]);
+            }
+        }
+
+        // (b) from trajectory.csv.
+        let col = |n: &str| traj.floats(n);
+        let (cx, cy, qx, qy) = (col("com_x"), col("com_y"), col("comp_x"), col("comp_y"));
+        let pattern: Vec<Vector2<f64>> =
+            (0..cx.len()).map(|k| Vector2::new(cx[k] - qx[k], cy[k] - qy[k])).collect();
+        let (zx, zy) = (col("zmp_x"), col("zmp_y"));
+        let stance = traj.column("stance");
+        let foot = |side: &str, k: usize| {
+            let v = |c: &str| traj.floats(&format!("{side}foot_{c}"))[k];
+            (Vector2::new(v("x"), v("y")), v("yaw"))
+        };
+        let corners = |(c, yaw): (Vector2<f64>, f64)| {
+            let (sn, cs) = yaw.sin_cos();
+            [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)].map(|(a, b)| {
+                let (x, y) = (a * 0.5 * len, b * 0.5 * wid);
+                c + Vector2::new(cs * x - sn * y, sn * x + cs * y)
+            })
+        };
+        let n = pattern.len();
+        let switch: Vec<bool> = (0..n)
+            .map(|k| {
+                let lo = k.saturating_sub(half_window).max(1);
+                (lo..=(k + half_window).min(n - 1)).any(|j| stance[j] != stance[j - 1])
+            })
+            .collect();
+        let acc = cart_acceleration(&pattern, dt);
+        let (mut worst_fd, mut worst, mut worst_side) = (0.0f64, f64::MAX, f64::MAX);
+        for k in SPLINE_EDGE..n - SPLINE_EDGE {
+            let p = pattern[k] - h / grav * acc[k];
+            worst_fd = worst_fd.max((p - Vector2::new(zx[k], zy[k])).norm());
+            if switch[k] {
+                continue;
+            }
+            let (m, side) = match stance[k] {
+                "L" | "R" => {
+                    let (c, yaw) = foot(if stance[k] == "L" { "l" } else { "r" }, k);
+                    let (sn, cs) = yaw.sin_cos();
+                    let d = p - c;
+                    let q = Vector2::new(cs * d.x + sn * d.y, -sn * d.x + cs * d.y);
+                    let (fore, side) = (0.5 * len - q.x.abs(), 0.5 * wid - q.y.abs());
+                    (fore.min(side), Some(side))
+                }
+                _ => {
+                    let mut pts = corners(foot("l", k)).to_vec();
+                    pts.extend(corners(foot("r", k)));
+                    (hull_margin(&pts, p), None)
+                }
+            };
+            if let Some(side) = side {
+                worst_side = worst_side.min(side);
+                assert!(
+                    side >= 0.005 - 1e-6,
+                    "{name}: tick {k}: recomputed sideways margin {side}"
+                );
+            }
+            if stride[k] <= 0.4 + 1e-9 {
+                worst = worst.min(m);
+                assert!(m >= -1e-6, "{name}: tick {k}: recomputed ZMP {p:?} outside by {}", -m);
+            }
+        }
+        assert!(worst_fd < 1e-6, "{name}: recomputed ZMP {worst_fd} m from zmp_x/zmp_y");
+        println!(
+            "{name}: recomputed from trajectory.csv: worst margin {worst:+.4} m, sideways {worst_side:+.4} m; |recomputed − zmp.csv| ≤ {worst_fd:.1e} m"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
