@@ -28,12 +28,13 @@ from wpg_sim.config import ConfigError, Disturbance
 from wpg_sim.physics import Simulator
 from wpg_sim import playback
 
+from generated_walks import generated
+
 ROOT = Path(__file__).resolve().parents[3]
 CONFIG = ROOT / "config"
 HUMANOID = CONFIG / "robots" / "humanoid28.toml"
 STRIDER = CONFIG / "robots" / "strider31.toml"
 SIM_TOML = CONFIG / "sim.toml"
-WPG = ROOT / "target" / "debug" / "wpg"
 DT = 0.01  # generator tick of the tests [s]
 
 
@@ -471,26 +472,6 @@ def test_cli_play_upright_and_fallen(tmp_path, humanoid):
 
 
 # -- live: joints.csv from the Rust generator -----------------------------------------------
-
-
-def generated(tmp_path_factory, scenario: str) -> Path:
-    """Run `wpg sim --scenario <scenario> --ik` into a temporary directory."""
-    if not WPG.exists():
-        message = f"{WPG} not built (cargo build --bins)"
-        if os.environ.get("WPG_REQUIRE_LIVE") == "1":
-            pytest.fail(message + " and WPG_REQUIRE_LIVE=1")
-        pytest.skip(message)
-    out = tmp_path_factory.mktemp(scenario)
-    r = subprocess.run([str(WPG), "sim", "--scenario", f"config/scenarios/{scenario}.toml",
-                        "--ik", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
-                       timeout=600)
-    assert r.returncode == 0, r.stdout + r.stderr
-    return out
-
-
-@pytest.fixture(scope="module")
-def steer10(tmp_path_factory) -> Path:
-    return generated(tmp_path_factory, "hardware_steer10")
 
 
 def test_hardware_steer10_walks_to_the_end_upright(steer10):
