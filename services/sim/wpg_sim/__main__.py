@@ -3,7 +3,8 @@
     python -m wpg_sim play DIR_OR_JOINTS_CSV [--trajectory trajectory.csv]
                            [--scenario S.toml | --robot R.toml [--sim sim.toml]] [--out sim.csv]
     python -m wpg_sim render DIR_OR_JOINTS_CSV --out walk.gif [--width W --height H --fps F
-                           --start S --end E --mp4 walk.mp4] [--scenario ... | --robot ...]
+                           --start S --end E --colors N --no-dither --mp4 walk.mp4]
+                           [--scenario ... | --robot ...]
     python -m wpg_sim serve [--scenario S.toml | --robot R.toml [--sim sim.toml]]
                            [--ticks issue|follow] [--realtime] [--record DIR]
                            [--connect ENDPOINT] [--mode peer|client] [--zenoh-config FILE]
@@ -66,6 +67,10 @@ def _parser() -> argparse.ArgumentParser:
     render.add_argument("--end", type=float, help="last rendered generator time [s]")
     render.add_argument("--after-fall", type=float, default=1.0, metavar="S",
                         help="keep rendering this long after a fall [s] (default 1)")
+    render.add_argument("--colors", type=int, default=255,
+                        help="GIF palette size, 2-256 (default 255)")
+    render.add_argument("--no-dither", action="store_true",
+                        help="no dithering: a smaller GIF, some banding")
     serve = sub.add_parser("serve", help="the simulated robot as a pipeline service over Zenoh "
                                          "(wpg_sim.service)")
     serve.add_argument("--scenario", type=Path,
@@ -163,13 +168,15 @@ def _render(args: argparse.Namespace) -> int:
         raise UsageError("--width and --height must be within 16..4096 px")
     if not args.fps > 0:
         raise UsageError("--fps must be positive")
+    if not 2 <= args.colors <= 256:
+        raise UsageError("--colors must be within 2..256")
     sim = Simulator(cfg)
     joints = playback.read_joints(joints_path, sim.joint_names)
     ref = playback.read_trajectory(trajectory) if trajectory is not None else None
     verdict, frames, fps = render.render(
         sim, joints, args.out, width=args.width, height=args.height, fps=args.fps,
         start_s=args.start, end_s=args.end, after_fall_s=args.after_fall, reference=ref,
-        mp4=args.mp4)
+        mp4=args.mp4, colors=args.colors, dither=not args.no_dither)
     print(f"{joints_path}: rendered {frames} frames of {args.width}x{args.height} at "
           f"{fps:g} fps to {args.out}" + (f" and {args.mp4}" if args.mp4 else ""))
     for line in verdict.lines():

@@ -93,10 +93,15 @@ def ensure_gl(verbose: bool = True) -> str:
 
 def render(sim, joints, out: Path | str, *, width: int = 480, height: int = 360,
            fps: float = 25.0, start_s: float | None = None, end_s: float | None = None,
-           after_fall_s: float = 1.0, reference=None, mp4: Path | str | None = None):
+           after_fall_s: float = 1.0, reference=None, mp4: Path | str | None = None,
+           colors: int = 255, dither: bool = True):
     """Play `joints` on `sim` and write every n-th tick's frame (n = round(1 / (fps · period)))
     to the GIF `out` (and the MP4 `mp4`). Frames from generator time `start_s` to `end_s` [s].
-    Returns ``(verdict, frames, effective fps)``."""
+    The GIF has one palette of `colors` (2-256) for the whole clip; dithering hides banding
+    but costs about half again in size (each frame's noise differs). Returns
+    ``(verdict, frames, effective fps)``."""
+    if not 2 <= colors <= 256:
+        raise ValueError(f"colors = {colors}: a GIF palette has 2 to 256 colours")
     import mujoco
     from PIL import Image, ImageDraw
 
@@ -148,11 +153,12 @@ def render(sim, joints, out: Path | str, *, width: int = 480, height: int = 360,
     if not frames:
         raise playback.PlaybackError("no frame in the requested time range")
     ms = round(1000.0 / fps_eff)
-    # One palette for the whole clip (from the first frame), dithered: no banding, no flicker.
-    palette = frames[0].quantize(colors=255, method=Image.Quantize.MEDIANCUT)
-    gif = [f.quantize(palette=palette, dither=Image.Dither.FLOYDSTEINBERG) for f in frames]
+    # One palette for the whole clip (from the first frame): no flicker between frames.
+    palette = frames[0].quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
+    how = Image.Dither.FLOYDSTEINBERG if dither else Image.Dither.NONE
+    gif = [f.quantize(palette=palette, dither=how) for f in frames]
     gif[0].save(out, save_all=True, append_images=gif[1:], duration=ms, loop=0,
-                optimize=False, disposal=1)
+                optimize=not dither, disposal=1)
     if mp4 is not None:
         _write_mp4(mp4, frames, fps_eff)
     return verdict, len(frames), fps_eff
