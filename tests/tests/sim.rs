@@ -7,6 +7,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use wpg::record::Table;
 use wpg_tests::{Proc, assert_same_file, bin, free_endpoint, root, scratch, service_pid};
 
 /// Time for a walk, the first one included (it may create the Python environment).
@@ -40,59 +41,36 @@ fn walk_in_physics(scenario: &str, dir: &Path) -> (std::process::ExitStatus, Str
     (status, up.output())
 }
 
-/// A CSV file as columns by name.
-struct Csv {
-    header: Vec<String>,
-    rows: Vec<Vec<String>>,
+/// A recorded file.
+fn table(path: &Path) -> Table {
+    Table::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-impl Csv {
-    fn read(path: &Path) -> Csv {
-        let text =
-            std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let mut lines = text.lines();
-        let header = lines.next().expect("header").split(',').map(str::to_owned).collect();
-        let rows = lines.map(|l| l.split(',').map(str::to_owned).collect()).collect();
-        Csv { header, rows }
-    }
-
-    fn col(&self, name: &str) -> usize {
-        self.header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"))
-    }
-
-    fn f(&self, row: &[String], name: &str) -> f64 {
-        row[self.col(name)].parse().unwrap_or_else(|_| panic!("{name}: {:?}", row[self.col(name)]))
-    }
-
-    /// The row of tick `tick`.
-    fn at_tick(&self, tick: u64) -> &[String] {
-        let c = self.col("tick");
-        self.rows.iter().find(|r| r[c] == tick.to_string()).expect("tick in the file")
-    }
+/// The last row's value of column `name` in `t`.
+fn last(t: &Table, name: &str) -> f64 {
+    *t.floats(name).last().unwrap_or_else(|| panic!("{name}: no rows"))
 }
 
 /// Horizontal CoM error [m] and heading error [deg] of the measured state at the end of the
 /// walk against the reference of the same tick, read from the recorded files (an independent
 /// route from the verdict the launcher prints).
 fn final_errors(dir: &Path) -> (f64, f64) {
-    let sim = Csv::read(&dir.join("sim.csv"));
-    let reference = Csv::read(&dir.join("trajectory.csv"));
-    let last = sim.rows.last().expect("sim.csv has rows");
-    let tick: u64 = last[sim.col("tick")].parse().unwrap();
-    let r = reference.at_tick(tick);
-    let e = (sim.f(last, "com_x") - reference.f(r, "com_x"))
-        .hypot(sim.f(last, "com_y") - reference.f(r, "com_y"));
-    let [x, y, z, w] = ["qx", "qy", "qz", "qw"].map(|c| sim.f(last, c));
+    let sim = table(&dir.join("sim.csv"));
+    let reference = table(&dir.join("trajectory.csv"));
+    let tick = *sim.column("tick").last().expect("sim.csv has rows");
+    let k =
+        reference.column("tick").iter().position(|t| *t == tick).expect("tick in trajectory.csv");
+    let at = |c: &str| reference.floats(c)[k];
+    let e = (last(&sim, "com_x") - at("com_x")).hypot(last(&sim, "com_y") - at("com_y"));
+    let [x, y, z, w] = ["qx", "qy", "qz", "qw"].map(|c| last(&sim, c));
     let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-    let d = yaw - reference.f(r, "heading");
+    let d = yaw - at("heading");
     (e, d.sin().atan2(d.cos()).to_degrees())
 }
 
 /// Every measured state upright (the `fallen` column is 0 throughout).
 fn never_fell(dir: &Path) -> bool {
-    let sim = Csv::read(&dir.join("sim.csv"));
-    let c = sim.col("fallen");
-    sim.rows.iter().all(|r| r[c] == "0")
+    table(&dir.join("sim.csv")).column("fallen").iter().all(|f| *f == "0")
 }
 
 /// A scenario walks to its end in physics through the network, with the CoM and heading on
@@ -226,8 +204,8 @@ fn a_push_far_too_large_is_detected_as_a_fall_and_exits_non_zero() {
     // The push starts at 2.0 s: the fall comes after it, within the walk.
     let t: f64 = fell["FELL at t = ".len()..].split(' ').next().unwrap().parse().unwrap();
     assert!((2.0..6.0).contains(&t), "{fell}");
-    let sim = Csv::read(&dir.join("sim.csv"));
-    assert_eq!(sim.rows.last().unwrap()[sim.col("fallen")], "1", "sim.csv ends fallen");
+    let fallen = table(&dir.join("sim.csv")).column("fallen").last().map(|f| f.to_string());
+    assert_eq!(fallen.as_deref(), Some("1"), "sim.csv ends fallen");
 }
 
 #[test]

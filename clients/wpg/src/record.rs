@@ -1,6 +1,8 @@
-//! The offline run's files: `trajectory.csv`, `footsteps.csv`, `joints.csv`.
+//! The offline run's files: `trajectory.csv`, `footsteps.csv`, `joints.csv` (written here,
+//! row by row), and [`Table`] to read them (and `zmp.csv`, `sim.csv`) back by column name.
 
 use std::io::{self, Write};
+use std::path::Path;
 
 use wpg_common::msgs::{CartesianRef, JointState};
 use wpg_footstep::Landing;
@@ -98,4 +100,59 @@ pub fn write_joints_row(w: &mut impl Write, j: &JointState) -> io::Result<()> {
         e.torso,
         e.posture
     )
+}
+
+/// A CSV file of these (comma-separated, a header line, no quoting), by column name.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Table {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+}
+
+impl Table {
+    pub fn read(path: &Path) -> io::Result<Table> {
+        let text = std::fs::read_to_string(path)?;
+        let mut lines = text.lines();
+        let header = lines.next().unwrap_or_default().split(',').map(str::to_owned).collect();
+        Ok(Table {
+            header,
+            rows: lines.map(|l| l.split(',').map(str::to_owned).collect()).collect(),
+        })
+    }
+
+    /// The index of column `name`.
+    pub fn index(&self, name: &str) -> Option<usize> {
+        self.header.iter().position(|h| h == name)
+    }
+
+    /// Column `name`'s cells (empty if there is no such column).
+    pub fn column(&self, name: &str) -> Vec<&str> {
+        match self.index(name) {
+            Some(c) => self.rows.iter().map(|r| r.get(c).map_or("", String::as_str)).collect(),
+            None => Vec::new(),
+        }
+    }
+
+    /// Column `name` as numbers: an empty or unparsable cell is NaN.
+    pub fn floats(&self, name: &str) -> Vec<f64> {
+        self.column(name).iter().map(|v| v.parse().unwrap_or(f64::NAN)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_table_reads_back_by_column_name() {
+        let path = std::env::temp_dir().join(format!("wpg-table-{}.csv", std::process::id()));
+        std::fs::write(&path, "tick,x,cop\n0,1.5,\n1,-2e-3,0.25\n").unwrap();
+        let t = Table::read(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(t.column("tick"), ["0", "1"]);
+        assert_eq!(t.floats("x"), [1.5, -0.002]);
+        let cop = t.floats("cop");
+        assert!(cop[0].is_nan() && cop[1] == 0.25);
+        assert!(t.column("nope").is_empty() && t.index("nope").is_none());
+    }
 }

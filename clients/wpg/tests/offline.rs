@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Vector2;
 use wpg::feasibility::{Sole, StepClass, classify, near_support_switch};
+use wpg::record::Table;
 use wpg::sim::{ScenarioRun, simulate};
 use wpg_common::config::Scenario;
 use wpg_common::geometry::{tangent, wrap_angle};
@@ -222,31 +223,6 @@ fn faster_gait_swings_less() {
     assert!((fast - 0.019).abs() < 0.003 && (slow - 0.027).abs() < 0.004, "{fast} {slow}");
 }
 
-/// A CSV file of `wpg sim`, by column name.
-struct Csv {
-    header: Vec<String>,
-    rows: Vec<Vec<String>>,
-}
-
-impl Csv {
-    fn read(path: &Path) -> Csv {
-        let text =
-            std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let mut lines = text.lines();
-        let header = lines.next().unwrap().split(',').map(str::to_owned).collect();
-        Csv { header, rows: lines.map(|l| l.split(',').map(str::to_owned).collect()).collect() }
-    }
-
-    fn column(&self, name: &str) -> Vec<&str> {
-        let c = self.header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no {name}"));
-        self.rows.iter().map(|r| r[c].as_str()).collect()
-    }
-
-    fn floats(&self, name: &str) -> Vec<f64> {
-        self.column(name).iter().map(|v| v.parse().unwrap_or(f64::NAN)).collect()
-    }
-}
-
 /// The signed margin [m] of `p` in the convex hull of `points`, by brute force: a pair of
 /// points is a hull edge when every point lies on its left; the margin is the least signed
 /// distance to those edges (the same convention as `feasibility::Polygon::margin`, computed
@@ -309,8 +285,8 @@ fn cart_table_bound_holds_in_zmp_csv_and_recomputed_from_trajectory_csv() {
         let name = path.file_stem().unwrap().to_string_lossy().into_owned();
         let dir = out.join(&name);
         wpg::sim::write_outputs(&s, &run, &dir, false).unwrap();
-        let zmp = Csv::read(&dir.join("zmp.csv"));
-        let traj = Csv::read(&dir.join("trajectory.csv"));
+        let zmp = Table::read(&dir.join("zmp.csv")).unwrap();
+        let traj = Table::read(&dir.join("trajectory.csv")).unwrap();
         assert_eq!(zmp.rows.len(), traj.rows.len(), "{name}");
         let stride = zmp.floats("stride");
         let (dt, grav) = (s.stack.gait.dt, s.stack.lateral.gravity);
