@@ -3,7 +3,7 @@
 //!
 //! A calibration walk (straight, a stride change, left and right turns up to 30°, a feet
 //! distance change, a stop) runs offline through the whole-body IK without compensation; the
-//! whole-body ZMP of the IK's motion (`wpg_wbik::whole_body_zmp`) minus the cart-table ZMP of
+//! whole-body ZMP of the IK's motion (`wpg_model::whole_body_zmp`) minus the cart-table ZMP of
 //! the same CoM motion is, at every single-support tick, the error e; the swing features φ of
 //! that tick come from the published feet and template CoM, exactly as the planner predicts
 //! them. W is the least-squares fit e ≈ W φ over the walk.
@@ -14,7 +14,7 @@ use wpg_common::config::{MultibodyConfig, Scenario, ScriptCommand, Stack, Trigge
 use wpg_common::geometry::rotate;
 use wpg_common::msgs::{CommandKind, FootPose, Side, Support};
 use wpg_footstep::multibody::{SWING_FEATURES, features_at, zmp_error};
-use wpg_wbik::{Stencil, ZmpSettings, whole_body_zmp};
+use wpg_model::{Stencil, ZmpSettings, whole_body_zmp};
 
 use crate::robot::RobotBody;
 use crate::sim::simulate;

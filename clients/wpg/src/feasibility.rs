@@ -264,7 +264,7 @@ pub struct GroundReaction {
 
 impl GroundReaction {
     /// From a centroidal sample of the joint motion.
-    pub fn of(s: &wpg_wbik::CentroidalSample) -> Self {
+    pub fn of(s: &wpg_model::CentroidalSample) -> Self {
         let f = s.linear_momentum_rate;
         let (fx, fy, fz) = (f.x, f.y, s.normal_force);
         let yaw_moment = match s.zmp {

@@ -265,7 +265,7 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
             let scenario = Scenario::load(path)?;
             eprintln!("walking {}: {}", path.display(), scenario.description);
             let names =
-                wpg_wbik::RobotModel::load(&scenario.stack.robot, &scenario.stack.robot_path)?
+                wpg_model::RobotModel::load(&scenario.stack.robot, &scenario.stack.robot_path)?
                     .joint_names()
                     .to_vec();
             let r = wpg::walk::walk(&up.session, &scenario, clock, record.as_deref(), &names).await;

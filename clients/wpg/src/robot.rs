@@ -7,7 +7,8 @@ use anyhow::{Context, Result};
 use wpg_common::config::RobotConfig;
 use wpg_common::msgs::{CartesianRef, JointState};
 use wpg_common::robot::GaitGeometry;
-use wpg_wbik::{RobotModel, WholeBodyIk};
+use wpg_model::RobotModel;
+use wpg_wbik::WholeBodyIk;
 
 /// A robot model loaded from its config and URDF.
 pub struct RobotBody {

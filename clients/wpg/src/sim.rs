@@ -16,7 +16,7 @@ use crate::plots::{self, PlotData};
 use crate::record;
 use crate::robot::{Ik, RobotBody};
 use crate::script::ScriptPlayer;
-use wpg_wbik::{ZmpSettings, whole_body_zmp};
+use wpg_model::{ZmpSettings, whole_body_zmp};
 
 /// Everything a scenario run produced, tick by tick.
 pub struct ScenarioRun {

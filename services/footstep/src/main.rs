@@ -22,8 +22,8 @@ use wpg_common::msgs::{
     AckOutcome, CartesianRef, Command, CommandAck, GaitState, Header, JointState, Snapshot, Tick,
 };
 use wpg_footstep::{Footstep, GaitModel, SNAPSHOT_FORMAT, TickEvents};
+use wpg_model::RobotModel;
 use wpg_node::{Health, NodeArgs, PeerWatch, Pub, StackArgs, Sub, now_ns};
-use wpg_wbik::RobotModel;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum Clock {

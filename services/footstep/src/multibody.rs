@@ -4,7 +4,7 @@
 //! The IK holds the whole-body CoM on the cart-table reference, but the swing leg accelerating
 //! below the CoM, and the body moving against it to hold the CoM, add an angular-momentum
 //! rate L̇_G: the whole-body ZMP differs from the cart-table ZMP by e = (−L̇_G,y, L̇_G,x)/(m g)
-//! (module doc of `wpg_wbik::centroidal`), about ±0.1 m fore-aft in a 0.28 m stride on
+//! (module doc of `wpg_model::centroidal`), about ±0.1 m fore-aft in a 0.28 m stride on
 //! humanoid28. The error follows the swing foot's motion, which the plan knows ahead: in the
 //! stance sole's frame (x along the sole, y left, z up), with a the swing foot's acceleration,
 //! Δ its offset from the template CoM and σ = +1 for the left swing foot, −1 for the right,

@@ -14,8 +14,8 @@ use wpg_common::keys::{self, Service};
 use wpg_common::msgs::{CartesianRef, LateralInput};
 use wpg_common::seq::{TickAction, tick_action};
 use wpg_lateral::PreviewController;
+use wpg_model::RobotModel;
 use wpg_node::{Health, NodeArgs, Pub, StackArgs, Stage};
-use wpg_wbik::RobotModel;
 
 #[derive(Parser)]
 #[command(

@@ -8,10 +8,12 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{Stepping, shipped_robot};
+use common::Stepping;
 use wpg_common::config::{IkConfig, IkSolver};
 use wpg_common::msgs::IkStatus;
-use wpg_wbik::{RobotModel, WholeBodyIk};
+use wpg_model::RobotModel;
+use wpg_model::test_support::shipped_robot;
+use wpg_wbik::WholeBodyIk;
 
 const TICKS: u64 = 2400;
 const WARMUP: u64 = 40;

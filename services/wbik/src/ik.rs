@@ -17,7 +17,7 @@
 //!   relative to the waist instead; ours is what the paper states ("keeping the torso
 //!   perpendicular to the ground") and does not depend on the waist's own error.
 //!   With `IkConfig::yaw_momentum` a second row holds the centroidal yaw momentum L_z = A_L,z·v (the z row of the centroidal momentum
-//!   matrix, [`crate::MomentumJacobian`]) at I_zz ω_waist, that of the robot turning rigidly
+//!   matrix, [`wpg_model::MomentumJacobian`]) at I_zz ω_waist, that of the robot turning rigidly
 //!   with the waist reference (I_zz its yaw inertia about the CoM, ω_waist =
 //!   `SagittalState::waist_yaw_rate`): the swinging legs' yaw momentum is taken up by the free
 //!   joints (the arms swing against the legs, as people's do) instead of by a yaw moment on
@@ -48,14 +48,13 @@ use std::time::{Duration, Instant};
 use nalgebra::{Isometry3, Matrix3xX, Matrix6xX, UnitQuaternion, Vector3};
 use wpg_common::config::{IkConfig, IkSolver};
 use wpg_common::msgs::{CartesianRef, Header, IkStatus, JointState, Pose, TaskErrors};
+use wpg_model::{
+    CentroidalModel, FrameId, KinematicsData, MomentumJacobian, RobotModel, integrate, log_so3,
+    quat_from_xyzw, quat_to_xyzw, scale_rotation,
+};
 
-use crate::centroidal::CentroidalModel;
-use crate::kinematics::{KinematicsData, integrate};
-use crate::model::{FrameId, RobotModel};
-use crate::momentum::MomentumJacobian;
 use crate::nullspace::NullspaceSolver;
 use crate::qp::{ClarabelStack, QpFailure};
-use crate::spatial::{log_so3, quat_from_xyzw, quat_to_xyzw, scale_rotation};
 use crate::stack::{LEVEL_NAMES, Stack, dot};
 
 /// A level counts as met when, after the tick, its task is within this distance of the

@@ -1,13 +1,11 @@
 //! Whole-body inverse kinematics of the hybrid walking pattern generator (Ruscelli et al.
 //! 2021, sec. 6.2, eq. 14): maps the Cartesian reference of a tick (CoM, both soles 6-D, waist
-//! orientation) onto the joints of any humanoid URDF.
+//! orientation) onto the joints of any humanoid URDF, on the robot model of [`wpg_model`]
+//! ([`RobotModel`](wpg_model::RobotModel), its kinematics and its centroidal momentum).
 //!
-//! - [`RobotModel`]: the URDF as a kinematic tree with a floating base, limits, home posture
-//!   and the gait's frames (read-only); [`RobotModel::gait_geometry`] measures
-//!   `wpg_common::robot::GaitGeometry` on it.
-//! - [`KinematicsData`]: forward kinematics, frame and CoM Jacobians (mutable workspace).
-//! - [`WholeBodyIk`]: the strict-priority stack feet / CoM + waist / torso roll / posture under
-//!   joint position and velocity limits, one [`WholeBodyIk::solve`] per tick.
+//! - [`WholeBodyIk`]: the strict-priority stack feet / CoM + waist / torso roll (with the
+//!   optional centroidal yaw momentum) / posture under joint position and velocity limits, one
+//!   [`WholeBodyIk::solve`] per tick; [`IkResult`] is what a tick publishes.
 //!
 //! Solvers (`IkConfig::solver`): `nullspace` (default: exact nested nullspaces with joint
 //! saturation, allocation-free), `clarabel` (interior-point QP per level) and `osqp` (ADMM QP
@@ -18,7 +16,8 @@
 //! ```no_run
 //! use std::path::Path;
 //! use wpg_common::config::{load, RobotConfig};
-//! use wpg_wbik::{RobotModel, WholeBodyIk};
+//! use wpg_model::RobotModel;
+//! use wpg_wbik::WholeBodyIk;
 //!
 //! let path = Path::new("config/robots/humanoid28.toml");
 //! let config: RobotConfig = load(path)?;
@@ -30,24 +29,11 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
-mod centroidal;
 mod ik;
-mod kinematics;
 mod linalg;
-mod model;
-mod momentum;
 mod nullspace;
 mod qp;
-mod spatial;
 mod stack;
 
-pub use centroidal::{
-    BaseAndJoints, CentroidalData, CentroidalError, CentroidalModel, CentroidalSample,
-    STANDARD_GRAVITY, Stencil, ZmpSettings, whole_body_zmp, zmp_from_momentum_rate,
-};
 pub use ik::{IkError, IkResult, LIMIT_TOLERANCE, TASK_TOLERANCE, WholeBodyIk};
-pub use kinematics::{KinematicsData, integrate};
-pub use model::{FrameId, ModelError, RobotModel, TaskFrames};
-pub use momentum::MomentumJacobian;
 pub use nullspace::RANK_EPS;
-pub use spatial::log_so3;

@@ -15,8 +15,9 @@ use wpg_common::keys::{self, Service};
 use wpg_common::msgs::{CartesianRef, IkStatus, JointState, RobotInfo};
 use wpg_common::seq::{TickAction, tick_action};
 use wpg_common::wire;
+use wpg_model::RobotModel;
 use wpg_node::{Health, NodeArgs, Pub, StackArgs, Stage};
-use wpg_wbik::{RobotModel, WholeBodyIk};
+use wpg_wbik::WholeBodyIk;
 
 #[derive(Parser)]
 #[command(

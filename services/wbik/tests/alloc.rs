@@ -5,9 +5,10 @@ mod common;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use common::{Stepping, shipped_robot};
+use common::Stepping;
 use wpg_common::config::{IkConfig, IkSolver};
 use wpg_common::msgs::IkStatus;
+use wpg_model::test_support::shipped_robot;
 use wpg_wbik::WholeBodyIk;
 
 struct Counting;

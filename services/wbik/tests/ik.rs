@@ -2,11 +2,13 @@
 
 mod common;
 
-use common::{Rng, Stepping, home_reference, random_posture, shipped_robot};
+use common::{Stepping, home_reference};
 use nalgebra::UnitQuaternion;
 use wpg_common::config::{IkConfig, IkSolver, JointOverride, RobotConfig};
 use wpg_common::msgs::{CartesianRef, IkStatus, TaskErrors};
-use wpg_wbik::{IkResult, RobotModel, TASK_TOLERANCE, WholeBodyIk};
+use wpg_model::RobotModel;
+use wpg_model::test_support::{Rng, random_posture, robot_config_path, shipped_robot};
+use wpg_wbik::{IkResult, TASK_TOLERANCE, WholeBodyIk};
 
 const DT: f64 = 0.01;
 
@@ -30,7 +32,7 @@ fn tolerance(solver: IkSolver) -> f64 {
 }
 
 fn humanoid28_with(edit: impl FnOnce(&mut RobotConfig)) -> (RobotConfig, RobotModel) {
-    let path = common::robot_config_path("humanoid28");
+    let path = robot_config_path("humanoid28");
     let mut config: RobotConfig = wpg_common::config::load(&path).unwrap();
     edit(&mut config);
     let model = RobotModel::load(&config, &path).unwrap();
@@ -231,14 +233,13 @@ fn position_limits_are_constraints_and_reported() {
 fn velocity_limits_are_constraints_and_reported() {
     // All joints limited to 0.3 rad/s; a 5 cm sideways CoM step needs more.
     let (config, model) = humanoid28_with(|c| {
-        let names: Vec<String> =
-            urdf_rs::read_file(c.urdf_path(&common::robot_config_path("humanoid28")))
-                .unwrap()
-                .joints
-                .iter()
-                .filter(|j| j.joint_type == urdf_rs::JointType::Revolute)
-                .map(|j| j.name.clone())
-                .collect();
+        let names: Vec<String> = urdf_rs::read_file(c.urdf_path(&robot_config_path("humanoid28")))
+            .unwrap()
+            .joints
+            .iter()
+            .filter(|j| j.joint_type == urdf_rs::JointType::Revolute)
+            .map(|j| j.name.clone())
+            .collect();
         for n in names {
             c.joints.insert(n, JointOverride { lower: None, upper: None, velocity: Some(0.3) });
         }
@@ -443,7 +444,7 @@ fn yaw_momentum_task_takes_the_legs_yaw_momentum_off_the_stance_foot() {
     let reference = |t: usize| stepping.reference(t as u64);
     let lz = |ik: &IkConfig| -> (Vec<f64>, f64) {
         let out = run(&model, ik, None, &reference, ticks);
-        let mut data = wpg_wbik::CentroidalData::new(&model);
+        let mut data = wpg_model::CentroidalData::new(&model);
         let pose = |r: &IkResult| {
             let p = &r.base;
             let [x, y, z, w] = p.orientation;
@@ -459,7 +460,7 @@ fn yaw_momentum_task_takes_the_legs_yaw_momentum_off_the_stance_foot() {
             let (pa, pb) = (pose(a), pose(b));
             let mut v = vec![0.0; model.nv()];
             let lin = (pb.translation.vector - pa.translation.vector) / DT;
-            let ang = wpg_wbik::log_so3(&(pb.rotation * pa.rotation.inverse())) / DT;
+            let ang = wpg_model::log_so3(&(pb.rotation * pa.rotation.inverse())) / DT;
             v[..3].copy_from_slice(lin.as_slice());
             v[3..6].copy_from_slice(ang.as_slice());
             for j in 0..model.nq() {

@@ -2,10 +2,12 @@
 
 mod common;
 
-use common::{Stepping, biped, shipped_robot};
+use common::Stepping;
 use wpg_common::config::{IkConfig, IkSolver, RobotConfig};
 use wpg_common::msgs::IkStatus;
-use wpg_wbik::{RobotModel, WholeBodyIk};
+use wpg_model::RobotModel;
+use wpg_model::test_support::{biped, shipped_robot};
+use wpg_wbik::WholeBodyIk;
 
 /// Largest errors over a run.
 #[derive(Debug, Default)]

@@ -1,10 +1,10 @@
 //! Forward kinematics, Jacobians and CoM against independent computations.
 
-mod common;
-
-use common::{Rng, biped, random_posture, shipped_robot};
 use nalgebra::{Isometry3, Matrix3xX, Matrix6xX, Translation3, UnitQuaternion, Vector3};
-use wpg_wbik::{KinematicsData, RobotModel, log_so3};
+use wpg_model::test_support::{
+    Rng, biped, fixture, load_robot, random_posture, robot_config_path, shipped_robot,
+};
+use wpg_model::{KinematicsData, RobotModel, log_so3};
 
 /// Models to test: the fixture biped and both shipped robots.
 fn models() -> Vec<(String, RobotModel)> {
@@ -82,12 +82,10 @@ fn frame_and_com_jacobians_match_central_differences() {
 
 #[test]
 fn com_equals_mass_weighted_link_coms_from_the_urdf() {
-    for path in [
-        common::fixture("biped.toml"),
-        common::robot_config_path("humanoid28"),
-        common::robot_config_path("strider31"),
-    ] {
-        let (config, model) = common::load_robot(&path);
+    for path in
+        [fixture("biped.toml"), robot_config_path("humanoid28"), robot_config_path("strider31")]
+    {
+        let (config, model) = load_robot(&path);
         let name = &config.name;
         let urdf = urdf_rs::read_file(config.urdf_path(&path)).unwrap();
         let mut rng = Rng::new(11);

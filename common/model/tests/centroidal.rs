@@ -1,17 +1,15 @@
 //! Centroidal momentum and whole-body ZMP against closed forms (a rigid body, a translating
 //! humanoid), an independent per-link finite-difference route, and frame changes.
 
-mod common;
-
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::path::Path;
 
-use common::{Rng, fixture, load_robot, random_posture, robot_config_path};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
 use wpg_common::config::RobotConfig;
 use wpg_common::msgs::Pose;
-use wpg_wbik::{
+use wpg_model::test_support::{Rng, fixture, load_robot, random_posture, robot_config_path};
+use wpg_model::{
     CentroidalData, CentroidalError, CentroidalModel, CentroidalSample, KinematicsData, RobotModel,
     STANDARD_GRAVITY, Stencil, ZmpSettings, integrate, log_so3, whole_body_zmp,
     zmp_from_momentum_rate,
@@ -339,7 +337,7 @@ fn sinusoidal_base_translation_gives_cart_table_zmp() {
 /// The model's link data seen by the independent route: for every URDF link with an
 /// `<inertial>`, its frame, mass [kg], inertial pose in the link frame and inertia [kg·m²]
 /// in the inertial frame, read straight from the URDF (no merging into bodies).
-struct UrdfLinks(Vec<(wpg_wbik::FrameId, f64, Isometry3<f64>, Matrix3<f64>)>);
+struct UrdfLinks(Vec<(wpg_model::FrameId, f64, Isometry3<f64>, Matrix3<f64>)>);
 
 impl UrdfLinks {
     fn read(config: &RobotConfig, path: &Path, model: &RobotModel) -> Self {
@@ -670,12 +668,12 @@ fn update_allocates_nothing() {
 
 #[test]
 fn momentum_matrix_maps_velocities_to_the_angular_momentum() {
-    // A_L·v (subtree sums, wpg_wbik::MomentumJacobian) against L_G summed body by body from
+    // A_L·v (subtree sums, wpg_model::MomentumJacobian) against L_G summed body by body from
     // the velocities (CentroidalData), random configurations and velocities of every robot;
     // and the yaw inertia against the definition.
     let mut rng = Rng::new(11);
     for (name, _, model, centroidal) in all_robots() {
-        let mut jac = wpg_wbik::MomentumJacobian::new(&model);
+        let mut jac = wpg_model::MomentumJacobian::new(&model);
         let mut a = nalgebra::Matrix3xX::zeros(model.nv());
         let mut data = CentroidalData::new(&model);
         let mut kin = KinematicsData::new(&model);

@@ -1,12 +1,10 @@
 //! The loader's typed errors name the element at fault.
 
-mod common;
-
 use std::path::PathBuf;
 
-use common::fixture;
 use wpg_common::config::{JointOverride, RobotConfig, load};
-use wpg_wbik::{ModelError, RobotModel};
+use wpg_model::test_support::fixture;
+use wpg_model::{ModelError, RobotModel};
 
 fn biped_config() -> (RobotConfig, PathBuf) {
     let path = fixture("biped.toml");

@@ -18,9 +18,8 @@
 
 use nalgebra::{Matrix3, Matrix3xX, Vector3};
 
-use crate::centroidal::CentroidalModel;
 use crate::kinematics::KinematicsData;
-use crate::model::{JointMotion, RobotModel};
+use crate::model::{CentroidalModel, JointMotion, RobotModel};
 
 /// Subtree sums of one body (module doc), world.
 #[derive(Clone, Copy, Debug)]

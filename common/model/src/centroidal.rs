@@ -92,7 +92,7 @@ use nalgebra::{Isometry3, Matrix3, SymmetricEigen, Translation3, Vector2, Vector
 use wpg_common::msgs::{JointState, Pose};
 
 use crate::kinematics::KinematicsData;
-use crate::model::{FrameId, JointMotion, RobotModel};
+use crate::model::{CentroidalModel, FrameId, JointMotion, RobotModel};
 use crate::spatial::{log_so3, quat_from_xyzw, urdf_pose};
 
 /// Standard gravity g [m/s²], the default of [`ZmpSettings`].
@@ -128,18 +128,8 @@ pub enum CentroidalError {
     BadBasePose { sample: usize },
 }
 
-/// The rotational inertias of a [`RobotModel`]'s bodies, read from its URDF (read-only, like
-/// the model; the mutable state is [`CentroidalData`]).
-#[derive(Clone, Debug)]
-pub struct CentroidalModel {
-    /// Per body (model order): rotational inertia I_b about the body's CoM, body axes [kg·m²].
-    inertia_body: Vec<Matrix3<f64>>,
-    /// Per body: a frame welded to it, whose pose gives the body's.
-    body_frame: Vec<FrameId>,
-    /// Per body: the body frame in that frame (the identity for the body's own link).
-    t_frame_body: Vec<Isometry3<f64>>,
-}
-
+// The struct is data only and defined in `model`, so that every `RobotModel` carries its own
+// without `model` depending on this module.
 impl CentroidalModel {
     /// Merge the `<inertial>` of every link of `urdf` into the bodies of `model` (built from
     /// that URDF). Checks every inertia tensor: finite, symmetric by construction, principal

@@ -1,6 +1,7 @@
 //! The robot model: a kinematic tree read from a URDF, with a 6-DoF floating base at the root
 //! link. Read-only after [`RobotModel::load`]; the mutable per-tick state lives in
-//! [`crate::KinematicsData`] and [`crate::WholeBodyIk`] (Pinocchio's model / data split).
+//! [`crate::KinematicsData`] and the IK's `wpg_wbik::WholeBodyIk` (Pinocchio's model / data
+//! split).
 //!
 //! - Bodies: the root link is body 0 (the floating base); every revolute, continuous or
 //!   prismatic joint starts a new body. Fixed joints are merged into their parent body: their
@@ -12,21 +13,20 @@
 //!   `RobotConfig::joints`; every movable joint needs a velocity limit, and every revolute or
 //!   prismatic one a position range (continuous joints have none).
 //! - Mimic tags are ignored: such a joint is an independent DoF held by the posture task.
+//!
+//! This module reads the URDF's tree and the config and needs no kinematics. The methods
+//! that do are defined after the modules they need: the base placement at home and
+//! [`RobotModel::gait_geometry`] in `geometry` (forward kinematics), [`CentroidalModel::new`]
+//! in `centroidal`, and [`RobotModel::load`] / [`RobotModel::from_urdf`] in `loader`, which
+//! run this module's part and then the other two.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use wpg_common::config::{ConfigError, RobotConfig};
-use wpg_common::msgs::FootPose;
-use wpg_common::robot::GaitGeometry;
 
-use crate::centroidal::CentroidalModel;
-use crate::kinematics::KinematicsData;
-use crate::spatial::{log_so3, urdf_pose};
-
-/// Tolerance of the flat-and-level check of the soles at home [rad] and [m].
-const SOLE_LEVEL_TOLERANCE: f64 = 1e-6;
+use crate::spatial::urdf_pose;
 
 /// A problem with the URDF or the robot config, naming the element concerned.
 #[derive(Debug, thiserror::Error)]
@@ -143,12 +143,28 @@ pub struct RobotModel {
     velocity: Vec<f64>,
     home: Vec<f64>,
     task_frames: TaskFrames,
-    sole_length: f64,
-    sole_width: f64,
+    pub(crate) sole_length: f64,
+    pub(crate) sole_width: f64,
     pub(crate) mass: f64,
-    t_world_base_home: Isometry3<f64>,
-    /// Rotational inertias of the bodies, from the same URDF.
-    centroidal: Option<CentroidalModel>,
+    /// Set by [`RobotModel::from_urdf`] after `RobotModel::build`.
+    pub(crate) t_world_base_home: Isometry3<f64>,
+    /// Rotational inertias of the bodies, from the same URDF; set by [`RobotModel::from_urdf`]
+    /// after `RobotModel::build`.
+    pub(crate) centroidal: Option<CentroidalModel>,
+}
+
+/// The rotational inertias of a [`RobotModel`]'s bodies, read from its URDF (read-only, like
+/// the model; the mutable state is [`crate::CentroidalData`]). Built by [`CentroidalModel::new`]
+/// (module `centroidal`, which documents the merge); every model carries its own,
+/// [`RobotModel::centroidal`].
+#[derive(Clone, Debug)]
+pub struct CentroidalModel {
+    /// Per body (model order): rotational inertia I_b about the body's CoM, body axes [kg·m²].
+    pub(crate) inertia_body: Vec<Matrix3<f64>>,
+    /// Per body: a frame welded to it, whose pose gives the body's.
+    pub(crate) body_frame: Vec<FrameId>,
+    /// Per body: the body frame in that frame (the identity for the body's own link).
+    pub(crate) t_frame_body: Vec<Isometry3<f64>>,
 }
 
 /// Limits of one joint after the robot config's overrides.
@@ -159,19 +175,10 @@ struct Limits {
 }
 
 impl RobotModel {
-    /// Read the robot config's URDF (`config.urdf`, relative to `config_path`) and build the
-    /// model: tree, limits with the config's overrides, home posture, task frames, and the base
-    /// placement of [`RobotModel::gait_geometry`]. Validates the config first.
-    pub fn load(config: &RobotConfig, config_path: &Path) -> Result<RobotModel, ModelError> {
-        config.validate(config_path)?;
-        let path = config.urdf_path(config_path);
-        let urdf = urdf_rs::read_file(&path)
-            .map_err(|e| ModelError::Urdf { path: path.clone(), message: e.to_string() })?;
-        Self::from_urdf(&urdf, config)
-    }
-
-    /// Build the model from a parsed URDF (see [`RobotModel::load`]).
-    pub fn from_urdf(
+    /// The tree of `urdf` with the config's limits, home posture, task frames and sole size:
+    /// everything [`RobotModel::from_urdf`] reads without kinematics. The base placement at
+    /// home (identity here) and the inertias (none) are left to it.
+    pub(crate) fn build(
         urdf: &urdf_rs::Robot,
         config: &RobotConfig,
     ) -> Result<RobotModel, ModelError> {
@@ -183,10 +190,6 @@ impl RobotModel {
         model.task_frames = model.resolve_task_frames(config)?;
         model.sole_length = config.sole.length_m;
         model.sole_width = config.sole.width_m;
-        model.t_world_base_home = model.place_base_at_home()?;
-        model.centroidal = Some(
-            CentroidalModel::new(&model, urdf).map_err(|e| ModelError::Inertias(e.to_string()))?,
-        );
         Ok(model)
     }
 
@@ -266,35 +269,6 @@ impl RobotModel {
         self.t_world_base_home
     }
 
-    /// The gait geometry measured on the model at home with the base at
-    /// [`RobotModel::t_world_base_home`]: CoM, sole poses, ankles in the sole frames, and the
-    /// sole size of `RobotConfig::sole`.
-    pub fn gait_geometry(&self) -> GaitGeometry {
-        let mut data = KinematicsData::new(self);
-        data.update(self, &self.t_world_base_home, &self.home);
-        let f = self.task_frames;
-        let foot = |id: FrameId| {
-            let t = data.t_world_frame(self, id);
-            let yaw = log_so3(&t.rotation).z;
-            let p = t.translation.vector;
-            FootPose { x: p.x, y: p.y, z: p.z, yaw }
-        };
-        let ankle_in_sole = |sole: FrameId, ankle: FrameId| {
-            let t_sole_ankle =
-                data.t_world_frame(self, sole).inverse() * data.t_world_frame(self, ankle);
-            t_sole_ankle.translation.vector.into()
-        };
-        GaitGeometry {
-            home_com: data.com().into(),
-            home_lsole: foot(f.left_sole),
-            home_rsole: foot(f.right_sole),
-            l_ankle_in_sole: ankle_in_sole(f.left_sole, f.left_ankle),
-            r_ankle_in_sole: ankle_in_sole(f.right_sole, f.right_ankle),
-            sole_length: self.sole_length,
-            sole_width: self.sole_width,
-        }
-    }
-
     fn apply_limits(
         &mut self,
         urdf: &urdf_rs::Robot,
@@ -356,41 +330,6 @@ impl RobotModel {
             waist: get("waist", &f.waist)?,
             torso: get("torso", &f.torso)?,
         })
-    }
-
-    /// The base pose of [`RobotModel::t_world_base_home`], after checking that the soles are
-    /// flat and level at home: same orientation, in one plane, the left one on the left.
-    fn place_base_at_home(&self) -> Result<Isometry3<f64>, ModelError> {
-        let mut data = KinematicsData::new(self);
-        data.update(self, &Isometry3::identity(), &self.home);
-        let t_base_lsole = data.t_world_frame(self, self.task_frames.left_sole);
-        let t_base_rsole = data.t_world_frame(self, self.task_frames.right_sole);
-        let tilt = log_so3(&(t_base_lsole.rotation.inverse() * t_base_rsole.rotation)).norm();
-        if tilt > SOLE_LEVEL_TOLERANCE {
-            return Err(ModelError::SolesNotLevel {
-                detail: format!("the sole frames differ in orientation by {tilt:.3e} rad"),
-            });
-        }
-        let rot_world_base = t_base_lsole.rotation.inverse();
-        let p_l = rot_world_base * t_base_lsole.translation.vector;
-        let p_r = rot_world_base * t_base_rsole.translation.vector;
-        let step = p_l.z - p_r.z;
-        if step.abs() > SOLE_LEVEL_TOLERANCE {
-            return Err(ModelError::SolesNotLevel {
-                detail: format!("the left sole is {step:.3e} m above the right sole's plane"),
-            });
-        }
-        if p_l.y <= p_r.y {
-            return Err(ModelError::SolesNotLevel {
-                detail: format!(
-                    "the left sole is not left of the right one in the sole frames \
-                     (y {:.4} m vs {:.4} m)",
-                    p_l.y, p_r.y
-                ),
-            });
-        }
-        let mid = 0.5 * (p_l + p_r);
-        Ok(Isometry3::from_parts(Translation3::from(-mid), rot_world_base))
     }
 }
 
