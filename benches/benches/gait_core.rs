@@ -12,8 +12,8 @@ use wpg_benches::interleaved_medians;
 use wpg_common::config::{Scenario, Stack};
 use wpg_common::msgs::{Command, CommandKind, LateralInput};
 use wpg_footstep::{Footstep, GaitModel, TickEvents};
-use wpg_lateral::ResolvingController;
-use wpg_sync::{Sync, compose};
+use wpg_lateral::{ResolvingController, compose};
+use wpg_sync::Sync;
 
 /// The gait core with the re-solving lateral controller.
 struct Baseline {

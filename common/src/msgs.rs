@@ -377,7 +377,7 @@ pub struct CartesianRef {
 }
 
 impl CartesianRef {
-    /// A buffer for `wpg_sync::compose` to fill.
+    /// A buffer for `wpg_lateral::compose` to fill.
     pub fn empty(header: Header, sagittal: SagittalState) -> Self {
         CartesianRef {
             header,

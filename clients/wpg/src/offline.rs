@@ -6,8 +6,8 @@ use wpg_common::config::{GaitParams, LateralParams, MultibodyConfig};
 use wpg_common::msgs::{CartesianRef, Command, GaitState, Header, LateralInput};
 use wpg_common::robot::GaitGeometry;
 use wpg_footstep::{Footstep, FootstepError, GaitModel, TickEvents};
-use wpg_lateral::{LateralError, PreviewController};
-use wpg_sync::{Sync, SyncError, compose};
+use wpg_lateral::{LateralError, PreviewController, compose};
+use wpg_sync::{Sync, SyncError};
 
 /// A tick that could not be computed.
 #[derive(Debug, thiserror::Error)]

@@ -1,5 +1,6 @@
 //! Lateral plane of the hybrid walking pattern generator (Ruscelli et al. 2021, sec. 4): ZMP
-//! preview control on the cart-table / LIPM model.
+//! preview control on the cart-table / LIPM model, and the composition of its CoM with the
+//! sagittal reference into the tick's Cartesian reference.
 //!
 //! - [`Lipm`]: the model of eq. 6-10, state x = [y, ẏ, ÿ], input the jerk u, ZOH period T.
 //! - [`PreviewProblem`]: the finite-horizon problem of eq. 11 and its constant gains K_fb,
@@ -10,6 +11,8 @@
 //!   to start when the gains of the two routes disagree or eq. 13 fails.
 //! - [`ResolvingController`]: the paper's procedure taken literally (assemble, factor and solve
 //!   the KKT system every tick), the benchmark baseline.
+//! - [`compose`]: the lateral stage's output, the controller's CoM (cart-table pattern plus
+//!   compensation) with the sagittal feet and waist yaw as a `CartesianRef` for the IK.
 //!
 //! Indexing of eq. 11 (it reproduces REFERENCE-CODE.md 11.4): window sample Y[i] is compared
 //! with C·x_{t+1+i}, the ZMP of the state i+1 ticks after this tick's jerk u_t, so sample 0 is
@@ -20,12 +23,14 @@
 //! `KktFactor`), which the paper does not mention.
 
 mod baseline;
+mod compose;
 mod controller;
 mod error;
 mod gains;
 mod lipm;
 
 pub use baseline::ResolvingController;
+pub use compose::compose;
 pub use controller::{
     GAIN_AGREEMENT_TOLERANCE, PreviewController, PreviewModel, PreviewOutput, check_window,
 };

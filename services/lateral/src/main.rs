@@ -13,7 +13,7 @@ use clap::Parser;
 use wpg_common::keys::{self, Service};
 use wpg_common::msgs::{CartesianRef, LateralInput};
 use wpg_common::seq::{TickAction, tick_action};
-use wpg_lateral::PreviewController;
+use wpg_lateral::{PreviewController, compose};
 use wpg_model::RobotModel;
 use wpg_node::{Health, NodeArgs, Pub, StackArgs, Stage};
 
@@ -59,7 +59,7 @@ impl Stage for LateralStage {
         let out = self
             .out
             .get_or_insert_with(|| CartesianRef::empty(msg.header.clone(), msg.sagittal.clone()));
-        wpg_sync::compose(&msg, &cart_table.pattern, &cart_table.compensation, out);
+        compose(&msg, &cart_table.pattern, &cart_table.compensation, out);
         self.last = Some(tick);
         health.set_degraded(None);
         Some(out)

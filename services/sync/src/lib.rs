@@ -1,18 +1,15 @@
 //! Synchronisation of the two planes (Ruscelli et al. 2021, sec. 5, Fig. 3-4): α_lat is
-//! driven by α_sag, the ZMP preview window is built from the footholds the sagittal plane
-//! plans, and the preview controller's CoM is joined with the sagittal reference into the
-//! full Cartesian reference (CoM, both feet 6-D, waist orientation) in the world frame.
+//! driven by α_sag, and the ZMP preview window is built from the footholds the sagittal plane
+//! plans; [`lateral_offset`] measures a point in the lateral plane of the walking frame.
 //!
-//! The sync service calls [`Sync::preview`] on every `GaitState`; the lateral service calls
-//! [`compose`] after its preview-control update, so one tick flows footstep → sync →
-//! lateral → wbik without a round trip.
+//! The sync service calls [`Sync::preview`] on every `GaitState` and forwards the window with
+//! the sagittal reference; the lateral service joins its preview controller's CoM with that
+//! reference (`wpg_lateral::compose`), so one tick flows footstep → sync → lateral → wbik
+//! without a round trip.
 
 use nalgebra::Vector2;
-use wpg_common::geometry::{left_normal, yaw_quaternion};
-use wpg_common::msgs::{
-    CartTableState, CartesianRef, FootPose, GaitState, LateralInput, Pose, SagittalState,
-    ZmpSegment,
-};
+use wpg_common::geometry::left_normal;
+use wpg_common::msgs::{GaitState, LateralInput, SagittalState, ZmpSegment};
 
 /// Why a gait state cannot be turned into a preview window.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -155,37 +152,10 @@ fn slide(
     }
 }
 
-fn foot_pose(f: &FootPose) -> Pose {
-    Pose { position: [f.x, f.y, f.z], orientation: yaw_quaternion(f.yaw) }
-}
-
-/// Join the preview controller's CoM with the sagittal reference (DESIGN §2): the CoM is the
-/// cart-table CoM pattern plus the second stage's multibody compensation, on both axes, at the
-/// constant height `com_z`; feet and waist yaw come from the sagittal plane.
-pub fn compose(
-    input: &LateralInput,
-    cart_table: &CartTableState,
-    compensation: &CartTableState,
-    out: &mut CartesianRef,
-) {
-    let s = &input.sagittal;
-    out.header.clone_from(&input.header);
-    out.sagittal.clone_from(s);
-    out.alpha_lat = input.alpha_lat;
-    out.cart_table = *cart_table;
-    out.compensation = *compensation;
-    let (c, d) = (cart_table, compensation);
-    out.com = [c.com[0] + d.com[0], c.com[1] + d.com[1], s.com_z];
-    out.com_vel = [c.com_vel[0] + d.com_vel[0], c.com_vel[1] + d.com_vel[1], 0.0];
-    out.t_world_lsole = foot_pose(&s.lfoot);
-    out.t_world_rsole = foot_pose(&s.rfoot);
-    out.waist_orientation = yaw_quaternion(s.waist_yaw);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use wpg_common::msgs::{Header, PreviewWindow, Support, WalkState, ZmpPlan};
+    use wpg_common::msgs::{FootPose, Header, PreviewWindow, Support, WalkState, ZmpPlan};
 
     fn sagittal(phase_tick: u32, phase_ticks: u32) -> SagittalState {
         let foot = FootPose { x: 0.0, y: 0.1, z: 0.0, yaw: 0.0 };
@@ -295,34 +265,5 @@ mod tests {
             Err(SyncError::BadSegment { index: 0, .. })
         ));
         assert!(matches!(sync.preview(&gait(1, 1, vec![]), &mut out), Err(SyncError::EmptyPlan)));
-    }
-
-    #[test]
-    fn composition_takes_the_cart_table_com_and_the_sagittal_feet() {
-        let mut input = empty_input();
-        input.sagittal.waist_yaw = std::f64::consts::FRAC_PI_2;
-        let ct =
-            CartTableState { com: [0.98, 2.0], com_vel: [-0.1, 0.29], ..CartTableState::default() };
-        let mut out = CartesianRef::empty(Header::new("r", 0, 0.01, 0), input.sagittal.clone());
-        let comp = CartTableState {
-            com: [0.01, -0.005],
-            com_vel: [0.02, 0.0],
-            ..CartTableState::default()
-        };
-        compose(&input, &ct, &CartTableState::default(), &mut out);
-        assert_eq!(out.com, [0.98, 2.0, 0.9]);
-        assert_eq!(out.com_vel, [-0.1, 0.29, 0.0]);
-        // The second stage's offset adds to the pattern.
-        compose(&input, &ct, &comp, &mut out);
-        assert_eq!(out.com, [0.99, 1.995, 0.9]);
-        assert!((out.com_vel[0] + 0.08).abs() < 1e-15 && out.com_vel[1] == 0.29);
-        assert_eq!(out.compensation, comp);
-        assert_eq!(out.t_world_lsole.position, [0.0, 0.1, 0.0]);
-        // the waist yaw: quaternion of a quarter turn about z
-        let h = std::f64::consts::FRAC_1_SQRT_2;
-        assert!(
-            (out.waist_orientation[2] - h).abs() < 1e-15
-                && (out.waist_orientation[3] - h).abs() < 1e-15
-        );
     }
 }
