@@ -227,7 +227,7 @@ def test_golden_preview_window_samples() -> None:
 
 
 def test_golden_reference_com_is_the_pattern_plus_the_compensation() -> None:
-    # CartesianRef.com = cart_table.com + compensation.com (wpg_sync::compose), at com_z.
+    # CartesianRef.com = cart_table.com + compensation.com (wpg_lateral::compose), at com_z.
     r = wire.decode_cartesian_ref(golden("CartesianRef"))
     assert r.cart_table.com == (1.2, -0.24)
     assert r.compensation.com == (0.004, -0.001)

@@ -1,4 +1,4 @@
-"""The whole-body ZMP of ``zmp.csv`` (``services/wbik/src/centroidal.rs``: centroidal momentum
+"""The whole-body ZMP of ``zmp.csv`` (``common/model/src/centroidal.rs``: centroidal momentum
 rate of the IK's motion) against MuJoCo's inverse dynamics of the same recorded motion.
 
 The route here shares nothing with the Rust code but the recorded ``joints.csv``: MuJoCo's own
