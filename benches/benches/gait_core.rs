@@ -13,12 +13,12 @@ use wpg_common::config::{Scenario, Stack};
 use wpg_common::msgs::{Command, CommandKind, LateralInput};
 use wpg_footstep::{Footstep, GaitModel, TickEvents};
 use wpg_lateral::{ResolvingController, compose};
-use wpg_sync::Sync;
+use wpg_sync::Synchronizer;
 
 /// The gait core with the re-solving lateral controller.
 struct Baseline {
     footstep: Footstep,
-    sync: Sync,
+    sync: Synchronizer,
     lateral: ResolvingController,
     gait: wpg_common::msgs::GaitState,
     input: LateralInput,
@@ -37,7 +37,7 @@ impl Baseline {
         let home_com = [geometry.home_com[0], geometry.home_com[1]];
         let lateral =
             ResolvingController::new(&stack.lateral, stack.gait.dt, h_com, home_com).unwrap();
-        let sync = Sync::new(stack.lateral.horizon);
+        let sync = Synchronizer::new(stack.lateral.horizon);
         let gait = footstep.empty_state();
         let input = LateralInput::empty(gait.header.clone(), gait.sagittal.clone(), sync.horizon());
         let reference =

@@ -14,8 +14,9 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Stamp carried by every per-tick message.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Stamp carried by every per-tick message. Its `clone_from` reuses the robot name's buffer
+/// (the per-tick path copies headers without allocating).
+#[derive(Debug, PartialEq, Serialize, Deserialize)]
 pub struct Header {
     /// Robot name: the `{robot}` segment of every key expression.
     pub robot: String,
@@ -26,6 +27,19 @@ pub struct Header {
     /// Wall-clock time the tick was issued by its clock [ns since the UNIX epoch], carried
     /// unchanged down the chain so each hop can measure its latency; 0 in offline runs.
     pub origin_ns: u64,
+}
+
+impl Clone for Header {
+    fn clone(&self) -> Self {
+        Header { robot: self.robot.clone(), tick: self.tick, t: self.t, origin_ns: self.origin_ns }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        self.robot.clone_from(&source.robot);
+        self.tick = source.tick;
+        self.t = source.t;
+        self.origin_ns = source.origin_ns;
+    }
 }
 
 impl Header {
@@ -313,7 +327,7 @@ pub struct LateralInput {
 }
 
 impl LateralInput {
-    /// A buffer for `wpg_sync::Sync::preview` to fill, with room for a window of `horizon`.
+    /// A buffer for `wpg_sync::Synchronizer::preview` to fill, with room for a window of `horizon`.
     pub fn empty(header: Header, sagittal: SagittalState, horizon: u32) -> Self {
         LateralInput {
             header,

@@ -17,7 +17,7 @@ pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").canonicalize().expect("repository root")
 }
 
-/// A built binary of the workspace (`wpg`, `wpg-footstep`, …), next to the test executable's
+/// A built binary of the workspace (`wpg`, `wpg-stages`), next to the test executable's
 /// `deps/` directory.
 pub fn bin(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test executable");

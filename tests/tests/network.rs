@@ -25,24 +25,42 @@ fn same_files(a: &std::path::Path, b: &std::path::Path) {
     }
 }
 
-/// `wpg up --walk SCENARIO` on the external lockstep clock, recording into `net`.
-fn walk_recorded(scenario: &str, net: &std::path::Path, endpoint: &str) -> Proc {
+/// The shipped deployments of the pipeline on one host (deploy/): all stages in one process,
+/// gait | body, a process per stage.
+const DEPLOYMENTS: [&str; 3] =
+    ["deploy/compose.toml", "deploy/compose.split.toml", "deploy/compose.per-stage.toml"];
+
+/// `wpg up --compose COMPOSE --walk SCENARIO` on the external lockstep clock, recording into
+/// `net`.
+fn walk_recorded(compose: &str, scenario: &str, net: &std::path::Path, endpoint: &str) -> Proc {
     let net = net.to_str().unwrap();
     Proc::spawn(
         &bin("wpg"),
-        &["up", "--walk", scenario, "--external-clock", "--record", net, "--router", endpoint],
+        &[
+            "up",
+            "--compose",
+            compose,
+            "--walk",
+            scenario,
+            "--external-clock",
+            "--record",
+            net,
+            "--router",
+            endpoint,
+        ],
     )
 }
 
-#[test]
-fn networked_run_equals_the_offline_run_bit_for_bit() {
-    // paper_fig10 through the four services on an external lockstep clock, the commands sent
-    // as teleop commands by the launcher's driver, recorded from what the pipeline publishes.
-    let dir = scratch("equal");
+/// paper_fig10 through the stages deployed by `compose` on an external lockstep clock, the
+/// commands sent as teleop commands by the launcher's driver, recorded from what the pipeline
+/// publishes: the files of the offline run, byte for byte.
+fn network_equals_offline(compose: &str) {
+    let name = std::path::Path::new(compose).file_stem().unwrap().to_string_lossy().into_owned();
+    let dir = scratch(&format!("equal-{name}"));
     let endpoint = free_endpoint();
     let scenario = "config/scenarios/paper_fig10.toml";
     let net = dir.join("net");
-    let mut up = walk_recorded(scenario, &net, &endpoint);
+    let mut up = walk_recorded(compose, scenario, &net, &endpoint);
     let status = up.wait(Duration::from_secs(240));
     let log = up.output();
     assert!(status.success(), "{log}");
@@ -50,10 +68,30 @@ fn networked_run_equals_the_offline_run_bit_for_bit() {
     let off = dir.join("off");
     offline(scenario, &off);
     same_files(&off, &net);
-    // Every service stopped cleanly.
-    for s in ["footstep", "sync", "lateral", "wbik"] {
-        assert!(log.contains(&format!("{s} │ stopped (exit status: 0)")), "{s}:\n{log}");
+    // Every process stopped cleanly.
+    let c = wpg::compose::Compose::load(&wpg_tests::root().join(compose)).unwrap();
+    for p in c.processes.iter().filter(|p| p.enabled(&[])) {
+        assert!(
+            log.contains(&format!("{} │ stopped (exit status: 0)", p.name)),
+            "{}:\n{log}",
+            p.name
+        );
     }
+}
+
+#[test]
+fn networked_run_in_one_process_equals_the_offline_run_bit_for_bit() {
+    network_equals_offline(DEPLOYMENTS[0]);
+}
+
+#[test]
+fn networked_run_in_two_processes_equals_the_offline_run_bit_for_bit() {
+    network_equals_offline(DEPLOYMENTS[1]);
+}
+
+#[test]
+fn networked_run_in_a_process_per_stage_equals_the_offline_run_bit_for_bit() {
+    network_equals_offline(DEPLOYMENTS[2]);
 }
 
 #[test]
@@ -63,7 +101,7 @@ fn networked_run_at_1khz_equals_the_offline_run() {
     let endpoint = free_endpoint();
     let scenario = "config/scenarios/walk_1khz.toml";
     let net = dir.join("net");
-    let mut up = walk_recorded(scenario, &net, &endpoint);
+    let mut up = walk_recorded(DEPLOYMENTS[0], scenario, &net, &endpoint);
     assert!(up.wait(Duration::from_secs(300)).success(), "{}", up.output());
     assert!(
         up.output().contains("10 steps landed, 0 references and 0 joint messages lost"),
@@ -75,22 +113,29 @@ fn networked_run_at_1khz_equals_the_offline_run() {
     same_files(&off, &net);
 }
 
-/// Kill `service` with SIGKILL once the walk is under way, and check that the walk holds,
-/// is reported, resumes when the launcher has restarted it, and still equals the offline run.
-fn kill_and_resume(service: &str) {
-    let dir = scratch(&format!("kill-{service}"));
+/// Kill process `process` of deployment `compose` with SIGKILL once the walk is under way,
+/// and check that the walk holds, is reported, resumes when the launcher has restarted the
+/// process, and still equals the offline run.
+fn kill_and_resume(compose: &str, process: &str) {
+    let dir = scratch(&format!("kill-{process}-{}", compose.len()));
     let endpoint = free_endpoint();
-    let scenario = "config/scenarios/hardware_steer10.toml";
+    // 32 steps: after the restart the lockstep walk lasts long enough (seconds, not a few
+    // hundred milliseconds) for the teleop's re-sent command to find the restarted stage.
+    let scenario = "config/scenarios/straight32.toml";
     let net = dir.join("net");
-    let up = walk_recorded(scenario, &net, &endpoint);
+    let c = wpg::compose::Compose::load(&wpg_tests::root().join(compose)).unwrap();
+    let services =
+        c.processes.iter().find(|p| p.name == process).expect("process").services.clone();
+    let has_footstep = services.iter().any(|s| s == "footstep");
+    let up = walk_recorded(compose, scenario, &net, &endpoint);
     up.wait_for("step 3 landed", STARTUP);
-    let pid = service_pid(&up, service).expect("pid");
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL)
-        .unwrap();
-    // A teleop command put while the footstep service is down is lost on the wire; the client
-    // re-sends it (same id) until the restarted service takes it. It asks for the feet
-    // distance the walk already has, so the run must still equal the offline one.
-    let resent = (service == "footstep").then(|| {
+    // An operator's teleop, connected before the crash: a command it puts while the footstep
+    // stage is down is lost on the wire; it re-sends it (same id) until the restarted stage
+    // takes it. It asks for the feet distance the walk already has, so the run must still
+    // equal the offline one.
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
+    let resent = has_footstep.then(|| {
         let endpoint = endpoint.clone();
         let stack = wpg_common::config::Scenario::load(&wpg_tests::root().join(scenario))
             .expect("scenario")
@@ -100,27 +145,38 @@ fn kill_and_resume(service: &str) {
             tokio::runtime::Runtime::new().unwrap().block_on(async {
                 let session = wpg_node::NodeArgs::peer_of(&endpoint).open().await.unwrap();
                 let mut teleop = wpg::teleop::Teleop::new(&session, "humanoid28").await.unwrap();
+                ready_tx.send(()).unwrap();
+                go_rx.recv().unwrap();
                 let ack = teleop.request(CommandKind::FeetDistance { distance }).await;
                 session.close().await.unwrap();
                 ack.map(|a| (a, distance))
             })
         })
     });
-    up.wait_for(&format!("{service} │ restarting"), Duration::from_secs(10));
-    // The others noticed (liveliness) and the footstep service holds the walk meanwhile —
-    // unless the footstep service itself was killed: then nobody issues ticks.
-    if service != "footstep" {
+    if has_footstep {
+        ready_rx.recv().unwrap();
+    }
+    let pid = service_pid(&up, process).expect("pid");
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL)
+        .unwrap();
+    go_tx.send(()).ok();
+    up.wait_for(&format!("{process} │ restarting"), Duration::from_secs(10));
+    // The scheduler noticed (liveliness) and holds the walk meanwhile — unless it was killed
+    // with the footstep stage: then nobody issues ticks.
+    if !has_footstep {
         up.wait_for("holding the walk at tick", Duration::from_secs(10));
-        // `wpg status` reports it while it lasts, or the restarted service's fresh counters.
+        // `wpg status` reports it while it lasts, or the restarted stages' fresh counters.
         let mut status =
             Proc::spawn(&bin("wpg"), &["status", "--connect", &endpoint, "--window", "1.2"]);
         assert!(status.wait(Duration::from_secs(20)).success(), "{}", status.output());
         let table = status.output();
-        assert!(table.contains("robot humanoid28") && table.contains(service), "{table}");
+        assert!(table.contains("robot humanoid28") && table.contains(&services[0]), "{table}");
     }
     up.wait_for("resuming after tick", Duration::from_secs(30));
     if let Some(resent) = resent {
-        let (ack, distance) = resent.join().unwrap().expect("acknowledged after the restart");
+        let (ack, distance) = resent.join().unwrap().unwrap_or_else(|e| {
+            panic!("not acknowledged after the restart: {e:#}\n{}", up.output())
+        });
         assert!(
             matches!(ack.outcome, AckOutcome::Accepted { .. })
                 && ack.requested == Some(CommandKind::FeetDistance { distance }),
@@ -130,7 +186,7 @@ fn kill_and_resume(service: &str) {
     let mut up = up;
     assert!(up.wait(Duration::from_secs(120)).success(), "{}", up.output());
     let log = up.output();
-    assert!(log.contains("10 steps landed, 0 references and 0 joint messages lost"), "{log}");
+    assert!(log.contains("32 steps landed, 0 references and 0 joint messages lost"), "{log}");
     let off = dir.join("off");
     offline(scenario, &off);
     same_files(&off, &net);
@@ -138,17 +194,32 @@ fn kill_and_resume(service: &str) {
 
 #[test]
 fn killed_lateral_is_restarted_and_the_walk_resumes_exactly() {
-    kill_and_resume("lateral");
+    kill_and_resume(DEPLOYMENTS[2], "lateral");
 }
 
 #[test]
 fn killed_wbik_is_restarted_and_the_walk_resumes_exactly() {
-    kill_and_resume("wbik");
+    kill_and_resume(DEPLOYMENTS[2], "wbik");
 }
 
 #[test]
 fn killed_footstep_resumes_from_its_snapshot() {
-    kill_and_resume("footstep");
+    kill_and_resume(DEPLOYMENTS[2], "footstep");
+}
+
+#[test]
+fn killed_body_process_is_restarted_and_the_walk_resumes_exactly() {
+    kill_and_resume(DEPLOYMENTS[1], "body");
+}
+
+#[test]
+fn killed_gait_process_resumes_from_its_snapshot() {
+    kill_and_resume(DEPLOYMENTS[1], "gait");
+}
+
+#[test]
+fn killed_all_in_one_process_resumes_exactly() {
+    kill_and_resume(DEPLOYMENTS[0], "pipeline");
 }
 
 #[test]
@@ -198,12 +269,12 @@ fn two_hosts_joined_through_the_router() {
         gait.output(),
         body.output()
     );
-    assert!(!gait.output().contains("lateral │ started"), "lateral runs on the body host only");
     assert!(
-        body.output().contains("lateral │ started") && body.output().contains("wbik │ started"),
-        "{}",
-        body.output()
+        !gait.output().contains("body │ started"),
+        "lateral and wbik run on the body host only"
     );
+    assert!(body.output().contains("body │ started"), "{}", body.output());
+    assert!(!body.output().contains("gait │ started"), "{}", body.output());
     assert!(body.terminate(Duration::from_secs(20)).success(), "{}", body.output());
     let off = dir.join("off");
     offline(scenario, &off);
@@ -296,7 +367,9 @@ fn teleop_status_echo_and_bad_commands() {
     assert!(s.success() && out.contains("stop accepted"), "{out}");
     assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
     let log = up.output();
-    for service in ["footstep", "sync", "lateral", "wbik"] {
-        assert!(log.contains(&format!("{service} │ stopped (exit status: 0)")), "{log}");
+    let c = wpg::compose::Compose::load(&wpg_tests::root().join(DEPLOYMENTS[0])).unwrap();
+    for process in c.processes.iter().filter(|p| p.profiles.is_empty()) {
+        let name = &process.name;
+        assert!(log.contains(&format!("{name} │ stopped (exit status: 0)")), "{log}");
     }
 }

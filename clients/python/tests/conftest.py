@@ -14,7 +14,7 @@ REPO = Path(__file__).resolve().parents[3]
 GOLDEN = REPO / "common" / "tests" / "golden"
 #: Where `cargo build --bins` puts the Rust binaries.
 BIN_DIR = Path(os.environ.get("WPG_BIN_DIR", REPO / "target" / "debug"))
-BINARIES = ("wpg", "wpg-footstep", "wpg-sync", "wpg-lateral", "wpg-wbik")
+BINARIES = ("wpg", "wpg-stages")
 
 
 def missing_binaries() -> List[str]:

@@ -308,7 +308,12 @@ def test_launcher_stops_cleanly_on_sigterm(pipeline: Pipeline) -> None:
         pytest.fail(f"wpg up still running 30 s after SIGTERM:\n{pipeline.log_tail()}")
     log = pipeline.log.read_text(errors="replace")
     assert code == 0, pipeline.log_tail()
-    for service in keys.PIPELINE:
-        assert any(line.split() == [service, "│", "stopped", "(exit", "status:", "0)"]
-                   for line in log.splitlines()), f"{service} did not stop cleanly:\n{pipeline.log_tail()}"
+    # Every process the launcher started (the stages share processes by the compose file)
+    # stopped with status 0.
+    started = {line.split()[0] for line in log.splitlines()
+               if line.split()[1:3] == ["│", "started"]}
+    assert started, pipeline.log_tail()
+    for process in started:
+        assert any(line.split() == [process, "│", "stopped", "(exit", "status:", "0)"]
+                   for line in log.splitlines()), f"{process} did not stop cleanly:\n{pipeline.log_tail()}"
     assert "killing" not in log

@@ -1,12 +1,21 @@
 //! The compose file of `wpg up` (`deploy/*.toml`): which services to run, with which
 //! arguments, environment, dependencies and restart policy, on which host, joined through
-//! which router endpoint.
+//! which router endpoint, and which of the pipeline's stages share a process.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 use wpg_common::config::{ConfigError, load};
+use wpg_common::keys::Service;
+
+/// The program that runs the pipeline's stages (`wpg-stages --stages …`).
+pub const STAGES_PROGRAM: &str = "wpg-stages";
+
+/// Whether a service of this name is a stage of the pipeline (run by [`STAGES_PROGRAM`]).
+pub fn is_stage(name: &str) -> bool {
+    Service::PIPELINE.iter().any(|s| s.name() == name)
+}
 
 /// `deploy/compose.toml`.
 #[derive(Clone, Debug, Deserialize)]
@@ -87,13 +96,19 @@ pub enum Restart {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ServiceConfig {
-    /// Program: a file next to the `wpg` executable, a name on PATH, or a path.
+    /// Program: a file next to the `wpg` executable, a name on PATH, or a path. Not for the
+    /// pipeline's stages (footstep, sync, lateral, wbik), which `wpg-stages` runs.
     #[serde(default)]
     pub program: Option<String>,
     /// Or a Python module, run as `python -m MODULE` in the compose file's `[python]`
     /// environment.
     #[serde(default)]
     pub python: Option<String>,
+    /// Stages only: the process it runs in; stages naming the same process share it (one
+    /// Zenoh session, messages handed over in the process). Default: a process of its own,
+    /// named after the stage.
+    #[serde(default)]
+    pub process: Option<String>,
     /// Arguments before the ones the launcher adds (stack files, router endpoint).
     #[serde(default)]
     pub args: Vec<String>,
@@ -117,13 +132,43 @@ impl ServiceConfig {
     }
 }
 
-/// A compose file, checked: hosts exist, dependencies exist and have no cycle.
+/// One OS process the launcher runs: a program with one service, or `wpg-stages` with the
+/// stages that share it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Process {
+    pub name: String,
+    /// Its services; stages in data-flow order.
+    pub services: Vec<String>,
+    pub host: String,
+    pub restart: Restart,
+    pub profiles: Vec<String>,
+    /// Services of other processes that must be alive before it starts.
+    pub depends_on: Vec<String>,
+    /// Arguments before the launcher's (its services' `args`, in order).
+    pub args: Vec<String>,
+    pub env: BTreeMap<String, String>,
+}
+
+impl Process {
+    /// Whether it runs the pipeline's stages.
+    pub fn runs_stages(&self) -> bool {
+        self.services.iter().all(|s| is_stage(s))
+    }
+
+    /// Whether it runs when the `active` profiles are enabled.
+    pub fn enabled(&self, active: &[String]) -> bool {
+        self.profiles.is_empty() || self.profiles.iter().any(|p| active.contains(p))
+    }
+}
+
+/// A compose file, checked: hosts exist, dependencies exist and have no cycle, the stages
+/// sharing a process agree on where and how it runs.
 #[derive(Clone, Debug)]
 pub struct Compose {
     pub path: PathBuf,
     pub file: ComposeFile,
-    /// Service names in a dependency-respecting start order.
-    pub order: Vec<String>,
+    /// Its processes in a dependency-respecting start order.
+    pub processes: Vec<Process>,
 }
 
 impl Compose {
@@ -149,7 +194,23 @@ impl Compose {
             }
         }
         for (name, s) in &file.services {
+            let stage = is_stage(name);
             match (&s.program, &s.python) {
+                (None, None) if stage => {}
+                _ if stage => {
+                    return Err(err(
+                        format!("services.{name}"),
+                        format!(
+                            "{name} is a stage of the pipeline, run by {STAGES_PROGRAM}: no `program` or `python`"
+                        ),
+                    ));
+                }
+                _ if s.process.is_some() => {
+                    return Err(err(
+                        format!("services.{name}.process"),
+                        "only the pipeline's stages (footstep, sync, lateral, wbik) share processes".into(),
+                    ));
+                }
                 (Some(_), None) => {}
                 (None, Some(_)) if file.python.is_some() => {}
                 (None, Some(_)) => {
@@ -193,32 +254,13 @@ impl Compose {
                 }
             }
         }
-        // Kahn's algorithm; ties broken by name for a stable order.
-        let mut order = Vec::new();
-        let mut done = BTreeSet::new();
-        while done.len() < file.services.len() {
-            let ready: Vec<&String> = file
-                .services
-                .iter()
-                .filter(|(n, s)| {
-                    !done.contains(*n) && s.depends_on.iter().all(|d| done.contains(d))
-                })
-                .map(|(n, _)| n)
-                .collect();
-            if ready.is_empty() {
-                let left: Vec<_> =
-                    file.services.keys().filter(|n| !done.contains(*n)).cloned().collect();
-                return Err(err(
-                    "services".into(),
-                    format!("dependency cycle among {}", left.join(", ")),
-                ));
-            }
-            for n in ready {
-                done.insert(n.clone());
-                order.push(n.clone());
-            }
-        }
-        Ok(Compose { path: path.to_owned(), file, order })
+        let processes = processes(&file).map_err(|(key, msg)| err(key, msg))?;
+        Ok(Compose { path: path.to_owned(), file, processes })
+    }
+
+    /// The process that runs service `name`.
+    pub fn process_of(&self, name: &str) -> Option<&Process> {
+        self.processes.iter().find(|p| p.services.iter().any(|s| s == name))
     }
 
     /// A path of the compose file, resolved against its directory.
@@ -232,34 +274,158 @@ impl Compose {
     }
 }
 
+/// The services grouped into processes, checked, in a start order that respects the
+/// dependencies between processes (Kahn's algorithm, ties broken by name). Errors: (key,
+/// message).
+fn processes(file: &ComposeFile) -> Result<Vec<Process>, (String, String)> {
+    let mut by_name: BTreeMap<String, Process> = BTreeMap::new();
+    // Stages in data-flow order, then the other services.
+    let stages =
+        Service::PIPELINE.iter().map(|s| s.name()).filter(|n| file.services.contains_key(*n));
+    let others = file.services.keys().map(String::as_str).filter(|n| !is_stage(n));
+    for name in stages.chain(others) {
+        let s = &file.services[name];
+        let process = s.process.clone().unwrap_or_else(|| name.to_owned());
+        match by_name.get_mut(&process) {
+            None => {
+                by_name.insert(
+                    process.clone(),
+                    Process {
+                        name: process.clone(),
+                        services: vec![name.to_owned()],
+                        host: s.host.clone(),
+                        restart: s.restart,
+                        profiles: s.profiles.clone(),
+                        depends_on: Vec::new(),
+                        args: s.args.clone(),
+                        env: s.env.clone(),
+                    },
+                );
+            }
+            Some(p) => {
+                let key = format!("services.{name}");
+                let first = &p.services[0];
+                if !is_stage(name) {
+                    return Err((
+                        key,
+                        format!("its name is that of the stages' process {process:?}"),
+                    ));
+                }
+                if p.host != s.host || p.restart != s.restart || p.profiles != s.profiles {
+                    return Err((
+                        key,
+                        format!(
+                            "shares process {process:?} with {first}: host, restart and profiles must be the same"
+                        ),
+                    ));
+                }
+                for (k, v) in &s.env {
+                    if p.env.get(k).is_some_and(|old| old != v) {
+                        return Err((
+                            format!("{key}.env.{k}"),
+                            format!("{first} sets it otherwise in process {process:?}"),
+                        ));
+                    }
+                    p.env.insert(k.clone(), v.clone());
+                }
+                p.services.push(name.to_owned());
+                p.args.extend(s.args.iter().cloned());
+            }
+        }
+    }
+    // Dependencies across processes.
+    for p in by_name.values_mut() {
+        let mut deps: Vec<String> = p
+            .services
+            .iter()
+            .flat_map(|s| file.services[s].depends_on.iter().cloned())
+            .filter(|d| !p.services.contains(d))
+            .collect();
+        deps.sort();
+        deps.dedup();
+        p.depends_on = deps;
+    }
+    let owner = |service: &str| {
+        by_name.values().find(|p| p.services.iter().any(|s| s == service)).map(|p| p.name.clone())
+    };
+    let mut order: Vec<Process> = Vec::new();
+    let mut done = BTreeSet::new();
+    while done.len() < by_name.len() {
+        let ready: Vec<String> = by_name
+            .values()
+            .filter(|p| {
+                !done.contains(&p.name)
+                    && p.depends_on.iter().all(|d| owner(d).is_some_and(|o| done.contains(&o)))
+            })
+            .map(|p| p.name.clone())
+            .collect();
+        if ready.is_empty() {
+            let left: Vec<_> = by_name.keys().filter(|n| !done.contains(*n)).cloned().collect();
+            return Err((
+                "services".into(),
+                format!("dependency cycle among the processes {}", left.join(", ")),
+            ));
+        }
+        for n in ready {
+            done.insert(n.clone());
+            order.push(by_name[&n].clone());
+        }
+    }
+    Ok(order)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    /// A process: its name and its services.
+    type Grouping = (&'static str, &'static [&'static str]);
+
+    /// Each shipped file's processes in start order, without the profiles'.
+    const SHIPPED: [(&str, &[Grouping]); 4] = [
+        ("compose.toml", &[("pipeline", &["footstep", "sync", "lateral", "wbik"])]),
+        ("compose.split.toml", &[("body", &["lateral", "wbik"]), ("gait", &["footstep", "sync"])]),
+        (
+            "compose.per-stage.toml",
+            &[
+                ("lateral", &["lateral"]),
+                ("sync", &["sync"]),
+                ("wbik", &["wbik"]),
+                ("footstep", &["footstep"]),
+            ],
+        ),
+        (
+            "compose.multihost.toml",
+            &[("body", &["lateral", "wbik"]), ("gait", &["footstep", "sync"])],
+        ),
+    ];
+
     #[test]
-    fn shipped_compose_files_load_in_dependency_order() {
-        for f in ["compose.toml", "compose.multihost.toml"] {
+    fn shipped_compose_files_group_the_stages_into_processes_in_dependency_order() {
+        for (f, expected) in SHIPPED {
             let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy").join(f);
             let c = Compose::load(&path).unwrap_or_else(|e| panic!("{e}"));
-            let pos = |n: &str| c.order.iter().position(|x| x == n).unwrap();
-            for (name, s) in &c.file.services {
-                for d in &s.depends_on {
-                    assert!(pos(d) < pos(name), "{f}: {d} before {name}");
+            let always: Vec<(&str, Vec<&str>)> = c
+                .processes
+                .iter()
+                .filter(|p| p.enabled(&[]))
+                .map(|p| (p.name.as_str(), p.services.iter().map(String::as_str).collect()))
+                .collect();
+            let expected: Vec<(&str, Vec<&str>)> =
+                expected.iter().map(|(n, s)| (*n, s.to_vec())).collect();
+            assert_eq!(always, expected, "{f}");
+            let pos = |service: &str| {
+                c.processes.iter().position(|p| p.services.iter().any(|s| s == service)).unwrap()
+            };
+            for p in &c.processes {
+                for d in &p.depends_on {
+                    assert!(pos(d) < pos(&p.services[0]), "{f}: {d} before {}", p.name);
                 }
             }
-            // The four gait services always, the simulated robot with the "sim" profile.
-            let always: Vec<_> =
-                c.order.iter().filter(|n| c.file.services[*n].enabled(&[])).collect();
-            assert_eq!(
-                always,
-                ["lateral", "sync", "wbik", "footstep"]
-                    .map(String::from)
-                    .iter()
-                    .collect::<Vec<_>>(),
-                "{f}"
-            );
-            let sim = &c.file.services["sim"];
-            assert!(sim.enabled(&["sim".into()]) && !sim.enabled(&[]), "{f}");
+            // The simulated robot runs with the "sim" profile only, after the IK.
+            let sim = c.process_of("sim").unwrap();
+            assert!(sim.enabled(&["sim".into()]) && !sim.enabled(&[]) && !sim.runs_stages(), "{f}");
+            assert!(pos("wbik") < pos("sim"), "{f}");
             assert!(c.resolve(&c.file.stack.robot).exists(), "{f}: robot file");
         }
     }
@@ -289,7 +455,7 @@ mod tests {
     #[test]
     fn the_edit_helper_keeps_a_valid_file_valid() {
         let c = edited(|t| t).unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(c.order.len(), c.file.services.len());
+        assert_eq!(c.processes.len(), 2);
     }
 
     #[test]
@@ -298,8 +464,36 @@ mod tests {
             t.replace("python = \"wpg_sim\"", "python = \"wpg_sim\"\nprogram = \"x\"")
         });
         assert!(e.contains("services.sim") && e.contains("exactly one of"), "{e}");
-        let e = error_of(|t| t.replace("program = \"wpg-sync\"", ""));
-        assert!(e.contains("services.sync") && e.contains("exactly one of"), "{e}");
+        let e = error_of(|t| t.replace("python = \"wpg_sim\"", ""));
+        assert!(e.contains("services.sim") && e.contains("exactly one of"), "{e}");
+    }
+
+    #[test]
+    fn a_stage_has_no_program_and_only_stages_share_processes() {
+        let e = error_of(|t| t.replace("[services.sync]\n", "[services.sync]\nprogram = \"x\"\n"));
+        assert!(e.contains("services.sync") && e.contains("stage of the pipeline"), "{e}");
+        let e = error_of(|t| {
+            t.replace("python = \"wpg_sim\"", "python = \"wpg_sim\"\nprocess = \"pipeline\"")
+        });
+        assert!(
+            e.contains("services.sim.process") && e.contains("only the pipeline's stages"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn stages_sharing_a_process_agree_on_host_and_restart() {
+        let e = error_of(|t| t.replacen("restart = \"on-failure\"", "restart = \"always\"", 1));
+        assert!(e.contains("shares process \"pipeline\"") && e.contains("host, restart"), "{e}");
+    }
+
+    #[test]
+    fn a_dependency_cycle_between_processes_is_refused() {
+        // wbik alone, waiting for the process of footstep, which waits for wbik.
+        let e = error_of(|t| {
+            t.replacen("process = \"pipeline\"\n", "process = \"ik\"\ndepends_on = [\"sync\"]\n", 1)
+        });
+        assert!(e.contains("dependency cycle among the processes"), "{e}");
     }
 
     #[test]

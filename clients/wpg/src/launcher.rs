@@ -49,7 +49,7 @@ pub struct Up {
     pub session: zenoh::Session,
     pub robot: String,
     shutdown: watch::Sender<bool>,
-    supervisors: Vec<(String, tokio::task::JoinHandle<()>)>,
+    supervisors: Vec<(crate::compose::Process, tokio::task::JoinHandle<()>)>,
     _cache: Option<LastValueCache>,
 }
 
@@ -161,62 +161,77 @@ impl Up {
             }
         }
         let mut python = None;
-        for name in up.compose.order.clone() {
-            let cfg = up.compose.file.services[&name].clone();
-            if !here(&cfg.host) || !cfg.enabled(&opts.profiles) {
+        for process in up.compose.processes.clone() {
+            if !here(&process.host) || !process.enabled(&opts.profiles) {
                 continue;
             }
-            for dep in &cfg.depends_on {
-                let service = Service::from_name(dep);
-                wait_alive(&peers, service, dep, DEPENDENCY_TIMEOUT, None).await?;
+            for dep in &process.depends_on {
+                wait_alive(&peers, Service::from_name(dep), dep, DEPENDENCY_TIMEOUT, None).await?;
             }
             let endpoint = up
                 .compose
-                .router_for(&cfg.host)
+                .router_for(&process.host)
                 .unwrap_or(crate::launcher::DEFAULT_ENDPOINT)
                 .to_owned();
-            let mut launch = match (&cfg.program, &cfg.python) {
-                (Some(program), _) => Launch {
-                    program: program_path(program),
-                    args: Vec::new(),
-                    env: cfg.env.clone(),
-                },
-                (None, Some(module)) => {
-                    if python.is_none() {
-                        let compose = up.compose.clone();
-                        python = Some(
-                            tokio::task::spawn_blocking(move || {
-                                crate::python_env::ensure(&compose)
-                            })
-                            .await??,
-                        );
-                    }
-                    let mut env = cfg.env.clone();
-                    // Log lines as they come, not when a pipe buffer fills.
-                    env.insert("PYTHONUNBUFFERED".into(), "1".into());
-                    Launch {
-                        program: python.clone().expect("set above"),
-                        args: vec!["-m".into(), module.clone()],
-                        env,
-                    }
+            let first = &up.compose.file.services[&process.services[0]];
+            let mut launch = if process.runs_stages() {
+                Launch {
+                    program: program_path(crate::compose::STAGES_PROGRAM),
+                    args: vec!["--stages".into(), process.services.join(",")],
+                    env: process.env.clone(),
                 }
-                (None, None) => unreachable!("Compose::load checks a service has a program"),
+            } else {
+                match (&first.program, &first.python) {
+                    (Some(program), _) => Launch {
+                        program: program_path(program),
+                        args: Vec::new(),
+                        env: process.env.clone(),
+                    },
+                    (None, Some(module)) => {
+                        if python.is_none() {
+                            let compose = up.compose.clone();
+                            python = Some(
+                                tokio::task::spawn_blocking(move || {
+                                    crate::python_env::ensure(&compose)
+                                })
+                                .await??,
+                            );
+                        }
+                        let mut env = process.env.clone();
+                        // Log lines as they come, not when a pipe buffer fills.
+                        env.insert("PYTHONUNBUFFERED".into(), "1".into());
+                        Launch {
+                            program: python.clone().expect("set above"),
+                            args: vec!["-m".into(), module.clone()],
+                            env,
+                        }
+                    }
+                    (None, None) => unreachable!("Compose::load checks a service has a program"),
+                }
             };
-            launch.args.extend(cfg.args.iter().cloned());
+            launch.args.extend(process.args.iter().cloned());
             launch.args.extend(stack_args.iter().cloned());
             launch.args.extend(["--connect".into(), endpoint]);
-            if opts.external_clock && name == "footstep" {
+            if opts.external_clock && process.services.iter().any(|s| s == "footstep") {
                 launch.args.extend(["--clock".into(), "external".into()]);
             }
-            launch.args.extend(opts.extra_args.get(&name).into_iter().flatten().cloned());
-            let handle =
-                tokio::spawn(supervise(name.clone(), cfg.restart, launch, up.shutdown.subscribe()));
-            up.supervisors.push((name, handle));
+            for service in &process.services {
+                launch.args.extend(opts.extra_args.get(service).into_iter().flatten().cloned());
+            }
+            let handle = tokio::spawn(supervise(
+                process.name.clone(),
+                process.restart,
+                launch,
+                up.shutdown.subscribe(),
+            ));
+            up.supervisors.push((process, handle));
         }
         // Everything this host runs must be up before we report ready.
-        for (name, handle) in &up.supervisors {
-            wait_alive(&peers, Service::from_name(name), name, DEPENDENCY_TIMEOUT, Some(handle))
-                .await?;
+        for (process, handle) in &up.supervisors {
+            for name in &process.services {
+                let service = Service::from_name(name);
+                wait_alive(&peers, service, name, DEPENDENCY_TIMEOUT, Some(handle)).await?;
+            }
         }
         Ok(up)
     }
@@ -224,9 +239,9 @@ impl Up {
     /// Stop every service (the tick source first) and close the sessions.
     pub async fn stop(self) -> Result<()> {
         let _ = self.shutdown.send(true);
-        for (name, handle) in self.supervisors.into_iter().rev() {
+        for (process, handle) in self.supervisors.into_iter().rev() {
             if let Err(e) = handle.await {
-                eprintln!("{name:>9} │ supervisor failed: {e}");
+                eprintln!("{:>9} │ supervisor failed: {e}", process.name);
             }
         }
         self.session.close().await.map_err(|e| anyhow!("closing the session: {e}"))?;

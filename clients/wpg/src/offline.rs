@@ -7,7 +7,7 @@ use wpg_common::msgs::{CartesianRef, Command, GaitState, Header, LateralInput};
 use wpg_common::robot::GaitGeometry;
 use wpg_footstep::{Footstep, FootstepError, GaitModel, TickEvents};
 use wpg_lateral::{LateralError, PreviewController, compose};
-use wpg_sync::{Sync, SyncError};
+use wpg_sync::{SyncError, Synchronizer};
 
 /// A tick that could not be computed.
 #[derive(Debug, thiserror::Error)]
@@ -23,7 +23,7 @@ pub enum PipelineError {
 /// The gait core: the three plane libraries and their message buffers.
 pub struct Pipeline {
     pub footstep: Footstep,
-    pub sync: Sync,
+    pub sync: Synchronizer,
     pub lateral: PreviewController,
     gait: GaitState,
     input: LateralInput,
@@ -48,7 +48,7 @@ impl Pipeline {
         let model = GaitModel::new(gait, geometry, lateral).with_multibody(multibody);
         let footstep = Footstep::new(robot, model)?;
         let lateral = PreviewController::new(lateral, dt, h_com, home_com)?;
-        let sync = Sync::new(lateral.model().horizon() as u32);
+        let sync = Synchronizer::new(lateral.model().horizon() as u32);
         let gait = footstep.empty_state();
         let header = Header::new(robot, 0, dt, 0);
         let input = LateralInput::empty(header.clone(), gait.sagittal.clone(), sync.horizon());

@@ -3,8 +3,12 @@
 //! liveliness tokens and peer watching, the last-value cache that lets a restarted service
 //! resume, and the periodic health report.
 //!
-//! The gait and IK algorithms never see this crate: each service's `main.rs` uses it to wire
-//! its library to the network.
+//! The gait and IK algorithms never see this crate: they are stages
+//! (`wpg_common::stage::Stage`) that [`runtime`] hosts, with the tick [`scheduler`], in the
+//! processes `wpg-stages` runs.
+
+pub mod runtime;
+pub mod scheduler;
 
 use std::collections::BTreeSet;
 use std::marker::PhantomData;
@@ -15,7 +19,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{Context, Result, anyhow};
 use tokio::sync::watch;
 use wpg_common::keys::{self, Service};
-use wpg_common::msgs::{Header, ServiceStatus, Stamped};
+use wpg_common::msgs::{Header, ServiceStatus};
 use wpg_common::seq::{Continuity, SequenceMonitor};
 use wpg_common::wire::{self, Message, WireError};
 use zenoh::bytes::Encoding;
@@ -374,10 +378,14 @@ impl Health {
     /// Record the latency of this tick's output, measured from the tick's origin stamp.
     pub fn output(&mut self, header: &Header) {
         if header.origin_ns != 0 {
-            let us = now_ns().saturating_sub(header.origin_ns) as f64 / 1e3;
-            if self.latencies_us.len() < self.latencies_us.capacity() {
-                self.latencies_us.push(us);
-            }
+            self.latency(now_ns().saturating_sub(header.origin_ns) as f64 / 1e3);
+        }
+    }
+
+    /// Record one latency [µs] (kept up to the buffer's capacity per report period).
+    pub fn latency(&mut self, us: f64) {
+        if self.latencies_us.len() < self.latencies_us.capacity() {
+            self.latencies_us.push(us);
         }
     }
 
@@ -430,65 +438,6 @@ impl Health {
         self.period_start = Instant::now();
         self.period_ticks = 0;
         self.publisher.put(&status)
-    }
-}
-
-/// One per-tick stage of the pipeline (sync, lateral, wbik): one input message in, at most
-/// one output message out.
-pub trait Stage: Send + 'static {
-    type Input: Message;
-    type Output: Message + Stamped + Send;
-    /// Handle one input; the output to publish, if any. Problems go to `health`.
-    fn handle(&mut self, input: Self::Input, health: &mut Health) -> Option<&Self::Output>;
-}
-
-/// Serve `stage` on every message of `input_key`, publishing its outputs with `output`,
-/// until Ctrl-C or SIGTERM. The work runs inside the subscriber's callback, on the thread
-/// that received the sample, and publishes synchronously — no hand-over to another thread,
-/// as zenoh's own latency examples do.
-pub async fn serve<S: Stage>(
-    session: &Session,
-    input_key: String,
-    output: Pub<S::Output>,
-    health: Health,
-    stage: S,
-) -> Result<()> {
-    let state = Mutex::new((stage, output, health));
-    let subscriber = session
-        .declare_subscriber(input_key.clone())
-        .callback(move |sample: Sample| {
-            let mut guard = state.lock().unwrap_or_else(|p| p.into_inner());
-            let (stage, output, health) = &mut *guard;
-            match wire::decode::<S::Input>(&sample.payload().to_bytes()) {
-                Ok(input) => {
-                    if let Some(out) = stage.handle(input, health) {
-                        if let Err(e) = output.put(out) {
-                            health.set_degraded(Some(format!("{e:#}")));
-                        }
-                        health.output(out.header());
-                    }
-                }
-                Err(e) => health.set_degraded(Some(format!("undecodable input: {e}"))),
-            }
-            if let Err(e) = health.maybe_report() {
-                eprintln!("[{}] health report: {e:#}", health.service);
-            }
-        })
-        .await
-        .map_err(|e| anyhow!("declaring a subscriber on {input_key}: {e}"))?;
-    shutdown_signal().await;
-    drop(subscriber);
-    Ok(())
-}
-
-/// The process exit code of a service's run, reporting an error with the service's name.
-pub fn exit_code(service: Service, result: Result<()>) -> std::process::ExitCode {
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("[{service}] error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
     }
 }
 

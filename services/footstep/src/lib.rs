@@ -1,7 +1,8 @@
 //! Sagittal plane of the hybrid walking pattern generator (Ruscelli et al. 2021, sec. 3, 6.1,
 //! 7): virtual-constraint stepping driven by the phase variable α_sag, online footstep
 //! generation at every impact, steering, the walking state machine and the teleop command
-//! intake. A pure library: the `footstep` service binary only wires it to Zenoh.
+//! intake. A pure library: [`FootstepStage`] is its pipeline stage, which the runtime
+//! (`wpg-node`, `wpg-stages`) wires to the network.
 //!
 //! One [`Footstep::next_tick`] per generator tick turns the commands received during the
 //! tick into acknowledgements and produces the tick's [`GaitState`]: the sagittal CoM point,
@@ -21,6 +22,7 @@ pub mod limits;
 pub mod machine;
 pub mod multibody;
 pub mod plan;
+mod stage;
 pub mod template;
 pub mod trajectory;
 
@@ -34,6 +36,7 @@ use wpg_common::msgs::{
 use crate::machine::{StopRequest, on_phase_end, on_stop};
 use crate::plan::side_index;
 pub use crate::plan::{GaitModel, PlanInput, SteerLimit, StepKind, StepPlan, plan_step};
+pub use crate::stage::FootstepStage;
 use crate::trajectory::WaistTurn;
 
 /// A foot touching down.
@@ -737,7 +740,9 @@ impl Footstep {
             self.zmp_cache = Some((self.plan_version, plan));
         }
         if let Some((_, plan)) = &self.zmp_cache {
-            out.zmp_plan.clone_from(plan);
+            // Field by field: `Vec::clone_from` reuses the buffers (the derived one would not).
+            out.zmp_plan.segments.clone_from(&plan.segments);
+            out.zmp_plan.compensation.clone_from(&plan.compensation);
         }
     }
 

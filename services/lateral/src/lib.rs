@@ -28,6 +28,7 @@ mod controller;
 mod error;
 mod gains;
 mod lipm;
+mod stage;
 
 pub use baseline::ResolvingController;
 pub use compose::compose;
@@ -40,3 +41,4 @@ pub use gains::{
     closed_loop_eigenvalues, relative_difference,
 };
 pub use lipm::Lipm;
+pub use stage::LateralStage;

@@ -2,10 +2,14 @@
 //! driven by α_sag, and the ZMP preview window is built from the footholds the sagittal plane
 //! plans; [`lateral_offset`] measures a point in the lateral plane of the walking frame.
 //!
-//! The sync service calls [`Sync::preview`] on every `GaitState` and forwards the window with
-//! the sagittal reference; the lateral service joins its preview controller's CoM with that
-//! reference (`wpg_lateral::compose`), so one tick flows footstep → sync → lateral → wbik
-//! without a round trip.
+//! The sync stage ([`SyncStage`]) calls [`Synchronizer::preview`] on every `GaitState` and
+//! forwards the window with the sagittal reference; the lateral stage joins its preview
+//! controller's CoM with that reference (`wpg_lateral::compose`), so one tick flows
+//! footstep → sync → lateral → wbik without a round trip.
+
+mod stage;
+
+pub use stage::SyncStage;
 
 use nalgebra::Vector2;
 use wpg_common::geometry::left_normal;
@@ -36,14 +40,14 @@ pub fn alpha_lat(s: &SagittalState) -> f64 {
 
 /// Builds preview windows of a fixed horizon.
 #[derive(Clone, Debug)]
-pub struct Sync {
+pub struct Synchronizer {
     horizon: u32,
 }
 
-impl Sync {
+impl Synchronizer {
     /// `horizon`: N, the preview length of the lateral controller [samples].
     pub fn new(horizon: u32) -> Self {
-        Sync { horizon }
+        Synchronizer { horizon }
     }
 
     pub fn horizon(&self) -> u32 {
@@ -215,7 +219,7 @@ mod tests {
             ramp([0.1, 0.1], [0.1, -0.1], 8),
             ramp([0.1, -0.1], [0.2, -0.1], 32),
         ];
-        let sync = Sync::new(200);
+        let sync = Synchronizer::new(200);
         let mut out = empty_input();
         // Tick 11 of the step: 10 samples behind, i.e. the ramp along the sole from its 3rd.
         sync.preview(&gait(11, 40, plan.clone()), &mut out).unwrap();
@@ -237,7 +241,7 @@ mod tests {
         sync.preview(&gait(1, 40, plan.clone()), &mut out).unwrap();
         assert_eq!(out.window.segments[0], plan[0]);
         // A window shorter than the plan cuts the last piece it reaches.
-        let short = Sync::new(50);
+        let short = Synchronizer::new(50);
         short.preview(&gait(1, 40, plan.clone()), &mut out).unwrap();
         assert_eq!(out.window.segments.len(), 4);
         assert_eq!(out.window.segments[3], ramp([0.1, -0.1], plan[3].sample(1), 2));
@@ -245,7 +249,7 @@ mod tests {
 
     #[test]
     fn malformed_plans_are_refused() {
-        let sync = Sync::new(50);
+        let sync = Synchronizer::new(50);
         let mut out = empty_input();
         let bad = gait(1, 10, vec![ramp([f64::NAN, 0.0], [0.0, 0.0], 10)]);
         assert!(matches!(

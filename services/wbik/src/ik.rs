@@ -120,6 +120,25 @@ pub struct IkResult {
 }
 
 impl IkResult {
+    /// Write this result into the `JointState` message `out`, stamped with `header`, reusing
+    /// `out`'s buffers (allocation-free once they have grown).
+    pub fn write_joint_state(&self, header: &Header, out: &mut JointState) {
+        out.header.clone_from(header);
+        out.base = self.base;
+        out.q.clone_from(&self.q);
+        out.q_vel.clone_from(&self.q_vel);
+        out.errors = self.errors;
+        out.at_position_limit.clone_from(&self.at_position_limit);
+        out.at_velocity_limit.clone_from(&self.at_velocity_limit);
+        match (&mut out.status, &self.status) {
+            (IkStatus::Degraded { reason: o }, IkStatus::Degraded { reason: r })
+            | (IkStatus::Holding { reason: o }, IkStatus::Holding { reason: r }) => o.clone_from(r),
+            (o, r) => o.clone_from(r),
+        }
+        out.solver_iterations = self.solver_iterations;
+        out.solve_time_us = self.solve_time.as_secs_f64() * 1e6;
+    }
+
     /// The `JointState` message of this result, stamped with `header`.
     pub fn to_joint_state(&self, header: Header) -> JointState {
         JointState {
@@ -232,6 +251,24 @@ pub struct WholeBodyIk {
 
 impl WholeBodyIk {
     /// Start at the home posture with the base placed as in [`RobotModel::gait_geometry`].
+    /// A `JointState` buffer for [`IkResult::write_joint_state`]: this model's joint count, the
+    /// robot's name, room for every joint at a limit.
+    pub fn empty_joint_state(&self, robot: &str, dt: f64) -> JointState {
+        let n = self.q.len();
+        JointState {
+            header: Header::new(robot, 0, dt, 0),
+            base: wpg_common::msgs::Pose::default(),
+            q: Vec::with_capacity(n),
+            q_vel: Vec::with_capacity(n),
+            errors: Default::default(),
+            at_position_limit: Vec::with_capacity(n),
+            at_velocity_limit: Vec::with_capacity(n),
+            status: IkStatus::Ok,
+            solver_iterations: 0,
+            solve_time_us: 0.0,
+        }
+    }
+
     pub fn new(model: &RobotModel, config: &IkConfig) -> Result<WholeBodyIk, IkError> {
         check_config(config)?;
         let (nq, nv) = (model.nq(), model.nv());

@@ -6,6 +6,8 @@
 //! - [`WholeBodyIk`]: the strict-priority stack feet / CoM + waist / torso roll (with the
 //!   optional centroidal yaw momentum) / posture under joint position and velocity limits, one
 //!   [`WholeBodyIk::solve`] per tick; [`IkResult`] is what a tick publishes.
+//! - [`IkStage`]: the IK as a pipeline stage, which the runtime (`wpg-node`, `wpg-stages`)
+//!   wires to the network.
 //!
 //! Solvers (`IkConfig::solver`): `nullspace` (default: exact nested nullspaces with joint
 //! saturation, allocation-free), `clarabel` (interior-point QP per level) and `osqp` (ADMM QP
@@ -34,6 +36,8 @@ mod linalg;
 mod nullspace;
 mod qp;
 mod stack;
+mod stage;
 
 pub use ik::{IkError, IkResult, LIMIT_TOLERANCE, TASK_TOLERANCE, WholeBodyIk};
 pub use nullspace::RANK_EPS;
+pub use stage::IkStage;

@@ -1,0 +1,512 @@
+//! The runtime of a pipeline process: it hosts any set of stages ([`wpg_common::stage`]) on
+//! one Zenoh session and does for each what a stage does not: publication of its output on
+//! its key (every output of every stage appears on the network, co-located or not), the
+//! in-process hand-over to the next stage when that one runs here too, the subscription to its
+//! input otherwise, liveliness, health reports, tick-continuity accounting, the last outputs
+//! kept for re-sent ticks, resuming from the router's last-value cache, command intake; and,
+//! in the process of the first stage, the tick scheduler ([`crate::scheduler`]) with its clock.
+//!
+//! The per-tick path of co-located stages runs on one thread, synchronously: the scheduler
+//! issues tick k, the footstep stage runs, its output is encoded and put, the sync stage runs
+//! on the same value, and so on to the IK, whose output closes tick k. No decode, no hop.
+
+use std::collections::VecDeque;
+use std::future::Future;
+use std::pin::Pin;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Result, anyhow};
+use wpg_common::keys::{self, Service};
+use wpg_common::msgs::{Command, CommandAck, Header, RobotInfo, Snapshot, Stamped, Tick};
+use wpg_common::seq::{TickAction, tick_action};
+use wpg_common::stage::{Stage, StageIo};
+use wpg_common::wire::{self, Message};
+use zenoh::Session;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::sample::Sample;
+
+use crate::scheduler::{Decision, Scheduler};
+use crate::{Health, PeerWatch, Pub, Sub, now_ns};
+
+/// Where an in-process chain hands a message on: the next stage here, which returns the tick
+/// the end of the chain produced an output for (the closing stage's answer), if any.
+pub trait Sink<M>: Send {
+    fn accept(&mut self, input: &M) -> Result<Option<u64>>;
+}
+
+impl<M, T: Sink<M> + ?Sized> Sink<M> for Box<T> {
+    fn accept(&mut self, input: &M) -> Result<Option<u64>> {
+        (**self).accept(input)
+    }
+}
+
+/// Commands received and not yet taken by a tick, bounded.
+struct Inbox {
+    queue: VecDeque<std::result::Result<Command, String>>,
+    dropped: u64,
+}
+
+/// How many commands may wait for the next tick; more are dropped and reported.
+pub const COMMAND_QUEUE: usize = 256;
+
+/// The runtime part of one stage.
+pub struct Runner<S: Stage> {
+    stage: S,
+    /// The last outputs, oldest first (answers to re-sent ticks), at most `depth`.
+    ring: VecDeque<S::Output>,
+    depth: usize,
+    /// The buffer the next output is written into.
+    spare: S::Output,
+    last: Option<u64>,
+    output: Pub<S::Output>,
+    acks: Option<Pub<CommandAck>>,
+    inbox: Option<Arc<Mutex<Inbox>>>,
+    snapshot: Option<(Pub<Snapshot>, Snapshot)>,
+    io: StageIo,
+    health: Health,
+    next: Option<Box<dyn Sink<S::Output>>>,
+    _subscriptions: Vec<zenoh::pubsub::Subscriber<()>>,
+    _queryable: Option<zenoh::query::Queryable<()>>,
+    _token: Option<LivelinessToken>,
+}
+
+/// Options of a runner.
+#[derive(Clone, Copy, Debug)]
+pub struct RunnerOptions {
+    /// Outputs kept for re-sent ticks (the scheduler's in-flight window).
+    pub depth: usize,
+    /// How long to wait for the router's last-value cache when resuming.
+    pub resume_timeout: Duration,
+}
+
+impl Default for RunnerOptions {
+    fn default() -> Self {
+        RunnerOptions { depth: 4, resume_timeout: Duration::from_millis(300) }
+    }
+}
+
+impl<S: Stage> Runner<S> {
+    /// Declare `stage`'s keys for `robot` on `session`, resume it from the last-value cache if
+    /// that has its last output, hand its outputs to `next` (the next stage in this process),
+    /// and announce it (liveliness token) once ready.
+    pub async fn start(
+        session: &Session,
+        robot: &str,
+        dt: f64,
+        mut stage: S,
+        next: Option<Box<dyn Sink<S::Output>>>,
+        options: RunnerOptions,
+    ) -> Result<Self> {
+        let service = S::SERVICE;
+        let output = Pub::<S::Output>::declare(session, S::OUTPUT.key(robot)).await?;
+        let mut health = Health::new(session, robot, service, dt).await?;
+        let mut spare = stage.empty_output();
+        let mut ring = VecDeque::with_capacity(options.depth + 1);
+        let mut last = None;
+        // Resume: the last output from the cache (and the snapshot, if the stage keeps one).
+        let snapshot_key = S::SNAPSHOT.map(|t| t.key(robot));
+        if S::RESUMES {
+            let wait = options.resume_timeout;
+            let previous =
+                crate::last_value::<S::Output>(session, &S::OUTPUT.key(robot), wait).await;
+            let previous_snapshot = match &snapshot_key {
+                Some(k) => crate::last_value::<Snapshot>(session, k, wait).await,
+                None => Ok(None),
+            };
+            match (previous, previous_snapshot) {
+                (Ok(Some(out)), Ok(snap)) => match stage.resume(&out, snap.as_ref()) {
+                    Ok(t) => {
+                        eprintln!("[{service}] resuming after tick {t} from the router's cache");
+                        last = Some(t);
+                        if out.header().tick == t {
+                            ring.push_back(out);
+                        }
+                    }
+                    Err(e) => {
+                        health.set_degraded(Some(format!("not resuming from the cache: {e}")));
+                        spare = stage.empty_output();
+                    }
+                },
+                (Ok(None), _) => {}
+                (Err(e), _) | (_, Err(e)) => {
+                    health.set_degraded(Some(format!("not resuming: {e:#}")));
+                }
+            }
+        }
+        let snapshot = match (&snapshot_key, stage.snapshot(&mut Vec::new())) {
+            (Some(key), Some(format)) => Some((
+                Pub::<Snapshot>::declare(session, key.clone()).await?,
+                Snapshot {
+                    header: Header::new(robot, 0, dt, 0),
+                    service: service.name().to_owned(),
+                    format,
+                    state: Vec::with_capacity(4096),
+                },
+            )),
+            _ => None,
+        };
+        let mut subscriptions = Vec::new();
+        let (acks, inbox) = if S::TAKES_COMMANDS {
+            let inbox = Arc::new(Mutex::new(Inbox {
+                queue: VecDeque::with_capacity(COMMAND_QUEUE),
+                dropped: 0,
+            }));
+            let i2 = inbox.clone();
+            let key = keys::COMMAND.key(robot);
+            subscriptions.push(
+                session
+                    .declare_subscriber(key.clone())
+                    .callback(move |sample: Sample| {
+                        let c = wire::decode::<Command>(&sample.payload().to_bytes())
+                            .map_err(|e| e.to_string());
+                        let mut inbox = i2.lock().unwrap_or_else(|p| p.into_inner());
+                        if inbox.queue.len() < COMMAND_QUEUE {
+                            inbox.queue.push_back(c);
+                        } else {
+                            inbox.dropped += 1;
+                        }
+                    })
+                    .await
+                    .map_err(|e| anyhow!("subscribing to {key}: {e}"))?,
+            );
+            (Some(Pub::<CommandAck>::declare(session, keys::ACK.key(robot)).await?), Some(inbox))
+        } else {
+            (None, None)
+        };
+        let queryable = match stage.info() {
+            Some(info) => Some(info_queryable(session, keys::ROBOT_INFO.key(robot), &info).await?),
+            None => None,
+        };
+        Ok(Runner {
+            stage,
+            ring,
+            depth: options.depth.max(1),
+            spare,
+            last,
+            output,
+            acks,
+            inbox,
+            snapshot,
+            io: StageIo::default(),
+            health,
+            next,
+            _subscriptions: subscriptions,
+            _queryable: queryable,
+            _token: Some(crate::announce(session, robot, service).await?),
+        })
+    }
+
+    /// The last tick this stage processed (resumed or run).
+    pub fn last_tick(&self) -> Option<u64> {
+        self.last
+    }
+
+    fn publish(&mut self, idx: usize) -> Result<()> {
+        let out = &self.ring[idx];
+        self.output.put(out)?;
+        self.health.output(out.header());
+        Ok(())
+    }
+
+    fn take_commands(&mut self) {
+        let Some(inbox) = &self.inbox else { return };
+        self.io.commands.clear();
+        self.io.malformed.clear();
+        let mut inbox = inbox.lock().unwrap_or_else(|p| p.into_inner());
+        for c in inbox.queue.drain(..) {
+            match c {
+                Ok(c) => self.io.commands.push(c),
+                Err(e) => self.io.malformed.push(e),
+            }
+        }
+        if inbox.dropped > 0 {
+            let n = std::mem::take(&mut inbox.dropped);
+            drop(inbox);
+            self.io.malformed.push(format!(
+                "{n} command(s) dropped: more than {COMMAND_QUEUE} arrived within one tick"
+            ));
+        }
+    }
+
+    fn process(&mut self, input: &S::Input) -> Result<Option<usize>> {
+        let tick = input.header().tick;
+        self.take_commands();
+        self.io.clear_outputs();
+        if let Err(e) = self.stage.step(input, &mut self.io, &mut self.spare) {
+            self.health.set_degraded(Some(format!("tick {tick}: {e}; holding the last output")));
+            return Ok(None);
+        }
+        let degraded = self.io.degraded.take();
+        self.health.set_degraded(degraded);
+        let fresh = if self.ring.len() >= self.depth {
+            let oldest = self.ring.pop_front().expect("depth ≥ 1");
+            std::mem::replace(&mut self.spare, oldest)
+        } else {
+            std::mem::replace(&mut self.spare, self.stage.empty_output())
+        };
+        self.ring.push_back(fresh);
+        self.last = Some(tick);
+        let idx = self.ring.len() - 1;
+        self.publish(idx)?;
+        if let Some(acks) = &mut self.acks {
+            for ack in &self.io.acks {
+                acks.put(ack)?;
+            }
+        }
+        for line in &self.io.log {
+            eprintln!("[{}] {line}", S::SERVICE);
+        }
+        if let Some((publisher, snapshot)) = &mut self.snapshot {
+            snapshot.state.clear();
+            if self.stage.snapshot(&mut snapshot.state).is_some() {
+                snapshot.header.clone_from(self.ring[idx].header());
+                publisher.put(snapshot)?;
+            }
+        }
+        Ok(Some(idx))
+    }
+}
+
+impl<S: Stage> Sink<S::Input> for Runner<S> {
+    fn accept(&mut self, input: &S::Input) -> Result<Option<u64>> {
+        let tick = input.header().tick;
+        self.health.observe(input.header());
+        let idx = match tick_action(self.last, tick) {
+            TickAction::Process => self.process(input)?,
+            // A re-sent tick: its output again (the same bytes), never processed twice.
+            TickAction::Resend | TickAction::Skip => {
+                let found = self.ring.iter().rposition(|o| o.header().tick == tick);
+                if let Some(i) = found {
+                    self.publish(i)?;
+                }
+                found
+            }
+        };
+        if let Err(e) = self.health.maybe_report() {
+            eprintln!("[{}] health report: {e:#}", S::SERVICE);
+        }
+        let Some(idx) = idx else { return Ok(None) };
+        match &mut self.next {
+            Some(next) => next.accept(&self.ring[idx]),
+            None => Ok(Some(self.ring[idx].header().tick)),
+        }
+    }
+}
+
+/// The robot info queryable: a fixed answer.
+async fn info_queryable(
+    session: &Session,
+    key: String,
+    info: &RobotInfo,
+) -> Result<zenoh::query::Queryable<()>> {
+    let bytes = wire::encode(info);
+    session
+        .declare_queryable(key.clone())
+        .callback(move |query| {
+            let (bytes, key) = (bytes.clone(), query.key_expr().clone().into_owned());
+            tokio::spawn(async move {
+                let _ = query.reply(key, bytes).encoding(wire::encoding::<RobotInfo>()).await;
+            });
+        })
+        .await
+        .map_err(|e| anyhow!("declaring the queryable {key}: {e}"))
+}
+
+/// The head of an in-process chain whose producer runs elsewhere: its input key's samples,
+/// decoded, handed to it on the receiving thread. Undecodable samples are counted and
+/// reported by the head's service.
+pub async fn feed<M: Message + Send + 'static>(
+    session: &Session,
+    key: String,
+    head: Arc<Mutex<dyn Sink<M>>>,
+    service: Service,
+) -> Result<zenoh::pubsub::Subscriber<()>> {
+    session
+        .declare_subscriber(key.clone())
+        .callback(move |sample: Sample| match wire::decode::<M>(&sample.payload().to_bytes()) {
+            Ok(m) => {
+                let mut head = head.lock().unwrap_or_else(|p| p.into_inner());
+                if let Err(e) = head.accept(&m) {
+                    eprintln!("[{service}] {e:#}");
+                }
+            }
+            Err(e) => eprintln!("[{service}] undecodable input on {}: {e}", sample.key_expr()),
+        })
+        .await
+        .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+}
+
+/// The per-tick chain latency the scheduler measured: from issuing a tick to the end of the
+/// chain answering it [µs], for the benchmark.
+#[derive(Clone, Debug, Default)]
+pub struct LatencyLog {
+    pub latencies_us: Vec<f64>,
+    /// Ticks issued more than a period after their due time.
+    pub late: u64,
+}
+
+/// Ticks answered by the end of a chain that runs in another process.
+pub trait AnswerSource: Send + Sync {
+    /// The tick of the next answer (`None` when the session closed).
+    fn next(&self) -> Pin<Box<dyn Future<Output = Option<u64>> + Send + '_>>;
+}
+
+impl<M: Message + Stamped + Send + Sync + 'static> AnswerSource for Sub<M> {
+    fn next(&self) -> Pin<Box<dyn Future<Output = Option<u64>> + Send + '_>> {
+        Box::pin(async move {
+            loop {
+                if let Ok(m) = self.recv().await? {
+                    return Some(m.header().tick);
+                }
+            }
+        })
+    }
+}
+
+/// The tick scheduler of the process that runs the first stage: it issues the ticks to
+/// `head` (the footstep stage) by [`Scheduler`]'s rules and learns the chain's answers from
+/// `head`'s return (the end of the chain runs here) or from `answers` (it runs elsewhere).
+/// It reports its own health as the `clock` service: ticks issued per second, late ticks,
+/// the latency from issuing a tick to its answer, and why it holds.
+pub struct Driver {
+    pub scheduler: Scheduler,
+    pub robot: String,
+    pub dt: f64,
+    pub head: Arc<Mutex<dyn Sink<Tick>>>,
+    /// Whether the stage that answers a tick runs in this process, at the end of `head`'s
+    /// chain (its return is the answer).
+    pub local_answers: bool,
+    /// Answers of the end of the chain when it runs in another process.
+    pub answers: Option<Box<dyn AnswerSource>>,
+    /// External clock ticks.
+    pub clock: Option<Sub<Tick>>,
+    pub peers: PeerWatch,
+    /// The stages that must be alive for ticks to flow.
+    pub needed: Vec<Service>,
+    pub health: Health,
+    /// Record the chain latency of up to this many ticks.
+    pub log_ticks: usize,
+}
+
+/// What the driver keeps between ticks.
+struct Flight {
+    tick: Tick,
+    /// Ticks issued and their instants, for the latency.
+    issued: VecDeque<(u64, Instant)>,
+    log: LatencyLog,
+}
+
+impl Driver {
+    /// Issue ticks until `shutdown` resolves; the latencies measured.
+    pub async fn run(mut self, shutdown: impl Future<Output = ()>) -> Result<LatencyLog> {
+        tokio::pin!(shutdown);
+        let mut f = Flight {
+            tick: Tick { header: Header::new(&self.robot, 0, self.dt, 0) },
+            issued: VecDeque::with_capacity(64),
+            log: LatencyLog { latencies_us: Vec::with_capacity(self.log_ticks), late: 0 },
+        };
+        self.peers_changed(&mut f)?;
+        loop {
+            let now = Instant::now();
+            match self.scheduler.poll(now) {
+                Decision::Issue { tick, origin_ns } => {
+                    f.tick.header.tick = tick;
+                    f.tick.header.origin_ns = origin_ns.unwrap_or_else(now_ns);
+                    self.health.observe(&f.tick.header);
+                    f.issued.push_back((tick, now));
+                    self.send(tick, &mut f)?;
+                }
+                Decision::Resend { first, last } => {
+                    for k in first..=last {
+                        self.send(k, &mut f)?;
+                    }
+                }
+                Decision::Wait { until } => {
+                    let sleep = async {
+                        match until {
+                            Some(u) => tokio::time::sleep_until(u.into()).await,
+                            None => std::future::pending().await,
+                        }
+                    };
+                    let answer = async {
+                        match &self.answers {
+                            Some(a) => a.next().await,
+                            None => std::future::pending().await,
+                        }
+                    };
+                    let clock = async {
+                        match &self.clock {
+                            Some(c) => c.recv().await,
+                            None => std::future::pending().await,
+                        }
+                    };
+                    tokio::select! {
+                        _ = sleep => {},
+                        a = answer => match a {
+                            Some(t) => self.answered(t, &mut f),
+                            None => break,
+                        },
+                        c = clock => match c {
+                            Some(Ok(t)) => self.scheduler.clock(t.header.tick, t.header.origin_ns),
+                            Some(Err(e)) => self.health.set_degraded(Some(format!("undecodable clock tick: {e}"))),
+                            None => break,
+                        },
+                        _ = self.peers.changed() => self.peers_changed(&mut f)?,
+                        _ = &mut shutdown => break,
+                    }
+                }
+            }
+            self.health.late = self.scheduler.late;
+            let reason = self.scheduler.degraded().map(str::to_owned);
+            if reason.as_deref() != self.health.degraded() {
+                self.health.set_degraded(reason);
+            }
+            self.health.maybe_report()?;
+        }
+        f.log.late = self.scheduler.late;
+        Ok(f.log)
+    }
+
+    /// Hand tick `k` to the head of the chain (issued or re-sent).
+    fn send(&mut self, k: u64, f: &mut Flight) -> Result<()> {
+        f.tick.header.tick = k;
+        f.tick.header.t = k as f64 * self.dt;
+        let answered = self.head.lock().unwrap_or_else(|p| p.into_inner()).accept(&f.tick)?;
+        if let Some(t) = answered.filter(|_| self.local_answers) {
+            self.answered(t, f);
+        }
+        Ok(())
+    }
+
+    fn peers_changed(&mut self, f: &mut Flight) -> Result<()> {
+        let missing: Vec<&str> =
+            self.peers.missing(&self.needed).iter().map(|s| s.name()).collect();
+        if let Some(Decision::Resend { first, last }) =
+            self.scheduler.peers(&missing, Instant::now())
+        {
+            for k in first..=last {
+                self.send(k, f)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn answered(&mut self, t: u64, f: &mut Flight) {
+        let now = Instant::now();
+        self.scheduler.answered(t, now);
+        while let Some(&(k, at)) = f.issued.front() {
+            if k > t {
+                break;
+            }
+            f.issued.pop_front();
+            if k == t {
+                let us = now.duration_since(at).as_secs_f64() * 1e6;
+                self.health.latency(us);
+                if f.log.latencies_us.len() < self.log_ticks {
+                    f.log.latencies_us.push(us);
+                }
+            }
+        }
+    }
+}

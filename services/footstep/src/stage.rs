@@ -1,0 +1,105 @@
+//! The sagittal plane as a pipeline stage (`wpg_common::stage`): one [`Footstep::next_tick`]
+//! per clock tick, the operator's commands in, their acknowledgements and the walking state's
+//! snapshot out. The runtime decides when a tick is due; this stage only steps.
+
+use wpg_common::keys::{self, Service, Topic};
+use wpg_common::msgs::{AckOutcome, CommandAck, GaitState, Header, Snapshot, Tick};
+use wpg_common::stage::{Stage, StageError, StageIo};
+
+use crate::{Footstep, FootstepError, GaitModel, SNAPSHOT_FORMAT, TickEvents};
+
+/// The footstep service's stage.
+pub struct FootstepStage {
+    fs: Footstep,
+    model: GaitModel,
+    robot: String,
+    events: TickEvents,
+}
+
+impl FootstepStage {
+    pub fn new(robot: &str, model: GaitModel) -> Result<Self, FootstepError> {
+        Ok(FootstepStage {
+            fs: Footstep::new(robot, model.clone())?,
+            model,
+            robot: robot.to_owned(),
+            events: TickEvents::default(),
+        })
+    }
+
+    pub fn footstep(&self) -> &Footstep {
+        &self.fs
+    }
+}
+
+impl Stage for FootstepStage {
+    type Input = Tick;
+    type Output = GaitState;
+    const SERVICE: Service = Service::Footstep;
+    const INPUT: Topic = keys::CLOCK;
+    const OUTPUT: Topic = keys::GAIT_STATE;
+    const SNAPSHOT: Option<Topic> = Some(keys::SNAPSHOT);
+    const TAKES_COMMANDS: bool = true;
+
+    fn empty_output(&self) -> GaitState {
+        self.fs.empty_state()
+    }
+
+    /// The next tick of the generator, whatever the clock tick's number (the scheduler issues
+    /// the generator's own next tick); the clock's stamp is kept for the latency.
+    fn step(
+        &mut self,
+        tick: &Tick,
+        io: &mut StageIo,
+        out: &mut GaitState,
+    ) -> Result<(), StageError> {
+        self.fs.next_tick(&io.commands, out, &mut self.events);
+        out.header.origin_ns = tick.header.origin_ns;
+        let t = out.header.tick;
+        for ack in self.events.acks.drain(..) {
+            io.log.push(format!(
+                "tick {t} command {} {:?}: {:?}",
+                ack.id, ack.requested, ack.outcome
+            ));
+            io.acks.push(ack);
+        }
+        for e in io.malformed.drain(..) {
+            io.log.push(format!("tick {t}: malformed command refused: {e}"));
+            io.acks.push(CommandAck {
+                header: Header::new(&self.robot, t, self.model.params.dt, tick.header.origin_ns),
+                id: 0,
+                requested: None,
+                outcome: AckOutcome::Refused { reason: format!("malformed command: {e}") },
+                effective_step: 0,
+            });
+        }
+        if let Some(l) = self.events.landing {
+            io.log.push(format!("step {} landed ({:?}) at tick {}", l.step, l.side, l.tick));
+        }
+        Ok(())
+    }
+
+    /// The walking state comes from the snapshot (published after each gait state, so it may
+    /// be one tick older: the generator then recomputes that tick, to the same bytes).
+    fn resume(
+        &mut self,
+        _last: &GaitState,
+        snapshot: Option<&Snapshot>,
+    ) -> Result<u64, StageError> {
+        let s = snapshot
+            .ok_or_else(|| StageError("no snapshot of the walking state in the cache".into()))?;
+        if s.format != SNAPSHOT_FORMAT {
+            return Err(StageError(format!(
+                "snapshot format {} is not this version's {SNAPSHOT_FORMAT}",
+                s.format
+            )));
+        }
+        self.fs = Footstep::restore(&s.state, &self.robot, &self.model)
+            .map_err(|e| StageError(e.to_string()))?;
+        Ok(self.fs.tick())
+    }
+
+    fn snapshot(&self, buf: &mut Vec<u8>) -> Option<u32> {
+        self.fs.snapshot(buf);
+        Some(SNAPSHOT_FORMAT)
+    }
+}
