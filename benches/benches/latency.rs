@@ -1,11 +1,16 @@
-//! Tick → joint-positions latency through the whole chain (footstep → sync → lateral → wbik,
-//! four processes, a router) over loopback at 100 Hz and at 1 kHz, beside a bare Zenoh
-//! ping-pong between two processes measured in the same run, so the chain's cost reads as a
-//! ratio. The bench drives the external clock itself: tick k is published at its deadline
-//! t0 + k·T (never before the joints of tick k−1 arrived) and timed until its joints arrive;
-//! then, with the pipeline still up, as many pings are paced at the same rate. Columns: `lost`
-//! ticks without joints, `late` ticks issued over a period after their deadline (the one
-//! before was slow), `>T` ticks whose joints took longer than the period T.
+//! The chain latency of the pipeline in each shipped deployment — all four stages in one
+//! process (`deploy/compose.toml`), gait | body (`compose.split.toml`), a process per stage
+//! (`compose.per-stage.toml`) — at 100 Hz and at 1 kHz, beside a bare Zenoh ping-pong between
+//! two processes measured in the same run, so the chain's cost reads as a ratio.
+//!
+//! Each deployment runs on its own wall clock (the tick scheduler in the footstep stage's
+//! process) while the bench walks it (start, then a steering command every 4000 ticks); the
+//! scheduler times every tick from issuing it to the IK's joints answering it (in the process
+//! when the IK runs there, over the network otherwise) and `wpg up --latency-log` hands the
+//! times over at exit. Columns: `lost` ticks whose joints the bench (an outside subscriber)
+//! never saw, `late` ticks the scheduler issued over a period after their due time, `>T` ticks
+//! whose answer took longer than the period T. The ping is paced at the same rate, between the
+//! bench and a child process through the same router, while the all-in-one pipeline runs.
 //!
 //! Needs the release binaries: `cargo build --release --bins`, then
 //! `cargo bench -p wpg-benches --bench latency` (add `-- --ticks 2000` for a shorter run).
@@ -16,8 +21,8 @@ use std::time::{Duration, Instant};
 
 use wpg_benches::quantile;
 use wpg_common::keys::{self, Service};
-use wpg_common::msgs::{Command as GaitCommand, CommandKind, Header, JointState, Tick};
-use wpg_node::{NodeArgs, PeerWatch, Pub, Sub, now_ns};
+use wpg_common::msgs::{Command as GaitCommand, CommandKind, JointState};
+use wpg_node::{NodeArgs, PeerWatch, Pub, Sub};
 
 const PING: &str = "wpg-bench/ping";
 const PONG: &str = "wpg-bench/pong";
@@ -74,37 +79,51 @@ fn stats(mut v: Vec<f64>) -> Stats {
     }
 }
 
+/// What one deployment at one rate gave.
 struct Run {
     chain: Stats,
-    ping: Stats,
     lost: u64,
-    /// Ticks issued more than one period after their deadline (the previous one was slow).
     late: u64,
-    /// Ticks whose joints took longer than the tick period.
     over_period: u64,
-    /// Each service's last health report: (service, p50, p99 latency from the tick's origin
-    /// to its output [µs]).
-    hops: Vec<(String, f64, f64)>,
+    /// The bare round trip, when measured in this run.
+    ping: Option<Stats>,
 }
 
-async fn measure(scenario: &str, ticks: u64) -> Run {
+/// Walk `scenario`'s stack in deployment `compose` for `ticks` ticks after a warm-up, on the
+/// pipeline's own clock, its processes under SCHED_FIFO with `rt_priority`; with `ping`, then
+/// pace as many pings while it still runs.
+async fn measure(
+    compose: &str,
+    scenario: &str,
+    ticks: u64,
+    ping: bool,
+    rt_priority: Option<u8>,
+) -> Run {
+    const WARMUP: u64 = 500;
     let endpoint = free_endpoint();
     let dir = release_dir();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let wpg = dir.join("wpg");
     assert!(wpg.exists(), "{} missing: run `cargo build --release --bins` first", wpg.display());
+    let log = std::env::temp_dir().join(format!("wpg-latency-{}.txt", std::process::id()));
+    let _ = std::fs::remove_file(&log);
     let mut up: Child = Command::new(&wpg)
-        .args(["up", "--external-clock", "--router", &endpoint, "--scenario", scenario])
+        .args(["up", "--compose", compose, "--router", &endpoint, "--scenario", scenario])
+        .arg("--latency-log")
+        .arg(&log)
+        .args(rt_priority.map(|p| format!("--rt-priority={p}")))
         .current_dir(&root)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let mut pong_child = Command::new(std::env::current_exe().unwrap())
-        .env("WPG_BENCH_PONG", &endpoint)
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut pong_child = ping.then(|| {
+        Command::new(std::env::current_exe().unwrap())
+            .env("WPG_BENCH_PONG", &endpoint)
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap()
+    });
 
     let stack = wpg_common::config::Scenario::load(&root.join(scenario)).unwrap().stack;
     let robot = stack.robot.name.clone();
@@ -117,16 +136,80 @@ async fn measure(scenario: &str, ticks: u64) -> Run {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let joints = Sub::<JointState>::declare(&session, keys::JOINTS.key(&robot)).await.unwrap();
-    let mut tick_pub = Pub::<Tick>::declare(&session, keys::CLOCK.key(&robot)).await.unwrap();
     let mut cmd_pub =
         Pub::<GaitCommand>::declare(&session, keys::COMMAND.key(&robot)).await.unwrap();
-    let ping_pub = ping_publisher(&session, PING).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Walk: start, and steer now and then, until the warm-up and `ticks` more have passed.
+    let (mut first, mut last, mut lost, mut id) = (None::<u64>, None::<u64>, 0u64, 0u64);
+    let mut command = |kind, id: &mut u64| {
+        *id += 1;
+        cmd_pub.put(&GaitCommand { robot: robot.clone(), id: *id, kind }).unwrap();
+    };
+    command(CommandKind::Start, &mut id);
+    let k0 = loop {
+        let j = match tokio::time::timeout(Duration::from_secs(5), joints.recv()).await {
+            Ok(Some(Ok(j))) => j,
+            Ok(_) => continue,
+            Err(_) => panic!("{compose}: no joints within 5 s"),
+        };
+        let k = j.header.tick;
+        let k0 = *first.get_or_insert(k);
+        if let Some(l) = last.filter(|&l| k > l + 1) {
+            lost += k - l - 1;
+        }
+        last = Some(last.map_or(k, |l| l.max(k)));
+        if (k - k0) % 4000 == 2000 {
+            command(CommandKind::Steer { phi: 0.1 }, &mut id);
+        }
+        if k - k0 >= WARMUP + ticks {
+            break k0;
+        }
+    };
+    // A subscriber nobody reads would fill its queue and, per-tick data being sent with
+    // blocking congestion control, stall the pipeline: undeclare it before the ping.
+    drop(joints);
+    let ping = match ping {
+        true => Some(ping_pong(&session, dt, ticks).await),
+        false => None,
+    };
+    if let Err(e) = session.close().await {
+        eprintln!("closing the bench's session: {e}");
+    }
+    // SIGTERM the launcher: it stops its processes, the scheduler's writes its log.
+    let _ = nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(up.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    );
+    let _ = up.wait();
+    if let Some(c) = pong_child.as_mut() {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    let text = std::fs::read_to_string(&log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
+    let _ = std::fs::remove_file(&log);
+    let late = text
+        .lines()
+        .find_map(|l| l.strip_prefix("# late "))
+        .and_then(|n| n.parse().ok())
+        .expect("the log's late count");
+    // The ticks the bench walked, after the warm-up.
+    let walked = k0 + WARMUP..k0 + WARMUP + ticks;
+    let chain: Vec<f64> = text
+        .lines()
+        .filter_map(|l| l.split_once(' '))
+        .filter_map(|(k, us)| Some((k.parse::<u64>().ok()?, us.parse::<f64>().ok()?)))
+        .filter(|(k, _)| walked.contains(k))
+        .map(|(_, us)| us)
+        .collect();
+    assert_eq!(chain.len() as u64, ticks, "{compose}: ticks {walked:?} not all logged");
+    let over_period = chain.iter().filter(|&&us| us > dt * 1e6).count() as u64;
+    Run { chain: stats(chain), lost, late, over_period, ping }
+}
+
+/// `ticks` round trips to the pong child paced at period `dt` [s]; their times [µs].
+async fn ping_pong(session: &zenoh::Session, dt: f64, ticks: u64) -> Stats {
+    let ping_pub = ping_publisher(session, PING).await;
     let pong_sub = session.declare_subscriber(PONG).await.unwrap();
-    let status =
-        Sub::<wpg_common::msgs::ServiceStatus>::declare(&session, keys::status_all(&robot))
-            .await
-            .unwrap();
-    tokio::time::sleep(Duration::from_millis(500)).await;
     // The ping reaches its pong before measuring.
     loop {
         ping_pub.put(vec![0u8; 16]).await.unwrap();
@@ -134,78 +217,45 @@ async fn measure(scenario: &str, ticks: u64) -> Run {
             break;
         }
     }
-
-    let peers_now: Vec<_> = session.info().peers_zid().await.collect();
-    let routers_now: Vec<_> = session.info().routers_zid().await.collect();
-    eprintln!(
-        "driver session: {} peers and {} routers connected directly",
-        peers_now.len(),
-        routers_now.len()
-    );
+    while pong_sub.try_recv().ok().flatten().is_some() {}
     let period = Duration::from_secs_f64(dt);
-    let (mut chain, mut ping) =
-        (Vec::with_capacity(ticks as usize), Vec::with_capacity(ticks as usize));
-    let (mut lost, mut late) = (0u64, 0u64);
-    // The chain first, paced at the gait's rate…
-    let start = tokio::time::Instant::now();
-    for k in 0..ticks {
-        let due = start + period * k as u32;
-        if tokio::time::Instant::now() > due + period {
-            late += 1;
-        }
-        tokio::time::sleep_until(due).await;
-        if k == 0 || k % 4000 == 2000 {
-            let kind = if k == 0 { CommandKind::Start } else { CommandKind::Steer { phi: 0.1 } };
-            cmd_pub.put(&GaitCommand { robot: robot.clone(), id: k + 1, kind }).unwrap();
-        }
-        let sent = Instant::now();
-        tick_pub.put(&Tick { header: Header::new(&robot, k, dt, now_ns()) }).unwrap();
-        loop {
-            match tokio::time::timeout(Duration::from_secs(5), joints.recv()).await {
-                Ok(Some(Ok(j))) if j.header.tick == k => break,
-                Ok(Some(Ok(j))) if j.header.tick > k => {
-                    lost += 1;
-                    break;
-                }
-                Ok(_) => continue,
-                Err(_) => panic!("tick {k}: no joints within 5 s"),
-            }
-        }
-        chain.push(sent.elapsed().as_secs_f64() * 1e6);
-    }
-    // …then the bare round trip at the same rate, with the pipeline still up (and idle).
+    let mut times = Vec::with_capacity(ticks as usize);
     let start = tokio::time::Instant::now();
     for k in 0..ticks {
         tokio::time::sleep_until(start + period * k as u32).await;
         let t = Instant::now();
         ping_pub.put(vec![0u8; 16]).await.unwrap();
         let _ = pong_sub.recv_async().await;
-        ping.push(t.elapsed().as_secs_f64() * 1e6);
+        times.push(t.elapsed().as_secs_f64() * 1e6);
     }
-    let over_period = chain.iter().filter(|&&us| us > dt * 1e6).count() as u64;
-    let mut hops = std::collections::BTreeMap::new();
-    while let Some(Ok(st)) = status.try_recv() {
-        hops.insert(st.service.clone(), (st.latency_p50_us, st.latency_p99_us));
-    }
-    let order = ["footstep", "sync", "lateral", "wbik"];
-    let hops =
-        order.iter().filter_map(|s| hops.get(*s).map(|&(a, b)| (s.to_string(), a, b))).collect();
-    session.close().await.unwrap();
-    // SIGTERM the launcher: it stops its services.
-    let _ = nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(up.id() as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    );
-    let _ = up.wait();
-    let _ = pong_child.kill();
-    let _ = pong_child.wait();
-    Run { chain: stats(chain), ping: stats(ping), lost, late, over_period, hops }
+    stats(times)
 }
 
+/// The shipped deployments, by compose file.
+const DEPLOYMENTS: [(&str, &str); 3] = [
+    ("all-in-one", "deploy/compose.toml"),
+    ("gait | body", "deploy/compose.split.toml"),
+    ("per stage", "deploy/compose.per-stage.toml"),
+];
+
+/// Whether this machine lets a process take SCHED_FIFO (probed on a throw-away thread).
+fn fifo_permitted() -> bool {
+    std::thread::spawn(|| {
+        let param = libc::sched_param { sched_priority: 1 };
+        // SAFETY: `param` is valid for the call; the policy dies with this thread.
+        unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
+    })
+    .join()
+    .unwrap_or(false)
+}
+
+/// The priority the pipeline's processes get in the SCHED_FIFO rows.
+const RT_PRIORITY: u8 = 20;
+
 fn main() {
-    let rt = tokio::runtime::Runtime::new().unwrap();
+    let runtime = tokio::runtime::Runtime::new().unwrap();
     if let Ok(endpoint) = std::env::var("WPG_BENCH_PONG") {
-        rt.block_on(pong(&endpoint));
+        runtime.block_on(pong(&endpoint));
         return;
     }
     let args: Vec<String> = std::env::args().collect();
@@ -216,49 +266,53 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(10_000);
     println!(
-        "tick → joints latency through the chain (4 services + router, loopback), beside a bare ping round trip; {ticks} ticks each"
+        "chain latency, tick issued → joints [µs], per deployment (loopback, a router), beside a bare ping round trip; {ticks} ticks each"
     );
     println!(
-        "{:>7} {:>6} | {:>9} {:>9} {:>9} | {:>9} {:>9} {:>9} | {:>11} {:>5} {:>5} {:>6}",
-        "rate",
-        "N",
-        "chain p50",
-        "p99",
-        "max",
-        "ping p50",
-        "p99",
-        "max",
-        "chain/ping",
-        "lost",
-        "late",
-        ">T"
+        "{:>7} {:<12} {:<5} | {:>8} {:>8} {:>8} | {:>5} {:>5} {:>5} | {:>10}",
+        "rate", "deployment", "sched", "p50", "p99", "max", "lost", "late", ">T", "p50/ping"
     );
+    let fifo = fifo_permitted();
+    if !fifo {
+        println!("SCHED_FIFO is not permitted here (no CAP_SYS_NICE): default scheduling only");
+    }
+    // Every deployment with `wpg up --rt-priority`, and the all-in-one one without it too.
+    let mut runs: Vec<(&str, &str, Option<u8>)> = Vec::new();
+    if fifo {
+        runs.extend(DEPLOYMENTS.iter().map(|&(n, c)| (n, c, Some(RT_PRIORITY))));
+    }
+    runs.extend(DEPLOYMENTS.iter().take(if fifo { 1 } else { 3 }).map(|&(n, c)| (n, c, None)));
     for (rate, scenario) in
         [(100, "config/scenarios/hardware_steer10.toml"), (1000, "config/scenarios/walk_1khz.toml")]
     {
-        let r = rt.block_on(measure(scenario, ticks));
-        let n = if rate == 100 { 200 } else { 2000 };
-        println!(
-            "{:>5}Hz {:>6} | {:>7.0}µs {:>7.0}µs {:>7.0}µs | {:>7.0}µs {:>7.0}µs {:>7.0}µs | {:>11.2} {:>5} {:>5} {:>6}",
-            rate,
-            n,
-            r.chain.p50,
-            r.chain.p99,
-            r.chain.max,
-            r.ping.p50,
-            r.ping.p99,
-            r.ping.max,
-            r.chain.p50 / r.ping.p50,
-            r.lost,
-            r.late,
-            r.over_period
-        );
-        let hops: Vec<String> =
-            r.hops.iter().map(|(s, a, b)| format!("{s} {a:.0}/{b:.0}")).collect();
-        println!(
-            "         per service, latency from the tick to its output p50/p99 [µs]: {}",
-            hops.join(", ")
-        );
-        assert_eq!(r.chain.n as u64, ticks);
+        let mut ping: Option<Stats> = None;
+        for (i, &(name, compose, priority)) in runs.iter().enumerate() {
+            let r = runtime.block_on(measure(compose, scenario, ticks, i == 0, priority));
+            if let Some(p) = r.ping {
+                ping = Some(p);
+            }
+            let bare = ping.as_ref().map_or(f64::NAN, |p| p.p50);
+            let sched = if priority.is_some() { "FIFO" } else { "other" };
+            println!(
+                "{:>5}Hz {:<12} {:<5} | {:>8.0} {:>8.0} {:>8.0} | {:>5} {:>5} {:>5} | {:>10.2}",
+                rate,
+                name,
+                sched,
+                r.chain.p50,
+                r.chain.p99,
+                r.chain.max,
+                r.lost,
+                r.late,
+                r.over_period,
+                r.chain.p50 / bare
+            );
+            assert_eq!(r.chain.n as u64, ticks);
+        }
+        if let Some(p) = ping {
+            println!(
+                "{:>5}Hz {:<12} {:<5} | {:>8.0} {:>8.0} {:>8.0} |",
+                rate, "bare ping", "other", p.p50, p.p99, p.max
+            );
+        }
     }
 }

@@ -40,6 +40,8 @@ pub struct UpOptions {
     pub profiles: Vec<String>,
     /// Arguments added to a service's, by service name (after the launcher's own).
     pub extra_args: BTreeMap<String, Vec<String>>,
+    /// Arguments added to every process of pipeline stages (`wpg-stages`).
+    pub stage_args: Vec<String>,
 }
 
 /// A running set of services.
@@ -177,7 +179,11 @@ impl Up {
             let mut launch = if process.runs_stages() {
                 Launch {
                     program: program_path(crate::compose::STAGES_PROGRAM),
-                    args: vec!["--stages".into(), process.services.join(",")],
+                    args: [
+                        vec!["--stages".into(), process.services.join(",")],
+                        opts.stage_args.clone(),
+                    ]
+                    .concat(),
                     env: process.env.clone(),
                 }
             } else {

@@ -35,39 +35,7 @@ enum Cmd {
         no_plots: bool,
     },
     /// Start the router and the services of a compose file; with --walk, play a scenario.
-    Up {
-        /// Compose file.
-        #[arg(long, default_value = "deploy/compose.toml")]
-        compose: PathBuf,
-        /// Run only this host's share of the compose file.
-        #[arg(long)]
-        host: Option<String>,
-        /// Play this scenario's commands through the network (the services run with its
-        /// settings), show live progress, and stop everything when it is over.
-        #[arg(long, value_name = "SCENARIO", conflicts_with = "scenario")]
-        walk: Option<PathBuf>,
-        /// Run the services with this scenario's robot, gait and lateral settings, without
-        /// playing its commands (e.g. the other hosts of a multi-host --walk).
-        #[arg(long, value_name = "SCENARIO")]
-        scenario: Option<PathBuf>,
-        /// Drive the pipeline on an external lockstep clock (the launcher acts as the
-        /// simulator) instead of the footstep service's wall clock.
-        #[arg(long)]
-        external_clock: bool,
-        /// Also run the simulated robot (the compose file's "sim" profile: MuJoCo physics
-        /// servoing the model to the IK's joints), which clocks the pipeline: in real time
-        /// (steer with `wpg teleop`), or with --walk in lockstep as fast as the physics runs,
-        /// ending with a verdict (exit status 2 if the robot fell).
-        #[arg(long, conflicts_with = "external_clock")]
-        sim: bool,
-        /// With --walk: write trajectory.csv, footsteps.csv and joints.csv of what the
-        /// pipeline published into this directory (and with --sim the simulator's sim.csv).
-        #[arg(long, value_name = "DIR")]
-        record: Option<PathBuf>,
-        /// Use this router endpoint instead of the compose file's (e.g. tcp/127.0.0.1:7500).
-        #[arg(long, value_name = "ENDPOINT")]
-        router: Option<String>,
-    },
+    Up(UpArgs),
     /// Send gait commands: one-shot with a flag, interactive keyboard mode without.
     Teleop {
         /// Robot to steer (default: the only one alive).
@@ -213,19 +181,63 @@ fn sim(scenario: PathBuf, out: PathBuf, ik: bool, no_plots: bool) -> Result<()> 
 const EXIT_FELL: u8 = 2;
 
 /// `wpg up`'s options.
+#[derive(clap::Args)]
 struct UpArgs {
+    /// Compose file.
+    #[arg(long, default_value = "deploy/compose.toml")]
     compose: PathBuf,
+    /// Run only this host's share of the compose file.
+    #[arg(long)]
     host: Option<String>,
+    /// Play this scenario's commands through the network (the services run with its
+    /// settings), show live progress, and stop everything when it is over.
+    #[arg(long, value_name = "SCENARIO", conflicts_with = "scenario")]
     walk: Option<PathBuf>,
+    /// Run the services with this scenario's robot, gait and lateral settings, without
+    /// playing its commands (e.g. the other hosts of a multi-host --walk).
+    #[arg(long, value_name = "SCENARIO")]
     scenario: Option<PathBuf>,
+    /// Drive the pipeline on an external lockstep clock (the launcher acts as the
+    /// simulator) instead of the footstep service's wall clock.
+    #[arg(long)]
     external_clock: bool,
+    /// Also run the simulated robot (the compose file's "sim" profile: MuJoCo physics
+    /// servoing the model to the IK's joints), which clocks the pipeline: in real time
+    /// (steer with `wpg teleop`), or with --walk in lockstep as fast as the physics runs,
+    /// ending with a verdict (exit status 2 if the robot fell).
+    #[arg(long, conflicts_with = "external_clock")]
     sim: bool,
+    /// With --walk: write trajectory.csv, footsteps.csv and joints.csv of what the
+    /// pipeline published into this directory (and with --sim the simulator's sim.csv).
+    #[arg(long, value_name = "DIR")]
     record: Option<PathBuf>,
+    /// Use this router endpoint instead of the compose file's (e.g. tcp/127.0.0.1:7500).
+    #[arg(long, value_name = "ENDPOINT")]
     router: Option<String>,
+    /// When the pipeline stops, write the chain latency of every tick (from the
+    /// scheduler issuing it to the joints answering it) [µs] into FILE as `tick µs` lines
+    /// (the latency benchmark reads it).
+    #[arg(long, value_name = "FILE")]
+    latency_log: Option<PathBuf>,
+    /// Run the pipeline's processes under SCHED_FIFO at this priority (1-99; needs
+    /// CAP_SYS_NICE): a 1 kHz chain's tail latency stays under the period on a busy machine.
+    #[arg(long, value_name = "PRIORITY", value_parser = clap::value_parser!(u8).range(1..=99))]
+    rt_priority: Option<u8>,
 }
 
 async fn up(a: UpArgs) -> Result<ExitCode> {
-    let UpArgs { compose, host, walk, scenario, external_clock, sim, record, router } = a;
+    let UpArgs {
+        compose,
+        host,
+        walk,
+        scenario,
+        external_clock,
+        sim,
+        record,
+        router,
+        latency_log,
+        rt_priority,
+    } = a;
     if record.is_some() && walk.is_none() {
         bail!("--record needs --walk SCENARIO");
     }
@@ -249,6 +261,13 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
         }
         extra_args.insert("sim".to_owned(), args);
     }
+    if let Some(file) = &latency_log {
+        let file = std::path::absolute(file)?;
+        extra_args.insert(
+            "footstep".to_owned(),
+            vec!["--latency-log".into(), file.display().to_string()],
+        );
+    }
     let opts = wpg::launcher::UpOptions {
         compose,
         host,
@@ -257,6 +276,9 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
         router,
         profiles: if sim { vec!["sim".into()] } else { Vec::new() },
         extra_args,
+        stage_args: rt_priority
+            .map(|p| vec!["--rt-priority".to_owned(), p.to_string()])
+            .unwrap_or_default(),
     };
     let up = wpg::launcher::Up::start(&opts).await?;
     eprintln!("all services of robot {} are up", up.robot);
@@ -344,9 +366,7 @@ async fn run(cli: Cli) -> Result<ExitCode> {
         Cmd::Sim { scenario, out, ik, no_plots } => {
             sim(scenario, out, ik, no_plots).map(|()| ExitCode::SUCCESS)
         }
-        Cmd::Up { compose, host, walk, scenario, external_clock, sim, record, router } => {
-            up(UpArgs { compose, host, walk, scenario, external_clock, sim, record, router }).await
-        }
+        Cmd::Up(a) => up(a).await,
         Cmd::Teleop {
             robot,
             start,

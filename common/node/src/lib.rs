@@ -115,12 +115,20 @@ impl<M: Message> Pub<M> {
     /// Declare a publisher on `key`. Per-tick data uses blocking congestion control (the drop
     /// default loses messages under load) and express delivery (no batching delay).
     pub async fn declare(session: &Session, key: String) -> Result<Self> {
+        Self::declare_batched(session, key, false).await
+    }
+
+    /// Like [`Pub::declare`]; with `batched`, a message waits in Zenoh's transmission batch
+    /// for the next express one (or the batching time limit) instead of waking the transmit
+    /// task on its own: how a stage publishes an output that a stage of the same process
+    /// already took, so a tick of co-located stages costs one wake-up, not one per stage.
+    pub async fn declare_batched(session: &Session, key: String, batched: bool) -> Result<Self> {
         let publisher = session
             .declare_publisher(key.clone())
             .encoding(Encoding::from(wire::encoding::<M>()))
             .congestion_control(CongestionControl::Block)
             .priority(Priority::RealTime)
-            .express(true)
+            .express(!batched)
             .await
             .map_err(|e| anyhow!("declaring a publisher on {key}: {e}"))?;
         Ok(Pub { publisher, buf: Vec::with_capacity(1024), _m: PhantomData })

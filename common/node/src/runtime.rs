@@ -99,7 +99,10 @@ impl<S: Stage> Runner<S> {
         options: RunnerOptions,
     ) -> Result<Self> {
         let service = S::SERVICE;
-        let output = Pub::<S::Output>::declare(session, S::OUTPUT.key(robot)).await?;
+        // An output a stage here takes at once goes out with the chain's last, express, one.
+        let output =
+            Pub::<S::Output>::declare_batched(session, S::OUTPUT.key(robot), next.is_some())
+                .await?;
         let mut health = Health::new(session, robot, service, dt).await?;
         let mut spare = stage.empty_output();
         let mut ring = VecDeque::with_capacity(options.depth + 1);
@@ -136,7 +139,7 @@ impl<S: Stage> Runner<S> {
         }
         let snapshot = match (&snapshot_key, stage.snapshot(&mut Vec::new())) {
             (Some(key), Some(format)) => Some((
-                Pub::<Snapshot>::declare(session, key.clone()).await?,
+                Pub::<Snapshot>::declare_batched(session, key.clone(), true).await?,
                 Snapshot {
                     header: Header::new(robot, 0, dt, 0),
                     service: service.name().to_owned(),
@@ -341,10 +344,14 @@ pub async fn feed<M: Message + Send + 'static>(
 /// chain answering it [µs], for the benchmark.
 #[derive(Clone, Debug, Default)]
 pub struct LatencyLog {
-    pub latencies_us: Vec<f64>,
+    /// (tick, its latency [µs]) in the order answered.
+    pub ticks: Vec<(u64, f64)>,
     /// Ticks issued more than a period after their due time.
     pub late: u64,
 }
+
+/// How long before a due tick the scheduler stops relying on Tokio's 1 ms timer.
+const PRECISE_SLEEP: Duration = Duration::from_millis(2);
 
 /// Ticks answered by the end of a chain that runs in another process.
 pub trait AnswerSource: Send + Sync {
@@ -404,7 +411,7 @@ impl Driver {
         let mut f = Flight {
             tick: Tick { header: Header::new(&self.robot, 0, self.dt, 0) },
             issued: VecDeque::with_capacity(64),
-            log: LatencyLog { latencies_us: Vec::with_capacity(self.log_ticks), late: 0 },
+            log: LatencyLog { ticks: Vec::with_capacity(self.log_ticks), late: 0 },
         };
         self.peers_changed(&mut f)?;
         loop {
@@ -423,6 +430,16 @@ impl Driver {
                     }
                 }
                 Decision::Wait { until } => {
+                    // Tokio's timer wheel has a resolution of 1 ms: the last stretch before a
+                    // due tick is slept on the thread (nanosleep, tens of µs late), when no
+                    // answer from another process can arrive meanwhile.
+                    let quiet = self.clock.is_none()
+                        && (self.local_answers || self.scheduler.unanswered().next().is_none());
+                    let precise = until.filter(|_| quiet);
+                    let until = match precise {
+                        Some(u) => Some(u.checked_sub(PRECISE_SLEEP).unwrap_or(u)),
+                        None => until,
+                    };
                     let sleep = async {
                         match until {
                             Some(u) => tokio::time::sleep_until(u.into()).await,
@@ -442,7 +459,10 @@ impl Driver {
                         }
                     };
                     tokio::select! {
-                        _ = sleep => {},
+                        _ = sleep => if let Some(u) = precise {
+                            let left = u.saturating_duration_since(Instant::now());
+                            tokio::task::block_in_place(|| std::thread::sleep(left));
+                        },
                         a = answer => match a {
                             Some(t) => self.answered(t, &mut f),
                             None => break,
@@ -503,8 +523,8 @@ impl Driver {
             if k == t {
                 let us = now.duration_since(at).as_secs_f64() * 1e6;
                 self.health.latency(us);
-                if f.log.latencies_us.len() < self.log_ticks {
-                    f.log.latencies_us.push(us);
+                if f.log.ticks.len() < self.log_ticks {
+                    f.log.ticks.push((k, us));
                 }
             }
         }

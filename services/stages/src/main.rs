@@ -2,8 +2,9 @@
 //! lateral, wbik — on one Zenoh session. `--stages footstep,sync,lateral,wbik` is the whole
 //! generator in one process; `--stages lateral,wbik` the body half of a split deployment. The
 //! compose file decides which stages share a process (`process = "…"`); the algorithms are
-//! the libraries', the wiring the runtime's (`wpg_node::runtime`): this file only builds the
-//! stages from the configuration and connects them.
+//! the libraries', the wiring the runtime's (`wpg_node::runtime`), the chain of stages this
+//! package's library's ([`wpg_stages::build`]): this file adds the tick scheduler and the
+//! command line.
 //!
 //! Co-located stages hand each tick's message to each other in the process (and still publish
 //! it on its key); a stage whose producer runs elsewhere subscribes to its input key. The
@@ -19,24 +20,11 @@ use std::time::Duration;
 use anyhow::{Context, Result, anyhow};
 use clap::{Parser, ValueEnum};
 use wpg_common::keys::{self, Service};
-use wpg_common::msgs::{CartesianRef, GaitState, JointState, LateralInput};
-use wpg_footstep::{FootstepStage, GaitModel};
-use wpg_lateral::{LateralStage, PreviewController};
-use wpg_model::RobotModel;
-use wpg_node::runtime::{Driver, Runner, RunnerOptions, Sink, feed};
+use wpg_common::msgs::{CartesianRef, JointState};
+use wpg_node::runtime::{Driver, RunnerOptions};
 use wpg_node::scheduler::{Scheduler, SchedulerConfig, Source};
 use wpg_node::{Health, NodeArgs, PeerWatch, StackArgs, Sub};
-use wpg_sync::SyncStage;
-use wpg_wbik::{IkStage, WholeBodyIk};
-
-/// A stage of the pipeline, in data-flow order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, ValueEnum)]
-enum StageName {
-    Footstep,
-    Sync,
-    Lateral,
-    Wbik,
-}
+use wpg_stages::{Chain, StageName};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum Clock {
@@ -78,101 +66,37 @@ struct Args {
     /// Ticks that may be unanswered at once (≥ 1; 1 is lockstep).
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=64))]
     in_flight: u64,
-    /// At exit, write the chain latency of each tick (issue → answer) [µs], one per line.
+    /// Run this process's threads under SCHED_FIFO at this priority (1-99): what keeps a
+    /// 1 kHz chain's tail latency under the period on a loaded machine. Needs CAP_SYS_NICE
+    /// (root, or an `rtprio` limit in /etc/security/limits.conf).
+    #[arg(long, value_name = "PRIORITY", value_parser = clap::value_parser!(i32).range(1..=99))]
+    rt_priority: Option<i32>,
+    /// At exit, write each tick's chain latency (issue → answer) [µs] as `tick µs` lines,
+    /// after a `# late N` line (ticks issued more than a period after their due time).
     #[arg(long, value_name = "FILE")]
     latency_log: Option<PathBuf>,
 }
-
-/// An in-process sink, or `None` when the next stage runs elsewhere.
-type Next<M> = Option<Box<dyn Sink<M>>>;
 
 async fn run(args: Args) -> Result<()> {
     let stack = args.stack.load()?;
     let robot = stack.robot.name.clone();
     let dt = stack.gait.dt;
     let has = |s: StageName| args.stages.contains(&s);
-    let model = RobotModel::load(&stack.robot, &stack.robot_path)?;
-    let geometry = model.gait_geometry();
     let session = args.node.open().await?;
     let options = RunnerOptions { depth: args.in_flight as usize + 1, ..Default::default() };
-    // Subscriptions of chain heads whose producer runs elsewhere.
-    let mut fed = Vec::new();
-
-    // From the end of the pipeline: each stage gets the next one as its in-process sink.
-    let mut wbik: Next<CartesianRef> = None;
-    if has(StageName::Wbik) {
-        let ik = WholeBodyIk::new(&model, &stack.robot.ik)?;
-        eprintln!(
-            "[wbik] {robot}: {} joints, {:.2} kg, solver {:?}",
-            model.joint_names().len(),
-            model.mass(),
-            stack.robot.ik.solver
-        );
-        let stage = IkStage::new(&robot, dt, model.clone(), ik);
-        wbik = Some(Box::new(Runner::start(&session, &robot, dt, stage, None, options).await?));
-    }
-    let mut lateral: Next<LateralInput> = None;
-    if has(StageName::Lateral) {
-        let home = [geometry.home_com[0], geometry.home_com[1]];
-        let controller = PreviewController::new(&stack.lateral, dt, geometry.h_com(), home)?;
-        eprintln!(
-            "[lateral] {robot}: h_com {:.4} m, N = {}, |λ|max = {:.4}",
-            geometry.h_com(),
-            stack.lateral.horizon,
-            controller.model().spectral_radius()
-        );
-        let stage = LateralStage::new(&robot, dt, controller);
-        let next = wbik.take();
-        lateral = Some(Box::new(Runner::start(&session, &robot, dt, stage, next, options).await?));
-    } else if let Some(head) = wbik.take() {
-        fed.push(
-            feed(&session, keys::REFERENCE.key(&robot), Arc::new(Mutex::new(head)), Service::Wbik)
-                .await?,
-        );
-    }
-    let mut sync: Next<GaitState> = None;
-    if has(StageName::Sync) {
-        let stage = SyncStage::new(&robot, dt, stack.lateral.horizon);
-        let next = lateral.take();
-        sync = Some(Box::new(Runner::start(&session, &robot, dt, stage, next, options).await?));
-    } else if let Some(head) = lateral.take() {
-        fed.push(
-            feed(&session, keys::PREVIEW.key(&robot), Arc::new(Mutex::new(head)), Service::Lateral)
-                .await?,
-        );
-    }
-    if !has(StageName::Footstep) {
-        if let Some(head) = sync.take() {
-            fed.push(
-                feed(
-                    &session,
-                    keys::GAIT_STATE.key(&robot),
-                    Arc::new(Mutex::new(head)),
-                    Service::Sync,
-                )
-                .await?,
-            );
-        }
+    let Chain { footstep, fed } =
+        wpg_stages::build(&session, &stack, &args.stages, options).await?;
+    let Some(footstep) = footstep else {
         eprintln!("[stages] {robot}: {:?} up", args.stages);
         wpg_node::shutdown_signal().await;
         drop(fed);
         return session.close().await.map_err(|e| anyhow!("closing the session: {e}"));
-    }
-
-    // The footstep stage and the scheduler.
-    let gait = GaitModel::new(stack.gait.clone(), geometry, &stack.lateral)
-        .with_multibody(stack.robot.multibody.clone());
-    let stage = FootstepStage::new(&robot, gait)?;
+    };
+    // The tick scheduler.
     eprintln!(
-        "[footstep] {robot}: {:.0} Hz, {:?} clock, a tick closes on {:?}; h = {:.4} m ankle→CoM, h_com = {:.4} m",
-        1.0 / dt,
-        args.clock,
-        args.await_output,
-        stage.footstep().model().h_sag,
-        stage.footstep().model().h_com
+        "[clock] {robot}: {:?} clock, a tick closes on {:?}, at most {} in flight",
+        args.clock, args.await_output, args.in_flight
     );
-    let next = sync.take();
-    let footstep = Runner::start(&session, &robot, dt, stage, next, options).await?;
     let resumed = footstep.last_tick();
     // The chain answers in this process when every stage down to the answering one runs here.
     let (answer_stage, needed) = match args.await_output {
@@ -226,7 +150,8 @@ async fn run(args: Args) -> Result<()> {
     eprintln!("[stages] {robot}: {:?} up", args.stages);
     let log = driver.run(wpg_node::shutdown_signal()).await?;
     if let Some(path) = &args.latency_log {
-        let text: String = log.latencies_us.iter().map(|us| format!("{us:.1}\n")).collect();
+        let mut text = format!("# late {}\n", log.late);
+        text.extend(log.ticks.iter().map(|(k, us)| format!("{k} {us:.1}\n")));
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
     }
     drop(fed);
@@ -234,9 +159,32 @@ async fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
-async fn main() -> ExitCode {
-    match run(Args::parse()).await {
+/// Put the calling thread (and the threads it creates later) under SCHED_FIFO.
+fn real_time(priority: i32) -> Result<()> {
+    let param = libc::sched_param { sched_priority: priority };
+    // SAFETY: `param` is a valid sched_param for the duration of the call.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        let e = std::io::Error::last_os_error();
+        return Err(anyhow!(
+            "--rt-priority {priority}: SCHED_FIFO refused ({e}); it needs CAP_SYS_NICE (root, or \
+             an rtprio limit in /etc/security/limits.conf)"
+        ));
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    // Before the runtime starts its threads, so they inherit the policy.
+    let result = args.rt_priority.map_or(Ok(()), real_time).and_then(|()| {
+        tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .context("starting the async runtime")?
+            .block_on(run(args))
+    });
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("[stages] error: {e:#}");
