@@ -1,0 +1,232 @@
+//! The operator's command intake (sec. 6.1): start, stop, steer, stride and feet distance,
+//! each checked against the walking state and the limits, clamped with the reason reported or
+//! refused, and acknowledged. A command received during step k applies to step k+1; a
+//! command sent again under the same id is taken once, every copy getting the first answer.
+
+use nalgebra::Vector2;
+use wpg_common::msgs::{AckOutcome, Command, CommandAck, CommandKind, Header, WalkState};
+
+use crate::machine::{self, StopRequest, on_stop};
+use crate::{Footstep, Phase, PlanInput, RECENT_COMMANDS, SteerLimit, StepKind, Taken, plan_step};
+
+impl Footstep {
+    fn ack(&self, cmd: &Command, outcome: AckOutcome, effective_step: u32) -> CommandAck {
+        CommandAck {
+            header: Header::new(&self.robot, self.tick, self.model.params.dt, 0),
+            id: cmd.id,
+            requested: Some(cmd.kind),
+            outcome,
+            effective_step,
+        }
+    }
+
+    /// Step number a command received now takes effect on.
+    fn next_step_number(&self) -> u32 {
+        match self.phase {
+            Phase::Standing => 1,
+            Phase::Shift { .. } => 2,
+            Phase::Step(_) => self.step + 1,
+        }
+    }
+
+    fn refuse(&self, cmd: &Command, reason: impl Into<String>) -> CommandAck {
+        self.ack(cmd, AckOutcome::Refused { reason: reason.into() }, 0)
+    }
+
+    /// Take one command (sec. 6.1). Never panics; a refused command changes nothing.
+    pub fn handle(&mut self, cmd: &Command) -> CommandAck {
+        if cmd.robot != self.robot {
+            return self.refuse(
+                cmd,
+                format!("command for robot {:?}, this is {:?}", cmd.robot, self.robot),
+            );
+        }
+        if let Some(t) = self.recent.iter().find(|t| t.id == cmd.id) {
+            return self.ack(cmd, t.outcome.clone(), t.effective_step);
+        }
+        let ack = match cmd.kind {
+            CommandKind::Start => self.handle_start(cmd),
+            CommandKind::Stop => self.handle_stop(cmd),
+            CommandKind::Steer { phi } => self.handle_steer(cmd, phi),
+            CommandKind::Stride { stride } => self.handle_stride(cmd, stride),
+            CommandKind::FeetDistance { distance } => self.handle_feet_distance(cmd, distance),
+        };
+        if self.recent.len() == RECENT_COMMANDS {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(Taken {
+            id: cmd.id,
+            outcome: ack.outcome.clone(),
+            effective_step: ack.effective_step,
+        });
+        ack
+    }
+
+    fn handle_start(&mut self, cmd: &Command) -> CommandAck {
+        if self.state != WalkState::Idle {
+            return self
+                .refuse(cmd, format!("already {}; start is taken when Idle", self.state.name()));
+        }
+        let p = &self.model.params;
+        let stance = p.first_swing.other();
+        let input = PlanInput {
+            kind: StepKind::First,
+            stance,
+            feet: self.feet,
+            com: self.com,
+            com_vel: Vector2::zeros(),
+            heading: self.heading,
+            speed_target: self.model.speed_of_stride(self.stride),
+            feet_distance: self.feet_distance,
+            steer: 0.0,
+        };
+        let first = plan_step(&self.model, &input);
+        self.prev_turns = [0.0; 2];
+        self.phase = Phase::Shift { first, ticks: p.shift_ticks };
+        self.phase_tick = 1;
+        self.state = WalkState::Starting;
+        self.plan_version += 1;
+        let note = format!(
+            "weight shift {:.2} s onto the {:?} foot, then the first step ({:?} foot)",
+            f64::from(p.shift_ticks) * p.dt,
+            stance,
+            p.first_swing
+        );
+        self.ack(cmd, AckOutcome::Accepted { note }, 1)
+    }
+
+    fn handle_stop(&mut self, cmd: &Command) -> CommandAck {
+        match on_stop(self.state, matches!(self.phase, Phase::Shift { .. })) {
+            StopRequest::Refused(reason) => self.refuse(cmd, reason),
+            StopRequest::AbortStart => {
+                self.phase = Phase::Standing;
+                self.phase_tick = 1;
+                self.state = WalkState::Idle;
+                self.plan_version += 1;
+                self.ack(
+                    cmd,
+                    AckOutcome::Accepted { note: "start aborted before lift-off".into() },
+                    0,
+                )
+            }
+            StopRequest::Stopping => {
+                self.state = WalkState::Stopping;
+                let dropped = if self.pending_steer != 0.0 {
+                    format!("; pending steer {:.1}° dropped", self.pending_steer.to_degrees())
+                } else {
+                    String::new()
+                };
+                self.pending_steer = 0.0;
+                self.plan_version += 1;
+                let n = machine::steps_to_stop(self.speed_end(), &self.model);
+                let note = format!(
+                    "the current step ends, then {} decelerating step(s) and the closing step{dropped}",
+                    n
+                );
+                self.ack(cmd, AckOutcome::Accepted { note }, self.next_step_number())
+            }
+        }
+    }
+
+    fn handle_steer(&mut self, cmd: &Command, phi: f64) -> CommandAck {
+        if !phi.is_finite() {
+            return self.refuse(cmd, format!("steering angle {phi} is not finite"));
+        }
+        if !matches!(self.state, WalkState::Starting | WalkState::Walking) {
+            return self.refuse(
+                cmd,
+                format!("steering applies while walking, state is {}", self.state.name()),
+            );
+        }
+        let max = self.model.params.steer_max;
+        let total = self.pending_steer + phi;
+        let combined = self.pending_steer != 0.0;
+        self.pending_steer = total.clamp(-max, max);
+        self.plan_version += 1;
+        let applied = self.predict_next().map_or(self.pending_steer, |p| p.steer);
+        let effective = self.next_step_number();
+        let mut reasons = Vec::new();
+        if combined {
+            reasons
+                .push(format!("combined with the pending steer into {:.2}°", total.to_degrees()));
+        }
+        if total.abs() > max {
+            reasons.push(format!("|φ| ≤ {:.1}° per step", max.to_degrees()));
+        }
+        if let Some(limit) = self.predict_next().and_then(|p| p.steer_limit) {
+            reasons.push(match limit {
+                SteerLimit::Geometric => {
+                    "geometric limit atan(step/d) towards the swing side".into()
+                }
+            });
+        }
+        if reasons.is_empty() && (applied - phi).abs() < 1e-12 {
+            self.ack(
+                cmd,
+                AckOutcome::Accepted {
+                    note: format!("step {effective} turns {:.2}°", applied.to_degrees()),
+                },
+                effective,
+            )
+        } else {
+            let reason = reasons.join("; ");
+            let applied_deg = applied.to_degrees();
+            self.ack(
+                cmd,
+                AckOutcome::Clamped {
+                    applied,
+                    reason: format!("{reason} (applied {applied_deg:.2}°)"),
+                },
+                effective,
+            )
+        }
+    }
+
+    fn handle_stride(&mut self, cmd: &Command, stride: f64) -> CommandAck {
+        if !stride.is_finite() {
+            return self.refuse(cmd, format!("stride {stride} is not finite"));
+        }
+        let p = &self.model.params;
+        let applied = stride.clamp(p.stride_min, p.stride_max);
+        self.stride = applied;
+        self.plan_version += 1;
+        let effective = self.next_step_number();
+        let v = self.model.speed_of_stride(applied);
+        let steps =
+            ((v - self.speed_end()).abs() / self.model.speed_change_per_step()).ceil().max(1.0);
+        let note = format!(
+            "α_max {:.4} rad, CoM speed {v:.3} m/s from step {effective}, reached within {steps} step(s) (eq. 19: ≤ {:.3} m/s per step)",
+            self.model.alpha_max_of_stride(applied),
+            self.model.speed_change_per_step()
+        );
+        if applied == stride {
+            self.ack(cmd, AckOutcome::Accepted { note }, effective)
+        } else {
+            let reason = format!("stride range [{}, {}] m; {note}", p.stride_min, p.stride_max);
+            self.ack(cmd, AckOutcome::Clamped { applied, reason }, effective)
+        }
+    }
+
+    fn handle_feet_distance(&mut self, cmd: &Command, distance: f64) -> CommandAck {
+        if !distance.is_finite() {
+            return self.refuse(cmd, format!("feet distance {distance} is not finite"));
+        }
+        let (lo, hi) = (self.model.feet_distance_min, self.model.params.feet_distance_max);
+        let applied = distance.clamp(lo, hi);
+        self.feet_distance = applied;
+        self.plan_version += 1;
+        let effective = self.next_step_number();
+        let note = format!(
+            "the foot landing at the end of step {effective} is {applied:.4} m from its stance foot"
+        );
+        if applied == distance {
+            self.ack(cmd, AckOutcome::Accepted { note }, effective)
+        } else {
+            let reason = format!(
+                "feet distance range [{lo:.4}, {hi}] m (the lower bound keeps {} m between the soles); {note}",
+                self.model.params.sole_gap
+            );
+            self.ack(cmd, AckOutcome::Clamped { applied, reason }, effective)
+        }
+    }
+}
