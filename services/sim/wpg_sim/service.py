@@ -7,9 +7,10 @@ The robot stand-in of DESIGN §6, on the keys a real robot's driver would use:
   (:class:`wpg_sim.playback.JointFollower`: the first tick's joints also place the robot),
   and publishes the measured state (``wpg/{robot}/sim/state``,
   :class:`hybrid_wpg.wire.SimState`) stamped with that tick;
-- with ``--ticks issue`` it is the pipeline's external clock (the footstep service runs with
-  ``--clock external``): it publishes tick k + 1 on ``wpg/{robot}/clock/tick`` once the
-  physics of tick k is done — lockstep, as fast as the physics allows or, with
+- with ``--ticks issue`` it is the pipeline's external clock (the tick scheduler, in the
+  process of the footstep stage, runs with ``--clock external``, which ``wpg up --sim``
+  passes): it publishes tick k + 1 on ``wpg/{robot}/clock/tick`` once the physics of tick k
+  is done — lockstep, as fast as the physics allows or, with
   ``--realtime``, not faster than the wall clock; with ``--ticks follow`` another driver
   issues the ticks and waits for the state of each (``wpg up --walk --sim``, which plays a
   scenario's commands between the ticks);
