@@ -478,9 +478,9 @@ impl Driver {
                 }
             }
             self.health.late = self.scheduler.late;
-            let reason = self.scheduler.degraded().map(str::to_owned);
-            if reason.as_deref() != self.health.degraded() {
-                self.health.set_degraded(reason);
+            // Copied only when it changes: no allocation per tick while it stays the same.
+            if self.scheduler.degraded() != self.health.degraded() {
+                self.health.set_degraded(self.scheduler.degraded().map(str::to_owned));
             }
             self.health.maybe_report()?;
         }
