@@ -45,7 +45,7 @@ fn every_shipped_file_loads() {
 
 #[test]
 fn malformed_scenarios_name_file_key_and_problem() {
-    let dir = std::env::temp_dir().join(format!("wpg-bad-scenario-{}", std::process::id()));
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("wpg-bad-scenario");
     std::fs::create_dir_all(&dir).unwrap();
     let good =
         std::fs::read_to_string(root().join("config/scenarios/hardware_steer10.toml")).unwrap();

@@ -279,7 +279,7 @@ fn cart_acceleration(c: &[Vector2<f64>], dt: f64) -> Vec<Vector2<f64>> {
 /// soles.
 #[test]
 fn cart_table_bound_holds_in_zmp_csv_and_recomputed_from_trajectory_csv() {
-    let out = std::env::temp_dir().join(format!("wpg-zmp-files-{}", std::process::id()));
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("wpg-zmp-files");
     for path in scenarios() {
         let (s, run) = run(&path);
         let name = path.file_stem().unwrap().to_string_lossy().into_owned();
