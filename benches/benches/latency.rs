@@ -10,7 +10,8 @@
 //! times over at exit. Columns: `lost` ticks whose joints the bench (an outside subscriber)
 //! never saw, `late` ticks the scheduler issued over a period after their due time, `>T` ticks
 //! whose answer took longer than the period T. The ping is paced at the same rate, between the
-//! bench and a child process through the same router, while the all-in-one pipeline runs.
+//! bench and a child process through a router of the bench's own (the pipeline's lets no
+//! foreign key through), while the all-in-one pipeline runs.
 //!
 //! Needs the release binaries: `cargo build --release --bins`, then
 //! `cargo bench -p wpg-benches --bench latency` (add `-- --ticks 2000` for a shorter run).
@@ -52,9 +53,22 @@ async fn ping_publisher(
         .unwrap()
 }
 
+/// A session of `mode` ("router": listening on `endpoint`, else a client connecting there)
+/// without authentication: the bare ping's own router and its two ends, with no access
+/// control in the way of what it measures.
+async fn plain(mode: &str, endpoint: &str) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    let ends = format!("[\"{endpoint}\"]");
+    c.insert_json5("mode", &format!("\"{mode}\"")).unwrap();
+    let key = if mode == "router" { "listen/endpoints" } else { "connect/endpoints" };
+    c.insert_json5(key, &ends).unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    zenoh::open(c).await.unwrap()
+}
+
 /// The pong side of the ping: echo every sample back (run as a child of this bench).
 async fn pong(endpoint: &str) {
-    let session = NodeArgs::peer_of(endpoint).open().await.unwrap();
+    let session = plain("client", endpoint).await;
     let ping = session.declare_subscriber(PING).await.unwrap();
     let back = ping_publisher(&session, PONG).await;
     while let Ok(s) = ping.recv_async().await {
@@ -105,7 +119,7 @@ async fn measure(
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let wpg = dir.join("wpg");
     assert!(wpg.exists(), "{} missing: run `cargo build --release --bins` first", wpg.display());
-    let log = std::env::temp_dir().join(format!("wpg-latency-{}.txt", std::process::id()));
+    let log = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("wpg-latency.txt");
     let _ = std::fs::remove_file(&log);
     let mut up: Child = Command::new(&wpg)
         .args(["up", "--compose", compose, "--router", &endpoint, "--scenario", scenario])
@@ -117,9 +131,14 @@ async fn measure(
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
+    let ping_endpoint = free_endpoint();
+    let ping_router = match ping {
+        true => Some(plain("router", &ping_endpoint).await),
+        false => None,
+    };
     let mut pong_child = ping.then(|| {
         Command::new(std::env::current_exe().unwrap())
-            .env("WPG_BENCH_PONG", &endpoint)
+            .env("WPG_BENCH_PONG", &ping_endpoint)
             .stdout(Stdio::null())
             .spawn()
             .unwrap()
@@ -128,7 +147,7 @@ async fn measure(
     let stack = wpg_common::config::Scenario::load(&root.join(scenario)).unwrap().stack;
     let robot = stack.robot.name.clone();
     let dt = stack.gait.dt;
-    let session = NodeArgs::peer_of(&endpoint).open().await.unwrap();
+    let session = NodeArgs::client_of(&endpoint).open(wpg_node::auth::OPERATOR).await.unwrap();
     let peers = PeerWatch::start(&session, &robot).await.unwrap();
     let deadline = Instant::now() + Duration::from_secs(120);
     while !peers.missing(&Service::PIPELINE).is_empty() {
@@ -138,6 +157,8 @@ async fn measure(
     let joints = Sub::<JointState>::declare(&session, keys::JOINTS.key(&robot)).await.unwrap();
     let mut cmd_pub =
         Pub::<GaitCommand>::declare(&session, keys::COMMAND.key(&robot)).await.unwrap();
+    // The bench holds the walk (the deadman's lease) while it measures.
+    let _lease = wpg_node::hold_walk(&session, &robot).await.unwrap();
     tokio::time::sleep(Duration::from_millis(300)).await;
     // Walk: start, and steer now and then, until the warm-up and `ticks` more have passed.
     let (mut first, mut last, mut lost, mut id) = (None::<u64>, None::<u64>, 0u64, 0u64);
@@ -169,7 +190,7 @@ async fn measure(
     // blocking congestion control, stall the pipeline: undeclare it before the ping.
     drop(joints);
     let ping = match ping {
-        true => Some(ping_pong(&session, dt, ticks).await),
+        true => Some(ping_pong(&plain("client", &ping_endpoint).await, dt, ticks).await),
         false => None,
     };
     if let Err(e) = session.close().await {
@@ -185,6 +206,7 @@ async fn measure(
         let _ = c.kill();
         let _ = c.wait();
     }
+    drop(ping_router);
     let text = std::fs::read_to_string(&log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
     let _ = std::fs::remove_file(&log);
     let late = text

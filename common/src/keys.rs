@@ -138,6 +138,17 @@ pub fn alive_all(robot: &str) -> String {
     format!("{ROOT}/{robot}/alive/*")
 }
 
+/// Liveliness token of an operator holding `robot`'s walk (the deadman's lease); `holder` is
+/// unique per holder (its session id).
+pub fn lease(robot: &str, holder: &str) -> String {
+    format!("{ROOT}/{robot}/lease/{holder}")
+}
+
+/// All walk leases of `robot`.
+pub fn lease_all(robot: &str) -> String {
+    format!("{ROOT}/{robot}/lease/*")
+}
+
 /// The service named by a liveliness key, if it is one of ours.
 pub fn service_of_alive_key(key: &str) -> Option<Service> {
     let mut parts = key.split('/');

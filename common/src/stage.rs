@@ -17,6 +17,8 @@ pub struct StageIo {
     pub commands: Vec<Command>,
     /// Why each command payload that did not decode was refused.
     pub malformed: Vec<String>,
+    /// How many operators hold the walk (the deadman's leases); `None`: no deadman.
+    pub holders: Option<usize>,
     /// Acknowledgements to publish (`keys::ACK`).
     pub acks: Vec<CommandAck>,
     /// Lines for the service's log (a landing, a refused command).

@@ -38,9 +38,12 @@ pub fn free_endpoint() -> String {
     format!("tcp/127.0.0.1:{port}")
 }
 
-/// A fresh scratch directory.
+/// A fresh scratch directory, `<target>/<profile>/e2e/<name>`: kept after a failure for a
+/// look, replaced by the next run of the same test (never accumulating in the system's temp).
 pub fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("wpg-e2e-{name}-{}", std::process::id()));
+    let exe = std::env::current_exe().expect("test executable");
+    let profile = exe.parent().and_then(Path::parent).expect("target profile directory");
+    let d = profile.join("e2e").join(name);
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("scratch dir");
     d
@@ -168,4 +171,37 @@ pub fn assert_same_file(a: &Path, b: &Path) {
             lb.get(first).unwrap_or(&"<end>")
         );
     }
+}
+
+/// TCP ports process `pid` listens on (IPv4 and IPv6), from `/proc`: its socket inodes
+/// matched against the kernel's tables of listening sockets.
+pub fn listening_ports(pid: i32) -> Vec<u16> {
+    let inodes: std::collections::BTreeSet<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|d| {
+            d.filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())
+                .filter_map(|l| {
+                    let l = l.to_string_lossy().into_owned();
+                    Some(l.strip_prefix("socket:[")?.strip_suffix(']')?.to_owned())
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut ports = Vec::new();
+    for table in ["tcp", "tcp6"] {
+        let text = std::fs::read_to_string(format!("/proc/{pid}/net/{table}")).unwrap_or_default();
+        for line in text.lines().skip(1) {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            // local_address, state 0A = LISTEN, inode
+            if f.len() > 9 && f[3] == "0A" && inodes.contains(f[9]) {
+                if let Some(port) =
+                    f[1].rsplit(':').next().and_then(|p| u16::from_str_radix(p, 16).ok())
+                {
+                    ports.push(port);
+                }
+            }
+        }
+    }
+    ports.sort_unstable();
+    ports.dedup();
+    ports
 }

@@ -143,7 +143,10 @@ fn kill_and_resume(compose: &str, process: &str) {
         let distance = stack.gait.feet_distance_initial;
         std::thread::spawn(move || {
             tokio::runtime::Runtime::new().unwrap().block_on(async {
-                let session = wpg_node::NodeArgs::peer_of(&endpoint).open().await.unwrap();
+                let session = wpg_node::NodeArgs::client_of(&endpoint)
+                    .open(wpg_node::auth::OPERATOR)
+                    .await
+                    .unwrap();
                 let mut teleop = wpg::teleop::Teleop::new(&session, "humanoid28").await.unwrap();
                 ready_tx.send(()).unwrap();
                 go_rx.recv().unwrap();
@@ -293,8 +296,10 @@ fn teleop_status_echo_and_bad_commands() {
         let status = p.wait(Duration::from_secs(30));
         (status, p.output())
     };
-    let (s, out) = wpg(&["teleop", "--start"]);
-    assert!(s.success() && out.contains("start accepted"), "{out}");
+    // `--start` holds the walk (the deadman's lease) until the walk ends.
+    let mut holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
+    holder.wait_for("start accepted", Duration::from_secs(30));
+    holder.wait_for("holding the walk", Duration::from_secs(5));
     let (s, out) = wpg(&["teleop", "--steer", "50"]);
     assert!(s.success() && out.contains("clamped to 0.5236"), "{out}");
     let (s, out) = wpg(&["teleop", "--stride", "0.35"]);
@@ -321,7 +326,8 @@ fn teleop_status_echo_and_bad_commands() {
     // walk goes on.
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
-        let session = wpg_node::NodeArgs::peer_of(&endpoint).open().await.unwrap();
+        let session =
+            wpg_node::NodeArgs::client_of(&endpoint).open(wpg_node::auth::OPERATOR).await.unwrap();
         let acks = session.declare_subscriber(keys::ACK.key("humanoid28")).await.unwrap();
         tokio::time::sleep(Duration::from_millis(300)).await;
         let key = keys::COMMAND.key("humanoid28");
@@ -365,6 +371,9 @@ fn teleop_status_echo_and_bad_commands() {
     // Stop, then a clean shutdown on SIGTERM.
     let (s, out) = wpg(&["teleop", "--stop"]);
     assert!(s.success() && out.contains("stop accepted"), "{out}");
+    // The holder sees the walk end and exits.
+    assert!(holder.wait(Duration::from_secs(20)).success(), "{}", holder.output());
+    assert!(holder.output().contains("the walk ended at tick"), "{}", holder.output());
     assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
     let log = up.output();
     let c = wpg::compose::Compose::load(&wpg_tests::root().join(DEPLOYMENTS[0])).unwrap();

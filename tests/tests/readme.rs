@@ -30,6 +30,7 @@ fn key_table_matches_the_keys_module() {
         keys::alive("{robot}", keys::Service::Clock).replace("clock", "{service}"),
         "liveliness token".into(),
     ));
+    expected.insert((keys::lease("{robot}", "{session id}"), "liveliness token".into()));
     assert_eq!(table, expected);
 }
 

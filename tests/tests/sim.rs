@@ -214,8 +214,9 @@ fn a_killed_simulator_is_reported_and_a_restarted_one_refuses_to_resume() {
     let endpoint = free_endpoint();
     let mut up = Proc::spawn(&bin("wpg"), &["up", "--sim", "--router", &endpoint]);
     up.wait_for("press Ctrl-C to stop", WALK_TIMEOUT);
-    let mut start = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
-    assert!(start.wait(Duration::from_secs(30)).success(), "{}", start.output());
+    // The teleop holds the walk (the deadman's lease) while it runs.
+    let start = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
+    start.wait_for("holding the walk", Duration::from_secs(30));
     std::thread::sleep(Duration::from_secs(3));
     // It shows in `wpg status`, ticking at the gait's 100 Hz.
     let mut status = Proc::spawn(&bin("wpg"), &["status", "--connect", &endpoint]);

@@ -76,7 +76,7 @@ def main() -> None:
             ax.relim()
             ax.autoscale_view()
 
-    with Client(robot=args.robot, connect=args.connect) as client:
+    with Client(robot=args.robot, connect=args.connect, user="observer") as client:
         client.on_reference(rec.on_reference)
         fig.suptitle(f"robot {client.robot}")
         if args.save:

@@ -28,7 +28,7 @@ def main() -> None:
     args = parser.parse_args()
 
     args.out.mkdir(parents=True, exist_ok=True)
-    with Client(robot=args.robot, connect=args.connect) as client, \
+    with Client(robot=args.robot, connect=args.connect, user="observer") as client, \
             open(args.out / "trajectory.csv", "w", newline="") as tf, \
             open(args.out / "footsteps.csv", "w", newline="") as ff, \
             open(args.out / "joints.csv", "w", newline="") as jf:

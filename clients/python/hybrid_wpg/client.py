@@ -3,8 +3,9 @@ gait commands and wait for their acknowledgements, query its description, drive 
 external clock.
 
 The session is opened with the same options as the Rust services (``wpg_node::NodeArgs``):
-peer mode, connecting to the launcher's router at ``tcp/127.0.0.1:7447`` unless told
-otherwise, multicast scouting off unless asked for (so separate runs on one host never meet).
+a client of the launcher's router at ``tcp/127.0.0.1:7447`` unless told otherwise (listening
+nowhere), multicast scouting off unless asked for (so separate runs on one host never meet),
+authenticated as the operator from the credentials ``wpg up`` writes (:mod:`.auth`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from typing import (
 
 import zenoh
 
-from . import keys
+from . import auth, keys
 from .wire import (
     Accepted,
     CartesianRef,
@@ -99,14 +100,19 @@ def session_config(
     config_file: Optional[Union[str, Path]] = None,
     multicast: bool = False,
     listen: Sequence[str] = (),
+    user: Optional[str] = None,
 ) -> zenoh.Config:
     """The session configuration ``wpg_node::NodeArgs::config`` builds from the same options:
-    the config file (or zenoh's defaults: peer mode), then ``mode``; ``connect`` (default
+    the config file (or zenoh's defaults in client mode), then ``mode``; ``connect`` (default
     :data:`DEFAULT_ROUTER` when there is no config file); ``listen``; multicast scouting set
-    to ``multicast`` unless a config file decides it."""
+    to ``multicast`` unless a config file decides it; authenticated as ``user`` (its password
+    from :func:`.auth.password`) unless ``user`` is ``None`` (a router without
+    authentication)."""
     config = zenoh.Config.from_file(config_file) if config_file is not None else zenoh.Config()
     if mode is not None:
         config.insert_json5("mode", json.dumps(mode))
+    elif config_file is None:
+        config.insert_json5("mode", json.dumps("client"))
     endpoints = list(connect) if connect is not None else []
     if not endpoints and config_file is None:
         endpoints = [DEFAULT_ROUTER]
@@ -116,6 +122,10 @@ def session_config(
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if config_file is None or multicast:
         config.insert_json5("scouting/multicast/enabled", json.dumps(multicast))
+    if user is not None:
+        config.insert_json5(
+            "transport/auth/usrpwd", json.dumps({"user": user, "password": auth.password(user)})
+        )
     return config
 
 
@@ -215,10 +225,16 @@ class Client:
 
     ``robot``: the robot to talk to; ``None`` picks the only robot whose footstep service is
     alive. ``connect``: endpoints to connect to (default :data:`DEFAULT_ROUTER` unless
-    ``config_file`` is given). ``mode``: ``"peer"`` (zenoh's default), ``"client"`` or
-    ``"router"``; ``None`` keeps the config file's. ``config_file``: a zenoh JSON5 config that
-    the other options override. ``multicast``: enable multicast scouting. ``listen``:
-    endpoints to listen on.
+    ``config_file`` is given). ``mode``: ``"client"`` (the default without a config file),
+    ``"peer"`` or ``"router"``; ``None`` keeps the config file's. ``config_file``: a zenoh
+    JSON5 config that the other options override. ``multicast``: enable multicast scouting.
+    ``listen``: endpoints to listen on. ``user``: who to authenticate as: ``"operator"`` (may
+    command), ``"observer"`` (read-only: its commands are dropped by the router), or ``None``
+    for a router without authentication.
+
+    The first command makes the client hold the walk (the deadman's lease) until it closes:
+    with ``wpg up``'s default ``[safety] deadman = "stop"``, the walk stops with its normal
+    stopping steps when the last holder closes, exits or loses the network.
     """
 
     def __init__(
@@ -229,8 +245,11 @@ class Client:
         config_file: Optional[Union[str, Path]] = None,
         multicast: bool = False,
         listen: Sequence[str] = (),
+        user: Optional[str] = auth.OPERATOR,
     ) -> None:
-        self.session = zenoh.open(session_config(connect, mode, config_file, multicast, listen))
+        self.session = zenoh.open(
+            session_config(connect, mode, config_file, multicast, listen, user)
+        )
         try:
             self.robot = keys.check_robot(robot) if robot is not None else self._only_robot()
             # Ids of the commands sent and not yet acknowledged; acknowledgements received.
@@ -242,6 +261,7 @@ class Client:
             )
             self._command_pub = self._publisher(keys.COMMAND.key(self.robot), Command)
             self._tick_pub: Optional[zenoh.Publisher] = None
+            self._lease: Optional[zenoh.LivelinessToken] = None
             self._info: Optional[RobotInfo] = None
             # Command ids: a random 32-bit tag (never 0, the scripts' tag) in the high half, a
             # counter from 1 in the low half, as `CommandIds` on the Rust side.
@@ -414,8 +434,15 @@ class Client:
                 self._acks[ack.id] = ack
                 self._acks_changed.notify_all()
 
+    def hold(self) -> None:
+        """Hold the walk (the deadman's lease) until :meth:`close`; the first command does."""
+        if self._lease is None:
+            key = keys.lease(self.robot, str(self.session.zid()))
+            self._lease = self.session.liveliness().declare_token(key)
+
     def _new_command(self, kind: CommandKind) -> Tuple[int, bytes]:
         """A fresh id for ``kind``, awaited from now on, and the encoded command."""
+        self.hold()
         with self._acks_changed:
             self._id_counter = self._id_counter % 0xFFFF_FFFF + 1
             command_id = self._id_tag | self._id_counter

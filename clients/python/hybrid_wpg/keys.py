@@ -103,6 +103,16 @@ def alive_all(robot: str) -> str:
     return f"{ROOT}/{robot}/alive/*"
 
 
+def lease(robot: str, holder: str) -> str:
+    """Liveliness token of an operator holding ``robot``'s walk (the deadman's lease)."""
+    return f"{ROOT}/{robot}/lease/{holder}"
+
+
+def lease_all(robot: str) -> str:
+    """All walk leases of ``robot``."""
+    return f"{ROOT}/{robot}/lease/*"
+
+
 def service_of_alive_key(key: str) -> Optional[str]:
     """The service named by a liveliness key, if it is one of ours."""
     parts = key.split("/")

@@ -3,10 +3,15 @@ helpers of the tests that run the real Rust pipeline."""
 
 import os
 import socket
+import subprocess
+import time
 from pathlib import Path
-from typing import List
+from typing import Any, List
 
 import pytest
+import zenoh
+
+from hybrid_wpg import Client
 
 #: Root of the hybrid-wpg repository (clients/python/tests → ../../..).
 REPO = Path(__file__).resolve().parents[3]
@@ -39,3 +44,19 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def client_when_up(process: "subprocess.Popen", timeout: float = 60.0, **kwargs: Any) -> Client:
+    """A :class:`hybrid_wpg.Client` of the router ``process`` (a ``wpg up``) is starting: a
+    client-mode session cannot open before its router listens, so this tries again until it
+    does, failing at once if the launcher exited."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return Client(**kwargs)
+        except zenoh.ZError:
+            if process.poll() is not None:
+                pytest.fail(f"wpg up exited with {process.returncode} before its router listened")
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)

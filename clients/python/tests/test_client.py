@@ -16,7 +16,7 @@ import pytest
 import zenoh
 
 from conftest import GOLDEN
-from hybrid_wpg import Client, ClientError, keys, wire
+from hybrid_wpg import Client, ClientError, auth, keys, wire
 from hybrid_wpg.client import STREAMS, AckTimeoutError, StreamTimeoutError, session_config
 
 ROBOT = "humanoid28"
@@ -36,7 +36,7 @@ def free_endpoint() -> str:
 
 def test_session_config_mirrors_node_args(tmp_path: Path) -> None:
     c = session_config()
-    assert json.loads(c.get_json("mode")) is None  # unset: zenoh's default, peer
+    assert json.loads(c.get_json("mode")) == "client"  # through the router, listening nowhere
     assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
     assert json.loads(c.get_json("scouting/multicast/enabled")) is False
     c = session_config(connect=["tcp/127.0.0.1:7500"], mode="client", multicast=True,
@@ -56,6 +56,24 @@ def test_session_config_mirrors_node_args(tmp_path: Path) -> None:
     c = session_config(config_file=str(f), mode="peer", connect=["tcp/127.0.0.1:7700"])
     assert json.loads(c.get_json("mode")) == "peer"
     assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7700"]
+
+
+def test_credentials_come_from_the_users_file_and_a_shared_file_is_refused(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(auth.SECRETS_ENV, str(tmp_path))
+    with pytest.raises(auth.CredentialsError, match="wpg up. creates them"):
+        session_config(user="operator")
+    users = tmp_path / auth.USERS_FILE
+    users.write_text("# made by wpg up\noperator:0123abcd\nobserver:ffee:00\n")
+    users.chmod(0o600)
+    c = session_config(user="observer")
+    assert json.loads(c.get_json("transport/auth/usrpwd/user")) == "observer"
+    assert json.loads(c.get_json("transport/auth/usrpwd/password")) == "ffee:00"
+    with pytest.raises(auth.CredentialsError, match="no user 'svc-sim'"):
+        session_config(user=auth.service_user("sim"))
+    users.chmod(0o644)
+    with pytest.raises(auth.CredentialsError, match="readable by others"):
+        session_config(user="operator")
 
 
 @pytest.fixture
@@ -111,7 +129,7 @@ def services(endpoint: str) -> Iterator[FakeServices]:
 
 
 def test_commands_get_their_own_acknowledgement(endpoint: str, services: FakeServices) -> None:
-    with Client(connect=[endpoint]) as c:
+    with Client(connect=[endpoint], user=None) as c:
         assert c.robot == ROBOT  # the only robot alive
         assert c.robots_alive() == {ROBOT}
         assert c.services_alive() == {"footstep"}
@@ -135,7 +153,7 @@ def test_commands_get_their_own_acknowledgement(endpoint: str, services: FakeSer
 def test_an_unanswered_command_is_sent_again_with_its_id(
     endpoint: str, services: FakeServices
 ) -> None:
-    with Client(connect=[endpoint]) as c, Client(connect=[endpoint]) as other:
+    with Client(connect=[endpoint], user=None) as c, Client(connect=[endpoint], user=None) as other:
         # Two clients draw different tags: their ids never meet, however close they start.
         assert c.stride(0.2).id >> 32 != other.stride(0.2).id >> 32
         services.answer = False
@@ -147,7 +165,7 @@ def test_an_unanswered_command_is_sent_again_with_its_id(
         assert all(cmd.kind == wire.Stop() for cmd in copies)
 
 def test_robot_info_and_liveliness(endpoint: str, services: FakeServices) -> None:
-    with Client(robot=ROBOT, connect=[endpoint]) as c:
+    with Client(robot=ROBOT, connect=[endpoint], user=None) as c:
         assert c.robot_info() == wire.decode_robot_info(golden("RobotInfo"))
         assert c.dt == 0.01
         c.wait_alive(["footstep"], timeout=2.0)
@@ -158,7 +176,7 @@ def test_robot_info_and_liveliness(endpoint: str, services: FakeServices) -> Non
 def test_streams_and_callbacks_deliver_in_order(endpoint: str, services: FakeServices,
                                                 caplog: pytest.LogCaptureFixture) -> None:
     reference = golden("CartesianRef")
-    with Client(robot=ROBOT, connect=[endpoint]) as c:
+    with Client(robot=ROBOT, connect=[endpoint], user=None) as c:
         seen: List[wire.CartesianRef] = []
         done = threading.Event()
 
@@ -194,7 +212,7 @@ def test_streams_and_callbacks_deliver_in_order(endpoint: str, services: FakeSer
 def test_sim_states_reach_their_callback_and_stream(endpoint: str, services: FakeServices) -> None:
     # The Python simulator's payload: encoded here, decoded by the client.
     state = wire.decode_sim_state(golden("SimState"))
-    with Client(robot=ROBOT, connect=[endpoint]) as c:
+    with Client(robot=ROBOT, connect=[endpoint], user=None) as c:
         seen: List[wire.SimState] = []
         done = threading.Event()
 
@@ -225,8 +243,8 @@ def test_every_published_topic_is_a_stream() -> None:
 
 
 def test_a_command_nobody_listens_to_is_an_error(endpoint: str) -> None:
-    with Client(robot="nobody", connect=[endpoint]) as c:
+    with Client(robot="nobody", connect=[endpoint], user=None) as c:
         with pytest.raises(ClientError, match="nobody subscribes to wpg/nobody/footstep/cmd"):
             c.start()
         with pytest.raises(ClientError, match="no footstep service is alive"):
-            Client(connect=[endpoint])
+            Client(connect=[endpoint], user=None)

@@ -11,8 +11,8 @@ from typing import Iterator
 
 import pytest
 
-from conftest import BIN_DIR, REPO, free_port, require_binaries
-from hybrid_wpg import Client, keys
+from conftest import BIN_DIR, REPO, client_when_up, free_port, require_binaries
+from hybrid_wpg import keys
 
 pytestmark = pytest.mark.live
 
@@ -29,7 +29,7 @@ def endpoint(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         up = subprocess.Popen([str(BIN_DIR / "wpg"), "up", "--router", endpoint], cwd=REPO,
                               stdout=out, stderr=subprocess.STDOUT)
     try:
-        with Client(robot="humanoid28", connect=[endpoint]) as c:
+        with client_when_up(up, robot="humanoid28", connect=[endpoint]) as c:
             c.wait_alive(keys.PIPELINE, timeout=120.0)
         yield endpoint
     finally:

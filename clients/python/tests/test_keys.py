@@ -71,7 +71,8 @@ def test_topic_key_layout() -> None:
 
 def test_every_key_function() -> None:
     functions = re.findall(r'pub fn (\w+)\(robot: &str(, service: Service)?\) -> String \{\s*format!\("([^"]+)"\)', KEYS_RS)
-    assert {name for name, _, _ in functions} == {"status", "status_all", "alive", "alive_all"}
+    assert {name for name, _, _ in functions} == {"status", "status_all", "alive", "alive_all",
+                                                  "lease_all"}
     for name, has_service, template in functions:
         f = getattr(keys, name)
         for robot in ("humanoid28", "*"):
@@ -80,6 +81,12 @@ def test_every_key_function() -> None:
                     assert f(robot, service) == expand(template, robot, service), name
             else:
                 assert f(robot) == expand(template, robot, ""), name
+
+
+def test_lease_key() -> None:
+    template = search(r'pub fn lease\(robot: &str, holder: &str\) -> String \{\s*format!\("([^"]+)"\)').group(1)
+    assert keys.lease("coman", "abc") == template.replace("{ROOT}", keys.ROOT).replace(
+        "{robot}", "coman").replace("{holder}", "abc")
 
 
 def test_alive_keys_name_their_service() -> None:

@@ -16,7 +16,7 @@ from typing import Dict, Iterator, List, Optional, Tuple
 
 import pytest
 
-from conftest import BIN_DIR, REPO, free_port, require_binaries
+from conftest import BIN_DIR, REPO, client_when_up, free_port, require_binaries
 from hybrid_wpg import Client, ClientError, describe_ack, keys
 from hybrid_wpg.client import AckTimeoutError, StreamTimeoutError
 from hybrid_wpg.gait import landing_of, step_starting_next
@@ -104,7 +104,7 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Pipeline]:
             cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
         )
     try:
-        with Client(robot=ROBOT, connect=[endpoint]) as client:
+        with client_when_up(process, robot=ROBOT, connect=[endpoint]) as client:
             p = Pipeline(process, log, client)
             try:
                 client.wait_alive(keys.PIPELINE, timeout=120.0)

@@ -30,7 +30,21 @@ pub struct ComposeFile {
     /// The Python environment of the services that are Python modules (`python = ...`).
     #[serde(default)]
     pub python: Option<PythonEnv>,
+    /// What guards the walk.
+    #[serde(default)]
+    pub safety: Safety,
     pub services: BTreeMap<String, ServiceConfig>,
+}
+
+/// `[safety]` of a compose file.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Safety {
+    /// When no operator holds the walk (teleop, the Python client, a scenario driver each
+    /// hold a lease while they run): "stop" (default) stops it with its normal stopping steps
+    /// within one step and refuses starts; "off" lets it go on (a bench, a robot on a gantry).
+    #[serde(default)]
+    pub deadman: wpg_node::runtime::Deadman,
 }
 
 /// A virtual environment the launcher creates on first use and keeps up to date: the

@@ -16,6 +16,7 @@ use tokio::sync::watch;
 use wpg_common::keys::Service;
 use wpg_node::{LastValueCache, PeerWatch};
 
+use crate::acl::TickSource;
 use crate::compose::{Compose, Restart};
 
 /// How long a dependency may take to announce itself [s] (model loading, the N = 2000 KKT).
@@ -139,6 +140,26 @@ impl Up {
                 serde_json::to_string(&compose.file.router.listen)?,
             )?;
             set(&mut config, "scouting/multicast/enabled", "false".into())?;
+            // Only the users of the credentials file get in, and each only to its keys.
+            let users = wpg_node::auth::ensure_users(&crate::acl::users(&compose))?;
+            set(
+                &mut config,
+                "transport/auth/usrpwd/dictionary_file",
+                serde_json::to_string(&users)?,
+            )?;
+            let sim = compose.processes.iter().any(|p| {
+                p.enabled(&opts.profiles) && p.services.iter().any(|s| s == Service::Sim.name())
+            });
+            let ticks = match (opts.external_clock, sim) {
+                (false, _) => TickSource::Internal,
+                (true, true) => TickSource::Simulator,
+                (true, false) => TickSource::Operator,
+            };
+            set(
+                &mut config,
+                "access_control",
+                crate::acl::access_control(&compose, &robot, ticks).to_string(),
+            )?;
             let session = zenoh::open(config).await.map_err(|e| {
                 anyhow!("starting the router on {:?}: {e}", compose.file.router.listen)
             })?;
@@ -150,7 +171,9 @@ impl Up {
             let endpoint = compose
                 .router_for(host)
                 .ok_or_else(|| anyhow!("no router endpoint for host {host}"))?;
-            (wpg_node::NodeArgs::peer_of(endpoint).open().await?, None)
+            // The launcher of another host drives scenarios: the operator.
+            let node = wpg_node::NodeArgs::client_of(endpoint);
+            (node.open(wpg_node::auth::OPERATOR).await?, None)
         };
         let peers = PeerWatch::start(&session, &robot).await?;
         let (shutdown, _) = watch::channel(false);
@@ -218,8 +241,13 @@ impl Up {
             launch.args.extend(process.args.iter().cloned());
             launch.args.extend(stack_args.iter().cloned());
             launch.args.extend(["--connect".into(), endpoint]);
-            if opts.external_clock && process.services.iter().any(|s| s == "footstep") {
-                launch.args.extend(["--clock".into(), "external".into()]);
+            launch.args.extend(["--user".into(), wpg_node::auth::service_user(&process.name)]);
+            if process.services.iter().any(|s| s == "footstep") {
+                let deadman = up.compose.file.safety.deadman.name();
+                launch.args.extend(["--deadman".into(), deadman.into()]);
+                if opts.external_clock {
+                    launch.args.extend(["--clock".into(), "external".into()]);
+                }
             }
             for service in &process.services {
                 launch.args.extend(opts.extra_args.get(service).into_iter().flatten().cloned());
@@ -302,6 +330,23 @@ fn spawn(name: &str, launch: &Launch) -> Result<Child> {
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .kill_on_drop(true);
+    // If the launcher dies (even by SIGKILL) its services get SIGTERM and shut down, instead
+    // of running on as orphans nobody can stop. The signal follows the thread that forked:
+    // a Tokio worker, which lives as long as the launcher.
+    let launcher = std::process::id();
+    // SAFETY: between fork and exec only async-signal-safe calls (prctl, getppid, _exit).
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The launcher died before the prctl: do not start at all.
+            if libc::getppid() as u32 != launcher {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
     let mut child = cmd.spawn().with_context(|| {
         format!(
             "starting {name}: {} (build the services with `cargo build --release --bins`)",

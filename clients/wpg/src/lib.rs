@@ -4,6 +4,7 @@
 //! ([`compose`], [`launcher`]) and its networked walks ([`walk`]), teleop ([`teleop`]) and
 //! introspection ([`introspect`]).
 
+pub mod acl;
 pub mod calibrate;
 pub mod compose;
 pub mod feasibility;

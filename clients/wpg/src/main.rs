@@ -41,6 +41,8 @@ enum Cmd {
         /// Robot to steer (default: the only one alive).
         #[arg(long)]
         robot: Option<String>,
+        /// Start the walk and hold it (the deadman's lease) until it ends: Ctrl-C, or losing
+        /// this process, stops it; `wpg teleop --stop` from elsewhere ends it too.
         #[arg(long, group = "cmd")]
         start: bool,
         #[arg(long, group = "cmd")]
@@ -337,7 +339,7 @@ async fn teleop(
     steps: wpg::teleop::Steps,
     node: NodeArgs,
 ) -> Result<ExitCode> {
-    let session = node.open().await?;
+    let session = node.open(wpg_node::auth::OPERATOR).await?;
     let robot = wpg::teleop::pick_robot(&session, robot.as_deref()).await?;
     let code = match kind {
         Some(kind) => {
@@ -349,6 +351,13 @@ async fn teleop(
             if matches!(ack.outcome, AckOutcome::Refused { .. }) {
                 ExitCode::from(1)
             } else {
+                if kind == CommandKind::Start {
+                    println!("holding the walk: Ctrl-C stops it (deadman)");
+                    tokio::select! {
+                        r = wpg::teleop::until_standing(&session, &robot) => r?,
+                        _ = wpg_node::shutdown_signal() => {},
+                    }
+                }
                 ExitCode::SUCCESS
             }
         }
@@ -398,7 +407,7 @@ async fn run(cli: Cli) -> Result<ExitCode> {
             teleop(robot, kind, steps, node).await
         }
         Cmd::Status { robot, window, node } => {
-            let session = node.open().await?;
+            let session = node.open(wpg_node::auth::OBSERVER).await?;
             let all = wpg::introspect::gather(
                 &session,
                 robot.as_deref(),
@@ -411,7 +420,7 @@ async fn run(cli: Cli) -> Result<ExitCode> {
         }
         Cmd::Robot { command } => robot(command).map(|()| ExitCode::SUCCESS),
         Cmd::Echo { key_expr, count, node } => {
-            let session = node.open().await?;
+            let session = node.open(wpg_node::auth::OBSERVER).await?;
             wpg::introspect::echo(&session, &key_expr, count).await?;
             session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
             Ok(ExitCode::SUCCESS)

@@ -56,12 +56,33 @@ pub async fn pick_robot(session: &zenoh::Session, named: Option<&str>) -> Result
     }
 }
 
-/// A command sender that waits for acknowledgements.
+/// Wait until `robot`'s walk has ended (the gait state is Idle after having been another).
+pub async fn until_standing(session: &zenoh::Session, robot: &str) -> Result<()> {
+    let states = Sub::<GaitState>::declare(session, keys::GAIT_STATE.key(robot)).await?;
+    let mut walked = false;
+    while let Some(s) = states.recv().await {
+        match s {
+            Ok(s) if s.sagittal.state == wpg_common::msgs::WalkState::Idle => {
+                if walked {
+                    println!("the walk ended at tick {}", s.header.tick);
+                    return Ok(());
+                }
+            }
+            Ok(_) => walked = true,
+            Err(_) => {}
+        }
+    }
+    bail!("session closed")
+}
+
+/// A command sender that waits for acknowledgements, holding the walk (the deadman's
+/// lease) while it lives.
 pub struct Teleop {
     robot: String,
     cmd: Pub<Command>,
     acks: Sub<CommandAck>,
     ids: CommandIds,
+    _lease: zenoh::liveliness::LivelinessToken,
 }
 
 impl Teleop {
@@ -70,7 +91,8 @@ impl Teleop {
         let acks = Sub::declare(session, keys::ACK.key(robot)).await?;
         // A random tag (never 0, the scripts' tag): ids unique across clients.
         let ids = CommandIds::new(rand::random::<u32>().max(1));
-        Ok(Teleop { robot: robot.to_owned(), cmd, acks, ids })
+        let lease = wpg_node::hold_walk(session, robot).await?;
+        Ok(Teleop { robot: robot.to_owned(), cmd, acks, ids, _lease: lease })
     }
 
     /// `kind` under a fresh id.

@@ -7,6 +7,7 @@
 //! (`wpg_common::stage::Stage`) that [`runtime`] hosts, with the tick [`scheduler`], in the
 //! processes `wpg-stages` runs.
 
+pub mod auth;
 pub mod runtime;
 pub mod scheduler;
 
@@ -37,9 +38,13 @@ pub struct NodeArgs {
     /// Zenoh configuration file (JSON5); the flags below override it.
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
-    /// Session mode: peer, client or router.
+    /// Session mode: client (default: through the router, listening nowhere), peer or router.
     #[arg(long, value_name = "MODE")]
     pub mode: Option<String>,
+    /// User to authenticate as (default: the program's own; see `wpg_node::auth`). The
+    /// password is read from the credentials file `wpg up` creates.
+    #[arg(long, value_name = "NAME")]
+    pub user: Option<String>,
     /// Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
     #[arg(long = "connect", value_name = "ENDPOINT")]
     pub connect: Vec<String>,
@@ -55,13 +60,15 @@ pub struct NodeArgs {
 pub const DEFAULT_ROUTER: &str = "tcp/127.0.0.1:7447";
 
 impl NodeArgs {
-    /// Connect to `endpoint` in peer mode (how the launcher starts its services).
-    pub fn peer_of(endpoint: &str) -> Self {
+    /// A client of the router at `endpoint` (the user is [`NodeArgs::open`]'s).
+    pub fn client_of(endpoint: &str) -> Self {
         NodeArgs { connect: vec![endpoint.to_owned()], ..Default::default() }
     }
 
-    /// The session configuration these options describe.
-    pub fn config(&self) -> Result<zenoh::Config> {
+    /// The session configuration these options describe, authenticated as `--user` or else
+    /// as `default_user`. Without a configuration file the session is a client of the router:
+    /// it listens nowhere, and everything it sends passes the router's access control.
+    pub fn config(&self, default_user: &str) -> Result<zenoh::Config> {
         let mut config = match &self.zenoh_config {
             Some(path) => zenoh::Config::from_file(path)
                 .map_err(|e| anyhow!("zenoh config {}: {e}", path.display()))?,
@@ -72,8 +79,10 @@ impl NodeArgs {
                 .insert_json5(key, &value)
                 .map_err(|e| anyhow!("zenoh config {key} = {value}: {e}"))
         };
-        if let Some(mode) = &self.mode {
-            set(&mut config, "mode", serde_json::to_string(mode)?)?;
+        match &self.mode {
+            Some(mode) => set(&mut config, "mode", serde_json::to_string(mode)?)?,
+            None if self.zenoh_config.is_none() => set(&mut config, "mode", "\"client\"".into())?,
+            None => {}
         }
         let connect = if self.connect.is_empty() && self.zenoh_config.is_none() {
             vec![DEFAULT_ROUTER.to_owned()]
@@ -89,13 +98,15 @@ impl NodeArgs {
         if self.zenoh_config.is_none() || self.multicast {
             set(&mut config, "scouting/multicast/enabled", self.multicast.to_string())?;
         }
+        auth::authenticate(&mut config, self.user.as_deref().unwrap_or(default_user))?;
         Ok(config)
     }
 
-    /// Open a session with these options.
-    pub async fn open(&self) -> Result<Session> {
-        let config = self.config()?;
-        zenoh::open(config).await.map_err(|e| anyhow!("opening the zenoh session: {e}"))
+    /// Open a session with these options (as `--user`, else `default_user`).
+    pub async fn open(&self, default_user: &str) -> Result<Session> {
+        let config = self.config(default_user)?;
+        let user = self.user.as_deref().unwrap_or(default_user);
+        zenoh::open(config).await.map_err(|e| anyhow!("opening the zenoh session as {user:?}: {e}"))
     }
 }
 
@@ -185,6 +196,18 @@ pub async fn announce(session: &Session, robot: &str, service: Service) -> Resul
         .map_err(|e| anyhow!("declaring liveliness token {key}: {e}"))
 }
 
+/// Hold `robot`'s walk (the deadman's lease) until the token is dropped: a liveliness token
+/// under `keys::lease`, named by this session's id. The footstep service stops the walk when
+/// the last one goes (exit, crash, lost network: the router drops a dead session's tokens).
+pub async fn hold_walk(session: &Session, robot: &str) -> Result<LivelinessToken> {
+    let key = keys::lease(robot, &session.zid().to_string());
+    session
+        .liveliness()
+        .declare_token(key.clone())
+        .await
+        .map_err(|e| anyhow!("declaring the walk's lease {key}: {e}"))
+}
+
 /// The set of `robot`'s services currently alive, kept up to date from liveliness tokens.
 pub struct PeerWatch {
     rx: watch::Receiver<BTreeSet<Service>>,
@@ -233,14 +256,12 @@ impl PeerWatch {
     }
 }
 
-/// Keys of the liveliness tokens matching `key_expr` alive now: a liveliness subscriber with
-/// history, listened to for `window` (a liveliness `get` right after opening a session can
-/// answer before the session has learned the network's declarations).
-pub async fn alive_keys(
+/// The keys of the liveliness tokens matching `key_expr`, kept up to date (history
+/// included) while the subscriber lives.
+pub async fn watch_tokens(
     session: &Session,
     key_expr: &str,
-    window: Duration,
-) -> Result<BTreeSet<String>> {
+) -> Result<(Subscriber<()>, Arc<Mutex<BTreeSet<String>>>)> {
     let found = Arc::new(Mutex::new(BTreeSet::new()));
     let f2 = found.clone();
     let subscriber = session
@@ -256,6 +277,18 @@ pub async fn alive_keys(
         })
         .await
         .map_err(|e| anyhow!("watching liveliness {key_expr}: {e}"))?;
+    Ok((subscriber, found))
+}
+
+/// Keys of the liveliness tokens matching `key_expr` alive now: a liveliness subscriber with
+/// history, listened to for `window` (a liveliness `get` right after opening a session can
+/// answer before the session has learned the network's declarations).
+pub async fn alive_keys(
+    session: &Session,
+    key_expr: &str,
+    window: Duration,
+) -> Result<BTreeSet<String>> {
+    let (subscriber, found) = watch_tokens(session, key_expr).await?;
     tokio::time::sleep(window).await;
     drop(subscriber);
     let set = found.lock().unwrap_or_else(|p| p.into_inner()).clone();

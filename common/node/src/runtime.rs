@@ -10,7 +10,7 @@
 //! issues tick k, the footstep stage runs, its output is encoded and put, the sync stage runs
 //! on the same value, and so on to the IK, whose output closes tick k. No decode, no hop.
 
-use std::collections::VecDeque;
+use std::collections::{BTreeSet, VecDeque};
 use std::future::Future;
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
@@ -62,6 +62,8 @@ pub struct Runner<S: Stage> {
     output: Pub<S::Output>,
     acks: Option<Pub<CommandAck>>,
     inbox: Option<Arc<Mutex<Inbox>>>,
+    /// Operators holding the walk (the deadman's leases), with the deadman on.
+    leases: Option<Arc<Mutex<BTreeSet<String>>>>,
     snapshot: Option<(Pub<Snapshot>, Snapshot)>,
     io: StageIo,
     health: Health,
@@ -78,11 +80,50 @@ pub struct RunnerOptions {
     pub depth: usize,
     /// How long to wait for the router's last-value cache when resuming.
     pub resume_timeout: Duration,
+    /// The deadman of a stage taking commands.
+    pub deadman: Deadman,
 }
 
 impl Default for RunnerOptions {
     fn default() -> Self {
-        RunnerOptions { depth: 4, resume_timeout: Duration::from_millis(300) }
+        RunnerOptions {
+            depth: 4,
+            resume_timeout: Duration::from_millis(300),
+            deadman: Deadman::Stop,
+        }
+    }
+}
+
+/// What happens when no operator holds the walk (no lease, `keys::lease`, is alive): the
+/// compose file's `[safety] deadman`, `wpg-stages --deadman`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Deadman {
+    #[default]
+    /// The walk stops with its normal stopping steps, and a start is refused.
+    Stop,
+    /// Nothing: a walk goes on without a holder (a bench, a robot on a gantry).
+    Off,
+}
+
+impl Deadman {
+    pub fn name(self) -> &'static str {
+        match self {
+            Deadman::Stop => "stop",
+            Deadman::Off => "off",
+        }
+    }
+}
+
+impl std::str::FromStr for Deadman {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "stop" => Ok(Deadman::Stop),
+            "off" => Ok(Deadman::Off),
+            other => Err(format!("deadman {other:?}: use \"stop\" or \"off\"")),
+        }
     }
 }
 
@@ -177,6 +218,15 @@ impl<S: Stage> Runner<S> {
         } else {
             (None, None)
         };
+        // The walk's leases alive now (with history: a restarted stage sees them at once).
+        let leases = match S::TAKES_COMMANDS && options.deadman == Deadman::Stop {
+            true => {
+                let (sub, leases) = crate::watch_tokens(session, &keys::lease_all(robot)).await?;
+                subscriptions.push(sub);
+                Some(leases)
+            }
+            false => None,
+        };
         let queryable = match stage.info() {
             Some(info) => Some(info_queryable(session, keys::ROBOT_INFO.key(robot), &info).await?),
             None => None,
@@ -190,6 +240,7 @@ impl<S: Stage> Runner<S> {
             output,
             acks,
             inbox,
+            leases,
             snapshot,
             io: StageIo::default(),
             health,
@@ -214,6 +265,8 @@ impl<S: Stage> Runner<S> {
 
     fn take_commands(&mut self) {
         let Some(inbox) = &self.inbox else { return };
+        self.io.holders =
+            self.leases.as_ref().map(|l| l.lock().unwrap_or_else(|p| p.into_inner()).len());
         self.io.commands.clear();
         self.io.malformed.clear();
         let mut inbox = inbox.lock().unwrap_or_else(|p| p.into_inner());

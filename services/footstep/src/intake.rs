@@ -63,6 +63,13 @@ impl Footstep {
     }
 
     fn handle_start(&mut self, cmd: &Command) -> CommandAck {
+        if !self.held {
+            return self.refuse(
+                cmd,
+                "no operator holds the walk (deadman): start it from a client that holds a \
+                 lease (wpg teleop, the Python client, a scenario driver)",
+            );
+        }
         if self.state != WalkState::Idle {
             return self
                 .refuse(cmd, format!("already {}; start is taken when Idle", self.state.name()));
@@ -96,18 +103,25 @@ impl Footstep {
     }
 
     fn handle_stop(&mut self, cmd: &Command) -> CommandAck {
+        match self.stop_walk() {
+            Ok((note, effective_step)) => {
+                self.ack(cmd, AckOutcome::Accepted { note }, effective_step)
+            }
+            Err(reason) => self.refuse(cmd, reason),
+        }
+    }
+
+    /// Stop the walk (a stop command or the deadman): what it does and the step it takes
+    /// effect on, or why it cannot.
+    fn stop_walk(&mut self) -> Result<(String, u32), String> {
         match on_stop(self.state, matches!(self.phase, Phase::Shift { .. })) {
-            StopRequest::Refused(reason) => self.refuse(cmd, reason),
+            StopRequest::Refused(reason) => Err(reason),
             StopRequest::AbortStart => {
                 self.phase = Phase::Standing;
                 self.phase_tick = 1;
                 self.state = WalkState::Idle;
                 self.plan_version += 1;
-                self.ack(
-                    cmd,
-                    AckOutcome::Accepted { note: "start aborted before lift-off".into() },
-                    0,
-                )
+                Ok(("start aborted before lift-off".into(), 0))
             }
             StopRequest::Stopping => {
                 self.state = WalkState::Stopping;
@@ -123,8 +137,23 @@ impl Footstep {
                     "the current step ends, then {} decelerating step(s) and the closing step{dropped}",
                     n
                 );
-                self.ack(cmd, AckOutcome::Accepted { note }, self.next_step_number())
+                Ok((note, self.next_step_number()))
             }
+        }
+    }
+
+    /// Whether an operator holds the walk (the deadman's lease). Without one, a walk in
+    /// progress stops with its normal stopping steps at the next tick and a start is refused.
+    pub fn set_held(&mut self, held: bool) {
+        self.held = held;
+    }
+
+    /// The deadman's stop: a walk starting or walking stops as on a stop command; `None` when
+    /// it is already stopping or standing.
+    pub(crate) fn release(&mut self) -> Option<String> {
+        match self.state {
+            WalkState::Starting | WalkState::Walking => self.stop_walk().ok().map(|(n, _)| n),
+            _ => None,
         }
     }
 

@@ -87,6 +87,8 @@ pub struct TickEvents {
     /// One acknowledgement per command received this tick, in order.
     pub acks: Vec<CommandAck>,
     pub landing: Option<Landing>,
+    /// The deadman stopped the walk this tick: what the stop does.
+    pub released: Option<String>,
 }
 
 /// Why a footstep generator cannot be built.
@@ -163,6 +165,14 @@ pub struct Footstep {
     /// was made for: it changes only when the plan does (derived state, not snapshotted).
     #[serde(skip)]
     zmp_cache: Option<(u64, ZmpPlan)>,
+    /// Whether an operator holds the walk (the deadman's lease; always with the deadman off).
+    /// Set by the runtime every tick, so not part of the snapshot.
+    #[serde(skip, default = "held_by_default")]
+    held: bool,
+}
+
+fn held_by_default() -> bool {
+    true
 }
 
 /// A command already taken and its answer.
@@ -216,6 +226,7 @@ impl Footstep {
             tau_prev: 0.0,
             recent: std::collections::VecDeque::with_capacity(RECENT_COMMANDS),
             zmp_cache: None,
+            held: true,
             model,
         })
     }
@@ -290,6 +301,7 @@ impl Footstep {
     ) {
         events.acks.clear();
         events.landing = None;
+        events.released = None;
         if self.started {
             self.tick += 1;
             if !matches!(self.phase, Phase::Standing) {
@@ -300,6 +312,9 @@ impl Footstep {
             }
         } else {
             self.started = true;
+        }
+        if !self.held {
+            events.released = self.release();
         }
         for cmd in commands {
             let ack = self.handle(cmd);

@@ -52,9 +52,17 @@ impl Stage for FootstepStage {
         io: &mut StageIo,
         out: &mut GaitState,
     ) -> Result<(), StageError> {
+        let held = io.holders.is_none_or(|n| n > 0);
+        self.fs.set_held(held);
         self.fs.next_tick(&io.commands, out, &mut self.events);
         out.header.origin_ns = tick.header.origin_ns;
         let t = out.header.tick;
+        if let Some(note) = self.events.released.take() {
+            io.log.push(format!("tick {t}: no operator holds the walk any more (deadman): {note}"));
+        }
+        if !held && out.sagittal.state != wpg_common::msgs::WalkState::Idle {
+            io.degraded = Some("no operator holds the walk (deadman): stopping".into());
+        }
         for ack in self.events.acks.drain(..) {
             io.log.push(format!(
                 "tick {t} command {} {:?}: {:?}",

@@ -354,3 +354,59 @@ fn a_command_sent_twice_is_taken_once() {
     // Only one −0.2 rad is pending: the next step turns by −0.2, not −0.4.
     assert!((fs.predict_next().unwrap().steer + 0.2).abs() < 1e-12);
 }
+
+#[test]
+fn losing_the_last_holder_stops_the_walk_exactly_as_a_stop_command_and_refuses_starts() {
+    // Reference: a stop command at the first tick of step 6.
+    let commanded = run(&[], Some(6), 3000);
+    // The deadman: the walk's last holder goes away at that same tick.
+    let mut fs = footstep();
+    let mut out = fs.empty_state();
+    let mut ev = TickEvents::default();
+    let mut states = Vec::new();
+    let mut released_at = None;
+    let start = [Command { robot: "r".into(), id: 1, kind: CommandKind::Start }];
+    let mut starting = None;
+    for tick in 0..3000u64 {
+        if starting == Some(6) {
+            fs.set_held(false);
+        }
+        fs.next_tick(if tick == 0 { &start } else { &[] }, &mut out, &mut ev);
+        if let Some(note) = ev.released.take() {
+            assert!(released_at.is_none(), "released twice");
+            assert!(note.contains("decelerating step(s) and the closing step"), "{note}");
+            released_at = Some(tick);
+        }
+        states.push(out.clone());
+        starting = step_starting_next(&out.sagittal);
+        if tick > 10 && out.sagittal.state == WalkState::Idle {
+            break;
+        }
+    }
+    let stop_tick = commanded
+        .acks
+        .iter()
+        .find(|a| a.requested == Some(CommandKind::Stop))
+        .map(|a| a.header.tick)
+        .expect("the stop was acknowledged");
+    assert_eq!(released_at, Some(stop_tick));
+    assert_eq!(states.len(), commanded.states.len(), "same stopping steps, same length");
+    assert!(states.iter().zip(&commanded.states).all(|(a, b)| a == b), "identical walks");
+    assert_eq!(states.last().unwrap().sagittal.state, WalkState::Idle);
+
+    // Nobody holds the walk: a start is refused, the robot stays standing.
+    let again = Command { robot: "r".into(), id: 2, kind: CommandKind::Start };
+    fs.next_tick(std::slice::from_ref(&again), &mut out, &mut ev);
+    assert!(
+        matches!(&ev.acks[0].outcome, AckOutcome::Refused { reason } if reason.contains("deadman")),
+        "{:?}",
+        ev.acks[0]
+    );
+    assert_eq!(out.sagittal.state, WalkState::Idle);
+    // Held again, the same command (a fresh id) starts.
+    fs.set_held(true);
+    let held = Command { id: 3, ..again };
+    fs.next_tick(&[held], &mut out, &mut ev);
+    assert!(matches!(ev.acks[0].outcome, AckOutcome::Accepted { .. }), "{:?}", ev.acks[0]);
+    assert_eq!(out.sagittal.state, WalkState::Starting);
+}

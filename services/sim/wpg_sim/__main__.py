@@ -7,7 +7,7 @@
                            [--scenario ... | --robot ...]
     python -m wpg_sim serve [--scenario S.toml | --robot R.toml [--sim sim.toml]]
                            [--ticks issue|follow] [--realtime] [--record DIR]
-                           [--connect ENDPOINT] [--mode peer|client] [--zenoh-config FILE]
+                           [--connect ENDPOINT] [--mode peer|client] [--user NAME] [--zenoh-config FILE]
 
 ``DIR`` is the ``--out`` directory of ``wpg sim --ik``: its ``joints.csv`` is played and its
 ``trajectory.csv``, when present, is the reference. Exit status: 0 upright at the end, 1 fell,
@@ -19,6 +19,8 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+
+from hybrid_wpg.auth import service_user
 
 EXIT_UPRIGHT, EXIT_FELL, EXIT_USAGE = 0, 1, 2
 DEFAULT_ROBOT = Path("config/robots/humanoid28.toml")
@@ -91,7 +93,11 @@ def _parser() -> argparse.ArgumentParser:
     serve.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                        help="Zenoh endpoint to connect to (repeatable; default the router "
                             "tcp/127.0.0.1:7447)")
-    serve.add_argument("--mode", choices=("peer", "client"), help="Zenoh session mode")
+    serve.add_argument("--mode", choices=("peer", "client"),
+                       help="Zenoh session mode (default client: through the router)")
+    serve.add_argument("--user", default=service_user("sim"),
+                       help="user to authenticate as, its password from the credentials file "
+                            "`wpg up` writes (default %(default)s)")
     serve.add_argument("--zenoh-config", type=Path, metavar="FILE",
                        help="Zenoh configuration file (JSON5)")
     return p
@@ -124,7 +130,7 @@ def _serve(args: argparse.Namespace) -> int:
     sim = Simulator(cfg)
     return service.serve(sim, cfg.robot.name, args.connect, args.mode, args.zenoh_config,
                          issue=args.ticks == "issue", realtime=args.realtime,
-                         record=args.record)
+                         record=args.record, user=args.user)
 
 
 def _inputs(args: argparse.Namespace):

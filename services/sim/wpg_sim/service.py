@@ -309,11 +309,12 @@ class SimService:
 
 def serve(sim: Simulator, robot: str, connect: list[str], mode: Optional[str],
           zenoh_config: Optional[Path], issue: bool, realtime: bool,
-          record: Optional[Path]) -> int:
-    """Run the service until SIGINT or SIGTERM; returns the exit status."""
+          record: Optional[Path], user: Optional[str] = None) -> int:
+    """Run the service until SIGINT or SIGTERM, authenticated as ``user``; returns the exit
+    status."""
     logging.basicConfig(level=logging.INFO, format="[sim] %(message)s")
     session = zenoh.open(session_config(connect=connect or None, mode=mode,
-                                        config_file=zenoh_config))
+                                        config_file=zenoh_config, user=user))
     service = SimService(sim, session, robot, issue, realtime)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: service.stop.set())

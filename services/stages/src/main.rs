@@ -21,7 +21,7 @@ use anyhow::{Context, Result, anyhow};
 use clap::{Parser, ValueEnum};
 use wpg_common::keys::{self, Service};
 use wpg_common::msgs::{CartesianRef, JointState};
-use wpg_node::runtime::{Driver, RunnerOptions};
+use wpg_node::runtime::{Deadman, Driver, RunnerOptions};
 use wpg_node::scheduler::{Scheduler, SchedulerConfig, Source};
 use wpg_node::{Health, NodeArgs, PeerWatch, StackArgs, Sub};
 use wpg_stages::{Chain, StageName};
@@ -71,6 +71,10 @@ struct Args {
     /// (root, or an `rtprio` limit in /etc/security/limits.conf).
     #[arg(long, value_name = "PRIORITY", value_parser = clap::value_parser!(i32).range(1..=99))]
     rt_priority: Option<i32>,
+    /// When no operator holds the walk (no lease alive): "stop" it with its stopping steps
+    /// and refuse starts, or "off" (a bench).
+    #[arg(long, value_name = "stop|off", default_value = "stop")]
+    deadman: Deadman,
     /// At exit, write each tick's chain latency (issue → answer) [µs] as `tick µs` lines,
     /// after a `# late N` line (ticks issued more than a period after their due time).
     #[arg(long, value_name = "FILE")]
@@ -82,8 +86,14 @@ async fn run(args: Args) -> Result<()> {
     let robot = stack.robot.name.clone();
     let dt = stack.gait.dt;
     let has = |s: StageName| args.stages.contains(&s);
-    let session = args.node.open().await?;
-    let options = RunnerOptions { depth: args.in_flight as usize + 1, ..Default::default() };
+    // `wpg up` names the user of each process (`--user svc-<process>`); by hand, the
+    // all-in-one process's.
+    let session = args.node.open(&wpg_node::auth::service_user("pipeline")).await?;
+    let options = RunnerOptions {
+        depth: args.in_flight as usize + 1,
+        deadman: args.deadman,
+        ..Default::default()
+    };
     let Chain { footstep, fed } =
         wpg_stages::build(&session, &stack, &args.stages, options).await?;
     let Some(footstep) = footstep else {

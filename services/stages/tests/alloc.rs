@@ -119,7 +119,8 @@ fn walking_ticks_of_the_all_in_one_pipeline_allocate_only_in_zenoh() {
         (p, o)
     });
     let all = [StageName::Footstep, StageName::Sync, StageName::Lateral, StageName::Wbik];
-    let options = RunnerOptions { depth: 4, resume_timeout: Duration::from_millis(50) };
+    let options =
+        RunnerOptions { depth: 4, resume_timeout: Duration::from_millis(50), ..Default::default() };
     let chain = rt.block_on(wpg_stages::build(&pipeline, &stack, &all, options)).unwrap();
     let mut head = chain.footstep.expect("the footstep stage runs here");
     // The observer subscribes to every output, so each put crosses the TCP link.
@@ -133,6 +134,8 @@ fn walking_ticks_of_the_all_in_one_pipeline_allocate_only_in_zenoh() {
         )
     });
     std::thread::sleep(Duration::from_millis(300));
+    // The observer holds the walk (the deadman's lease) and starts it.
+    let _lease = rt.block_on(wpg_node::hold_walk(&observer, &robot)).unwrap();
     rt.block_on(async {
         let mut cmd = Pub::<Command>::declare(&observer, keys::COMMAND.key(&robot)).await.unwrap();
         cmd.put(&Command { robot: robot.clone(), id: 1, kind: CommandKind::Start }).unwrap();

@@ -1,0 +1,169 @@
+//! Who a session is. Every session of the pipeline authenticates to the router with Zenoh's
+//! user/password scheme (the `auth_usrpwd` feature, on in the workspace's zenoh); the router's
+//! access-control list (written by `wpg up` from the compose file) then says what each user
+//! may put and receive.
+//!
+//! The users and their passwords live in one dictionary file, `users.txt` (`user:password`
+//! lines, the format the router reads), in a directory only the owner may read:
+//! `$WPG_SECRETS_DIR`, else `$XDG_CONFIG_HOME/hybrid-wpg`, else `~/.config/hybrid-wpg`.
+//! `wpg up` creates it on first use with a random 128-bit password per user; every `wpg`
+//! command, service and the Python client on the same machine read their own line from it,
+//! so nobody passes a password on a command line. For other hosts, copy the file (mode 0600).
+
+use std::fs::{self, File, OpenOptions};
+use std::io::Write;
+use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, anyhow, bail};
+
+/// Environment variable naming the credentials directory (overrides the default).
+pub const SECRETS_ENV: &str = "WPG_SECRETS_DIR";
+/// The dictionary file in the credentials directory.
+pub const USERS_FILE: &str = "users.txt";
+
+/// The operator: may put commands and hold the walk's lease (teleop, scenario drivers, the
+/// Python client's default).
+pub const OPERATOR: &str = "operator";
+/// A read-only observer (`wpg status`, `wpg echo`, plots and recorders).
+pub const OBSERVER: &str = "observer";
+
+/// The user a process of the compose file runs as (`svc-` and the process name).
+pub fn service_user(process: &str) -> String {
+    format!("svc-{process}")
+}
+
+/// The credentials directory.
+pub fn secrets_dir() -> Result<PathBuf> {
+    if let Some(d) = std::env::var_os(SECRETS_ENV).filter(|d| !d.is_empty()) {
+        return Ok(PathBuf::from(d));
+    }
+    if let Some(d) = std::env::var_os("XDG_CONFIG_HOME").filter(|d| !d.is_empty()) {
+        return Ok(PathBuf::from(d).join("hybrid-wpg"));
+    }
+    let home = std::env::var_os("HOME")
+        .filter(|d| !d.is_empty())
+        .ok_or_else(|| anyhow!("neither {SECRETS_ENV}, XDG_CONFIG_HOME nor HOME is set"))?;
+    Ok(PathBuf::from(home).join(".config").join("hybrid-wpg"))
+}
+
+/// The dictionary file.
+pub fn users_file() -> Result<PathBuf> {
+    Ok(secrets_dir()?.join(USERS_FILE))
+}
+
+/// `(user, password)` pairs of a dictionary file's text; blank lines and `#` comments skipped.
+fn parse(text: &str) -> Vec<(&str, &str)> {
+    text.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .filter_map(|l| l.split_once(':'))
+        .collect()
+}
+
+/// A new random password: 128 bits as 32 hex digits.
+fn new_password() -> String {
+    let bits: u128 = rand::random();
+    format!("{bits:032x}")
+}
+
+/// Make sure the dictionary holds `users` (each with a password; existing ones are kept) and
+/// return its path. Creates the directory (0700) and the file (0600) on first use; concurrent
+/// launchers wait for each other on a lock file.
+pub fn ensure_users<S: AsRef<str>>(users: &[S]) -> Result<PathBuf> {
+    let dir = secrets_dir()?;
+    fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    fs::set_permissions(&dir, fs::Permissions::from_mode(0o700))
+        .with_context(|| format!("restricting {} to its owner", dir.display()))?;
+    let lock_path = dir.join("users.lock");
+    let lock =
+        File::create(&lock_path).with_context(|| format!("creating {}", lock_path.display()))?;
+    let _lock = nix::fcntl::Flock::lock(lock, nix::fcntl::FlockArg::LockExclusive)
+        .map_err(|(_, e)| anyhow!("locking {}: {e}", lock_path.display()))?;
+    let path = dir.join(USERS_FILE);
+    let text = match fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let known: Vec<&str> = parse(&text).into_iter().map(|(u, _)| u).collect();
+    let missing: Vec<&str> =
+        users.iter().map(AsRef::as_ref).filter(|u| !known.contains(u)).collect();
+    if missing.is_empty() {
+        return Ok(path);
+    }
+    for u in &missing {
+        if u.is_empty() || u.contains([':', '\n', '#']) {
+            bail!("user name {u:?} cannot be written to {}", path.display());
+        }
+    }
+    let mut out = if text.is_empty() {
+        String::from("# hybrid-wpg users and passwords (user:password), made by `wpg up`\n")
+    } else {
+        text.clone()
+    };
+    if !out.ends_with('\n') {
+        out.push('\n');
+    }
+    for u in missing {
+        out.push_str(&format!("{u}:{}\n", new_password()));
+    }
+    let tmp = dir.join("users.txt.tmp");
+    let mut f = OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .open(&tmp)
+        .with_context(|| format!("creating {}", tmp.display()))?;
+    f.write_all(out.as_bytes()).with_context(|| format!("writing {}", tmp.display()))?;
+    f.sync_all().with_context(|| format!("writing {}", tmp.display()))?;
+    fs::rename(&tmp, &path).with_context(|| format!("replacing {}", path.display()))?;
+    Ok(path)
+}
+
+/// The password of `user`, from the dictionary file. Refuses a file that its group or others
+/// may read (as ssh does with keys).
+pub fn password(user: &str) -> Result<String> {
+    let path = users_file()?;
+    let meta = fs::metadata(&path).map_err(|e| {
+        anyhow!(
+            "no credentials at {} ({e}): `wpg up` creates them on first use on this machine; \
+             on another host, copy that file there (mode 0600) or set {SECRETS_ENV}",
+            path.display()
+        )
+    })?;
+    if meta.permissions().mode() & 0o077 != 0 {
+        bail!(
+            "{} is readable by others (mode {:o}): `chmod 600` it",
+            path.display(),
+            meta.permissions().mode() & 0o777
+        );
+    }
+    let text = fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    parse(&text).into_iter().find(|(u, _)| *u == user).map(|(_, p)| p.to_owned()).ok_or_else(|| {
+        anyhow!("{} has no user {user:?} (`wpg up` adds the users it needs)", path.display())
+    })
+}
+
+/// Authenticate `config`'s session as `user`.
+pub fn authenticate(config: &mut zenoh::Config, user: &str) -> Result<()> {
+    let password = password(user)?;
+    let auth = serde_json::json!({ "user": user, "password": password });
+    config
+        .insert_json5("transport/auth/usrpwd", &auth.to_string())
+        .map_err(|e| anyhow!("zenoh config transport/auth/usrpwd: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_dictionary_parses_user_password_lines_and_skips_comments() {
+        let text = "# c\noperator:ab12\n\nsvc-pipeline:ff:00\nbroken\n";
+        assert_eq!(parse(text), [("operator", "ab12"), ("svc-pipeline", "ff:00")]);
+        assert_eq!(new_password().len(), 32);
+        assert_ne!(new_password(), new_password());
+    }
+}

@@ -1,0 +1,239 @@
+//! Who may move the robot, against `wpg up` as shipped (each test its own router port):
+//! authentication at the router, services listening nowhere, the access-control list per
+//! key, the deadman, and services that do not outlive their launcher.
+
+use std::collections::BTreeSet;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use wpg_common::keys;
+use wpg_common::msgs::{
+    AckOutcome, CartesianRef, Command, CommandAck, CommandKind, GaitState, JointState, Stamped,
+    Tick, WalkState,
+};
+use wpg_common::wire::{self, Message};
+use wpg_node::{NodeArgs, auth};
+use wpg_tests::{Proc, bin, free_endpoint, listening_ports, service_pid};
+use zenoh::Wait;
+
+const STARTUP: Duration = Duration::from_secs(90);
+const ROBOT: &str = "humanoid28";
+/// The tick forged messages carry: far ahead of any real one.
+const FORGED_TICK: u64 = 1_000_000_000_000;
+
+fn up(endpoint: &str) -> Proc {
+    let up = Proc::spawn(&bin("wpg"), &["up", "--router", endpoint]);
+    up.wait_for("all services of robot humanoid28 are up", STARTUP);
+    up
+}
+
+fn session(endpoint: &str, user: &str) -> zenoh::Session {
+    NodeArgs::client_of(endpoint)
+        .config(user)
+        .and_then(|c| zenoh::open(c).wait().map_err(|e| anyhow::anyhow!("{e}")))
+        .unwrap_or_else(|e| panic!("opening a session as {user}: {e:#}"))
+}
+
+/// A raw session without credentials, or with `user` and a wrong password.
+fn open_without_valid_credentials(
+    endpoint: &str,
+    user: Option<&str>,
+) -> zenoh::Result<zenoh::Session> {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"client\"").unwrap();
+    c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]")).unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    if let Some(u) = user {
+        let json = format!("{{\"user\": \"{u}\", \"password\": \"not-the-password\"}}");
+        c.insert_json5("transport/auth/usrpwd", &json).unwrap();
+    }
+    zenoh::open(c).wait()
+}
+
+/// The newest message of type `M` on `key` (waits up to 5 s).
+fn newest<M: Message>(s: &zenoh::Session, key: &str) -> M {
+    let sub = s.declare_subscriber(key).wait().unwrap();
+    let sample = sub.recv_timeout(Duration::from_secs(5)).unwrap().expect("a message");
+    wire::decode(&sample.payload().to_bytes()).unwrap()
+}
+
+/// Every tick seen on `wpg/**` by a watching session, for the forged ones.
+fn watch_ticks(s: &zenoh::Session) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<BTreeSet<u64>>>) {
+    let seen = Arc::new(Mutex::new(BTreeSet::new()));
+    let s2 = seen.clone();
+    let key = format!("{}/{ROBOT}/**", keys::ROOT);
+    let sub = s
+        .declare_subscriber(key)
+        .callback(move |sample| {
+            let bytes = sample.payload().to_bytes();
+            let key = sample.key_expr().as_str();
+            let tick = if key == keys::REFERENCE.key(ROBOT) {
+                wire::decode::<CartesianRef>(&bytes).ok().map(|m| m.header().tick)
+            } else if key == keys::JOINTS.key(ROBOT) {
+                wire::decode::<JointState>(&bytes).ok().map(|m| m.header().tick)
+            } else if key == keys::GAIT_STATE.key(ROBOT) {
+                wire::decode::<GaitState>(&bytes).ok().map(|m| m.header().tick)
+            } else if key == keys::CLOCK.key(ROBOT) {
+                wire::decode::<Tick>(&bytes).ok().map(|m| m.header.tick)
+            } else {
+                None
+            };
+            if let Some(t) = tick {
+                s2.lock().unwrap().insert(t);
+            }
+        })
+        .wait()
+        .unwrap();
+    (sub, seen)
+}
+
+#[test]
+fn only_authenticated_users_connect_and_each_puts_only_its_own_keys() {
+    let endpoint = free_endpoint();
+    let mut up = up(&endpoint);
+
+    // No credentials, or a wrong password: refused when the session opens.
+    assert!(open_without_valid_credentials(&endpoint, None).is_err(), "no credentials got in");
+    assert!(
+        open_without_valid_credentials(&endpoint, Some(auth::OPERATOR)).is_err(),
+        "a wrong password got in"
+    );
+    // Nothing but the router listens: the pipeline process is a client of it.
+    let pipeline = service_pid(&up, "pipeline").expect("pipeline pid");
+    assert_eq!(listening_ports(pipeline), Vec::<u16>::new(), "the pipeline listens");
+    let router_port: u16 = endpoint.rsplit(':').next().unwrap().parse().unwrap();
+    assert_eq!(listening_ports(up.child.id() as i32), vec![router_port]);
+
+    let watcher = session(&endpoint, auth::OBSERVER);
+    let (_watch, seen) = watch_ticks(&watcher);
+    let acks = watcher.declare_subscriber(keys::ACK.key(ROBOT)).wait().unwrap();
+
+    // Forgeries by an observer and by the simulator's user (a real user of this compose
+    // file, whose keys are the sim's): real messages with the tick set far ahead, a sole
+    // lifted 0.25 m, a start command and a forged acknowledgement.
+    let real_ref: CartesianRef = newest(&watcher, &keys::REFERENCE.key(ROBOT));
+    let real_joints: JointState = newest(&watcher, &keys::JOINTS.key(ROBOT));
+    let real_gait: GaitState = newest(&watcher, &keys::GAIT_STATE.key(ROBOT));
+    for user in [auth::OBSERVER.to_owned(), auth::service_user("sim")] {
+        let forger = session(&endpoint, &user);
+        std::thread::sleep(Duration::from_millis(300));
+        let mut r = real_ref.clone();
+        r.header.tick = FORGED_TICK;
+        r.t_world_lsole.position[2] += 0.25;
+        let mut j = real_joints.clone();
+        j.header.tick = FORGED_TICK;
+        let mut g = real_gait.clone();
+        g.header.tick = FORGED_TICK;
+        let mut t = Tick { header: real_gait.header.clone() };
+        t.header.tick = FORGED_TICK;
+        let start = Command { robot: ROBOT.into(), id: 77, kind: CommandKind::Start };
+        let ack = CommandAck {
+            header: real_gait.header.clone(),
+            id: 78,
+            requested: Some(CommandKind::Stop),
+            outcome: AckOutcome::Accepted { note: "forged".into() },
+            effective_step: 1,
+        };
+        for _ in 0..20 {
+            forger.put(keys::REFERENCE.key(ROBOT), wire::encode(&r)).wait().unwrap();
+            forger.put(keys::JOINTS.key(ROBOT), wire::encode(&j)).wait().unwrap();
+            forger.put(keys::GAIT_STATE.key(ROBOT), wire::encode(&g)).wait().unwrap();
+            forger.put(keys::CLOCK.key(ROBOT), wire::encode(&t)).wait().unwrap();
+            forger.put(keys::COMMAND.key(ROBOT), wire::encode(&start)).wait().unwrap();
+            forger.put(keys::ACK.key(ROBOT), wire::encode(&ack)).wait().unwrap();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        forger.close().wait().unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    // Nobody received any forgery, the start was never taken (no acknowledgement: the
+    // footstep service never saw it), the robot stands and the clock goes on at its rate.
+    let seen_ticks = seen.lock().unwrap().clone();
+    assert!(seen_ticks.iter().all(|&t| t < FORGED_TICK), "a forged message got through");
+    let before = *seen_ticks.last().expect("ticks seen");
+    if let Ok(Some(sample)) = acks.try_recv() {
+        let a: CommandAck = wire::decode(&sample.payload().to_bytes()).unwrap();
+        panic!("an acknowledgement after forged commands only: {a:?}");
+    }
+    let state: GaitState = newest(&watcher, &keys::GAIT_STATE.key(ROBOT));
+    assert_eq!(state.sagittal.state, WalkState::Idle);
+    std::thread::sleep(Duration::from_secs(1));
+    let after = *seen.lock().unwrap().last().unwrap();
+    let rate = (after - before) as f64 / 1.0;
+    assert!((80.0..=120.0).contains(&rate), "ticks advanced by {rate} in ~1 s");
+
+    // The operator's command is taken; without a lease on the walk (the deadman), its
+    // start is refused with the reason.
+    let operator = session(&endpoint, auth::OPERATOR);
+    std::thread::sleep(Duration::from_millis(300));
+    let start = Command { robot: ROBOT.into(), id: 79, kind: CommandKind::Start };
+    operator.put(keys::COMMAND.key(ROBOT), wire::encode(&start)).wait().unwrap();
+    let sample = acks.recv_timeout(Duration::from_secs(5)).unwrap().expect("an acknowledgement");
+    let a: CommandAck = wire::decode(&sample.payload().to_bytes()).unwrap();
+    assert_eq!(a.id, 79);
+    assert!(
+        matches!(&a.outcome, AckOutcome::Refused { reason } if reason.contains("deadman")),
+        "{a:?}"
+    );
+    operator.close().wait().unwrap();
+    watcher.close().wait().unwrap();
+    assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
+}
+
+#[test]
+fn the_walk_stops_when_its_operator_is_killed_and_services_do_not_outlive_the_launcher() {
+    let endpoint = free_endpoint();
+    let up = up(&endpoint);
+    let holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
+    holder.wait_for("holding the walk", Duration::from_secs(30));
+    let watcher = session(&endpoint, auth::OBSERVER);
+    // Walk three steps, then SIGKILL the operator's teleop.
+    let states = watcher.declare_subscriber(keys::GAIT_STATE.key(ROBOT)).wait().unwrap();
+    let gait =
+        |s: zenoh::sample::Sample| -> GaitState { wire::decode(&s.payload().to_bytes()).unwrap() };
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let g = gait(states.recv_timeout(Duration::from_secs(5)).unwrap().unwrap());
+        if g.sagittal.step >= 3 && g.sagittal.state == WalkState::Walking {
+            break;
+        }
+        assert!(Instant::now() < deadline, "not walking: {:?}", g.sagittal.state);
+    }
+    let pid = nix::unistd::Pid::from_raw(holder.child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
+    let killed = Instant::now();
+    while states.try_recv().ok().flatten().is_some() {}
+    // Within one step (0.4 s of ticks) the footstep service is stopping; then it stands.
+    let mut stopping_after = None;
+    let mut idle_step = None;
+    while idle_step.is_none() {
+        let g = gait(states.recv_timeout(Duration::from_secs(5)).unwrap().unwrap());
+        match g.sagittal.state {
+            WalkState::Stopping | WalkState::LastStep if stopping_after.is_none() => {
+                stopping_after = Some(killed.elapsed());
+            }
+            WalkState::Idle => idle_step = Some(g.sagittal.step),
+            _ => {}
+        }
+        assert!(killed.elapsed() < Duration::from_secs(10), "still walking 10 s after the kill");
+    }
+    let stopping_after = stopping_after.expect("the walk went through its stopping steps");
+    assert!(stopping_after < Duration::from_millis(400), "stopping after {stopping_after:?}");
+    up.wait_for("no operator holds the walk any more (deadman)", Duration::from_secs(5));
+    watcher.close().wait().unwrap();
+
+    // The launcher SIGKILLed: its services get SIGTERM and exit; no orphan runs on.
+    let pipeline = service_pid(&up, "pipeline").expect("pipeline pid");
+    let pid = nix::unistd::Pid::from_raw(up.child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while std::path::Path::new(&format!("/proc/{pipeline}")).exists() {
+        // A zombie until its parent (init here) reaps it: gone as far as running goes.
+        let stat = std::fs::read_to_string(format!("/proc/{pipeline}/stat")).unwrap_or_default();
+        if stat.split_whitespace().nth(2) == Some("Z") {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the pipeline outlived its launcher by 10 s");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
