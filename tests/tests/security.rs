@@ -237,3 +237,39 @@ fn the_walk_stops_when_its_operator_is_killed_and_services_do_not_outlive_the_la
         std::thread::sleep(Duration::from_millis(50));
     }
 }
+
+#[test]
+fn a_tick_far_ahead_from_an_authorised_peer_is_refused_and_the_walk_goes_on() {
+    // gait | body: the body process takes the sync stage's preview from the network. The gait
+    // process's own user (allowed on that key) publishes one 10¹² ticks ahead.
+    let endpoint = free_endpoint();
+    let mut up = Proc::spawn(
+        &bin("wpg"),
+        &["up", "--compose", "deploy/compose.split.toml", "--router", &endpoint],
+    );
+    up.wait_for("all services of robot humanoid28 are up", STARTUP);
+    let watcher = session(&endpoint, auth::OBSERVER);
+    let (_watch, seen) = watch_ticks(&watcher);
+    let real: wpg_common::msgs::LateralInput = newest(&watcher, &keys::PREVIEW.key(ROBOT));
+    let forger = session(&endpoint, &auth::service_user("gait"));
+    std::thread::sleep(Duration::from_millis(300));
+    let mut forged = real.clone();
+    forged.header.tick = FORGED_TICK;
+    forger.put(keys::PREVIEW.key(ROBOT), wire::encode(&forged)).wait().unwrap();
+    up.wait_for("input tick 1000000000000 is", Duration::from_secs(5));
+    std::thread::sleep(Duration::from_millis(100));
+    let before = *seen.lock().unwrap().last().unwrap();
+    assert!(before < FORGED_TICK, "a stage took the forged tick");
+    std::thread::sleep(Duration::from_secs(1));
+    let after = *seen.lock().unwrap().last().unwrap();
+    assert!(
+        (80..=120).contains(&(after - before)),
+        "joints advanced {} ticks in 1 s",
+        after - before
+    );
+    let joints: JointState = newest(&watcher, &keys::JOINTS.key(ROBOT));
+    assert!(joints.header.tick < FORGED_TICK && joints.header.tick > before);
+    forger.close().wait().unwrap();
+    watcher.close().wait().unwrap();
+    assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
+}

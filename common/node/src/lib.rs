@@ -317,6 +317,10 @@ pub async fn last_value<M: Message>(
     Ok(None)
 }
 
+/// Most keys the last-value cache keeps (a robot has about 20): a flood of new keys fills no
+/// memory.
+pub const CACHE_KEYS: usize = 4096;
+
 /// Prefix of the keys the last-value cache answers for.
 pub fn cache_selector() -> String {
     format!("{}/**", keys::ROOT)
@@ -335,12 +339,20 @@ impl LastValueCache {
         type Store = Arc<Mutex<std::collections::HashMap<String, (Vec<u8>, Encoding)>>>;
         let store: Store = Arc::default();
         let s2 = store.clone();
+        let full = std::sync::atomic::AtomicBool::new(false);
         let subscriber = session
             .declare_subscriber(cache_selector())
             .callback(move |sample: Sample| {
                 let mut map = s2.lock().unwrap_or_else(|p| p.into_inner());
+                let key = sample.key_expr().as_str();
+                if map.len() >= CACHE_KEYS && !map.contains_key(key) {
+                    if !full.swap(true, std::sync::atomic::Ordering::Relaxed) {
+                        eprintln!("[cache] {CACHE_KEYS} keys cached: not caching {key} or more");
+                    }
+                    return;
+                }
                 map.insert(
-                    sample.key_expr().to_string(),
+                    key.to_owned(),
                     (sample.payload().to_bytes().into_owned(), sample.encoding().clone()),
                 );
             })

@@ -50,6 +50,12 @@ struct Inbox {
 /// How many commands may wait for the next tick; more are dropped and reported.
 pub const COMMAND_QUEUE: usize = 256;
 
+/// An input this far ahead of the last tick processed [s of ticks] is refused: no upstream
+/// stage skips that far (a restarted one resumes its numbering, the scheduler re-sends within
+/// its window), so it is forged or corrupt, and taking it would make every real tick after
+/// it look old and freeze the stage.
+pub const MAX_TICK_JUMP_S: f64 = 2.0;
+
 /// The runtime part of one stage.
 pub struct Runner<S: Stage> {
     stage: S,
@@ -59,6 +65,8 @@ pub struct Runner<S: Stage> {
     /// The buffer the next output is written into.
     spare: S::Output,
     last: Option<u64>,
+    /// [`MAX_TICK_JUMP_S`] in ticks.
+    max_jump: u64,
     output: Pub<S::Output>,
     acks: Option<Pub<CommandAck>>,
     inbox: Option<Arc<Mutex<Inbox>>>,
@@ -237,6 +245,7 @@ impl<S: Stage> Runner<S> {
             depth: options.depth.max(1),
             spare,
             last,
+            max_jump: (MAX_TICK_JUMP_S / dt).ceil() as u64,
             output,
             acks,
             inbox,
@@ -327,6 +336,17 @@ impl<S: Stage> Runner<S> {
 impl<S: Stage> Sink<S::Input> for Runner<S> {
     fn accept(&mut self, input: &S::Input) -> Result<Option<u64>> {
         let tick = input.header().tick;
+        // The head's ticks come from this process's scheduler (it steps whatever their number).
+        if S::INPUT != keys::CLOCK {
+            if let Some(last) = self.last.filter(|&l| tick > l.saturating_add(self.max_jump)) {
+                self.health.set_degraded(Some(format!(
+                    "input tick {tick} is {} ticks ahead of the last one processed ({last}), \
+                     more than {MAX_TICK_JUMP_S} s: refused, holding the last output",
+                    tick - last
+                )));
+                return Ok(None);
+            }
+        }
         self.health.observe(input.header());
         let idx = match tick_action(self.last, tick) {
             TickAction::Process => self.process(input)?,

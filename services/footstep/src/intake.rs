@@ -36,9 +36,12 @@ impl Footstep {
     /// Take one command (sec. 6.1). Never panics; a refused command changes nothing.
     pub fn handle(&mut self, cmd: &Command) -> CommandAck {
         if cmd.robot != self.robot {
+            // A robot name is at most 64 characters (keys::check_robot): echo no more.
+            let named: String = cmd.robot.chars().take(64).collect();
+            let cut = if named.len() < cmd.robot.len() { "…" } else { "" };
             return self.refuse(
                 cmd,
-                format!("command for robot {:?}, this is {:?}", cmd.robot, self.robot),
+                format!("command for robot {named:?}{cut}, this is {:?}", self.robot),
             );
         }
         if let Some(t) = self.recent.iter().find(|t| t.id == cmd.id) {

@@ -104,6 +104,8 @@ pub enum FootstepError {
     Snapshot(String),
     #[error("snapshot was taken with another gait model or robot; refusing to resume from it")]
     SnapshotMismatch,
+    #[error("snapshot is implausible, refusing to resume from it: {0}")]
+    SnapshotImplausible(String),
 }
 
 /// Version of the [`Footstep::snapshot`] encoding.
@@ -252,7 +254,45 @@ impl Footstep {
             && fs.model.geometry == model.geometry
             && fs.model.gravity == model.gravity
             && fs.model.multibody == model.multibody;
-        if same { Ok(fs) } else { Err(FootstepError::SnapshotMismatch) }
+        if !same {
+            return Err(FootstepError::SnapshotMismatch);
+        }
+        fs.check_plausible().map_err(FootstepError::SnapshotImplausible)?;
+        Ok(fs)
+    }
+
+    /// Whether a decoded walking state is one this generator could have reached: commands
+    /// within their limits, a finite pose, a CoM speed within one step's eq. 19 change of the
+    /// fastest steady walk, a phase no longer than its own length. What a forged or corrupt
+    /// snapshot violates.
+    fn check_plausible(&self) -> Result<(), String> {
+        let p = &self.model.params;
+        let within = |name: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && (lo - 1e-9..=hi + 1e-9).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{name} {v} outside [{lo}, {hi}]"))
+            }
+        };
+        within("stride [m]", self.stride, p.stride_min, p.stride_max)?;
+        within("feet distance [m]", self.feet_distance, p.feet_distance_min, p.feet_distance_max)?;
+        within("pending steer [rad]", self.pending_steer, -p.steer_max, p.steer_max)?;
+        let v_max = self.model.speed_of_stride(p.stride_max) + self.model.speed_change_per_step();
+        within("CoM speed [m/s]", self.com_vel.norm(), 0.0, v_max)?;
+        let finite = self.com.iter().chain(self.zmp_start.iter()).all(|v| v.is_finite())
+            && self.heading.is_finite()
+            && self.feet.iter().all(|f| [f.x, f.y, f.z, f.yaw].iter().all(|v| v.is_finite()));
+        if !finite {
+            return Err("a pose that is not finite".into());
+        }
+        if self.phase_tick == 0 || self.phase_tick > self.phase_ticks() {
+            return Err(format!(
+                "phase tick {} outside 1..={} of its phase",
+                self.phase_tick,
+                self.phase_ticks()
+            ));
+        }
+        Ok(())
     }
 
     /// The last tick produced.
@@ -641,4 +681,41 @@ impl Footstep {
 fn feet_midpoint(feet: &[FootPose; 2]) -> Vector2<f64> {
     let [l, r] = feet;
     Vector2::new(0.5 * (l.x + r.x), 0.5 * (l.y + r.y))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A walking generator's snapshot with one field set to `forge`, restored.
+    fn restored_after(forge: impl Fn(&mut Footstep)) -> Result<Footstep, FootstepError> {
+        let model = crate::machine::tests::model();
+        let mut fs = Footstep::new("r", model.clone()).unwrap();
+        let (mut out, mut ev) = (fs.empty_state(), TickEvents::default());
+        let start =
+            Command { robot: "r".into(), id: 1, kind: wpg_common::msgs::CommandKind::Start };
+        fs.next_tick(&[start], &mut out, &mut ev);
+        for _ in 0..300 {
+            fs.next_tick(&[], &mut out, &mut ev);
+        }
+        forge(&mut fs);
+        let mut bytes = Vec::new();
+        fs.snapshot(&mut bytes);
+        Footstep::restore(&bytes, "r", &model)
+    }
+
+    #[test]
+    fn a_forged_snapshot_outside_the_command_limits_is_refused_with_the_field() {
+        assert!(restored_after(|_| {}).is_ok(), "the real snapshot resumes");
+        let refused = |forge: fn(&mut Footstep), field: &str| match restored_after(forge) {
+            Err(FootstepError::SnapshotImplausible(why)) => assert!(why.contains(field), "{why}"),
+            other => panic!("{field}: {:?}", other.map(|_| ())),
+        };
+        refused(|fs| fs.stride = 3.0, "stride");
+        refused(|fs| fs.feet_distance = 0.01, "feet distance");
+        refused(|fs| fs.com_vel = Vector2::new(1.5, 0.0), "CoM speed");
+        refused(|fs| fs.pending_steer = f64::NAN, "pending steer");
+        refused(|fs| fs.com[1] = f64::INFINITY, "not finite");
+        refused(|fs| fs.phase_tick = 10_000, "phase tick");
+    }
 }

@@ -83,13 +83,13 @@ pub fn on_stop(state: WalkState, in_shift: bool) -> StopRequest {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use wpg_common::config::{GaitParams, LateralParams};
     use wpg_common::msgs::Side;
     use wpg_common::robot::GaitGeometry;
 
-    fn model() -> GaitModel {
+    pub(crate) fn model() -> GaitModel {
         let params = GaitParams {
             dt: 0.01,
             step_ticks: 40,

@@ -282,6 +282,14 @@ fn commands_for_another_robot_or_in_the_wrong_state_are_refused() {
     assert!(
         matches!(&ev.acks[0].outcome, AckOutcome::Refused { reason } if reason.contains("\"x\""))
     );
+    // A huge name is echoed as a bounded prefix.
+    let huge = Command { robot: "y".repeat(100_000), id: 9, kind: CommandKind::Start };
+    fs.next_tick(&[huge], &mut out, &mut ev);
+    assert!(
+        matches!(&ev.acks[0].outcome, AckOutcome::Refused { reason } if reason.len() < 200 && reason.contains("…")),
+        "{:?}",
+        ev.acks[0].outcome
+    );
     assert_eq!(out.sagittal.state, WalkState::Idle);
     let steer = Command { robot: "r".into(), id: 2, kind: CommandKind::Steer { phi: 0.1 } };
     let stop = Command { robot: "r".into(), id: 3, kind: CommandKind::Stop };

@@ -40,4 +40,4 @@ mod stage;
 
 pub use ik::{IkError, IkResult, LIMIT_TOLERANCE, TASK_TOLERANCE, WholeBodyIk};
 pub use nullspace::RANK_EPS;
-pub use stage::IkStage;
+pub use stage::{IkStage, MAX_TARGET_SPEED};

@@ -96,3 +96,35 @@ fn the_biped_fixture_tracks_too() {
     let (config, model) = biped();
     assert_tracks("biped", &config, &model, IkSolver::Nullspace, 200);
 }
+
+#[test]
+fn the_stage_refuses_a_teleported_or_non_finite_reference_and_takes_the_next_real_one() {
+    use wpg_common::stage::{Stage, StageIo};
+    use wpg_wbik::{IkStage, MAX_TARGET_SPEED};
+    let (config, model) = shipped_robot("humanoid28");
+    let dt = 0.01;
+    let traj = Stepping::paper(model.gait_geometry(), dt);
+    let ik = WholeBodyIk::new(&model, &config.ik).unwrap();
+    let mut stage = IkStage::new("humanoid28", dt, model, ik);
+    let (mut io, mut out) = (StageIo::default(), stage.empty_output());
+    for tick in 1..=120 {
+        let real = traj.reference(tick);
+        if tick == 50 {
+            // The left sole 0.25 m up in one tick (25 m/s): the forged reference of issue 11.
+            let mut forged = real.clone();
+            forged.t_world_lsole.position[2] += 0.25;
+            let e = stage.step(&forged, &mut io, &mut out).unwrap_err();
+            assert!(e.0.contains("the left sole moves 0.2") && e.0.contains("in 0.01 s"), "{e}");
+            assert!(0.25 / dt > MAX_TARGET_SPEED);
+        }
+        if tick == 80 {
+            let mut forged = real.clone();
+            forged.com[0] = f64::NAN;
+            let e = stage.step(&forged, &mut io, &mut out).unwrap_err();
+            assert!(e.0.contains("not finite"), "{e}");
+        }
+        // Every real reference is taken, the ones right after a refusal included.
+        stage.step(&real, &mut io, &mut out).unwrap_or_else(|e| panic!("tick {tick}: {e}"));
+        assert_eq!(out.header.tick, tick);
+    }
+}
