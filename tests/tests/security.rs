@@ -273,3 +273,21 @@ fn a_tick_far_ahead_from_an_authorised_peer_is_refused_and_the_walk_goes_on() {
     watcher.close().wait().unwrap();
     assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
 }
+
+#[test]
+fn a_launcher_stopped_mid_walk_stops_the_walk_before_its_services_exit() {
+    let endpoint = free_endpoint();
+    let mut up = up(&endpoint);
+    let holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
+    holder.wait_for("holding the walk", Duration::from_secs(30));
+    up.wait_for("step 2 landed", Duration::from_secs(30));
+    // Ctrl-C / SIGTERM to `wpg up` mid-walk: the walk goes through its stopping steps (the
+    // internal clock keeps ticking), then the process exits; the holder sees the walk end.
+    assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
+    let log = up.output();
+    let asked = log.find("asked to exit mid-walk: stopping the walk first").expect(&log);
+    let standing = log.find("standing: exiting").expect(&log);
+    assert!(asked < standing, "{log}");
+    assert!(log[asked..].contains("no operator holds the walk any more"), "{log}");
+    assert!(log.contains("pipeline │ stopped (exit status: 0)"), "{log}");
+}

@@ -72,6 +72,8 @@ pub struct Runner<S: Stage> {
     inbox: Option<Arc<Mutex<Inbox>>>,
     /// Operators holding the walk (the deadman's leases), with the deadman on.
     leases: Option<Arc<Mutex<BTreeSet<String>>>>,
+    /// The process is shutting down: as if nobody held the walk ([`Runner::release`]).
+    released: bool,
     snapshot: Option<(Pub<Snapshot>, Snapshot)>,
     io: StageIo,
     health: Health,
@@ -250,6 +252,7 @@ impl<S: Stage> Runner<S> {
             acks,
             inbox,
             leases,
+            released: false,
             snapshot,
             io: StageIo::default(),
             health,
@@ -265,6 +268,18 @@ impl<S: Stage> Runner<S> {
         self.last
     }
 
+    /// The stage.
+    pub fn stage(&self) -> &S {
+        &self.stage
+    }
+
+    /// From the next tick on, a stage taking commands sees nobody holding the walk, whatever
+    /// the leases and the deadman setting: how a process shutting down stops a walk with its
+    /// normal stopping steps before it exits.
+    pub fn release(&mut self) {
+        self.released = true;
+    }
+
     fn publish(&mut self, idx: usize) -> Result<()> {
         let out = &self.ring[idx];
         self.output.put(out)?;
@@ -274,8 +289,10 @@ impl<S: Stage> Runner<S> {
 
     fn take_commands(&mut self) {
         let Some(inbox) = &self.inbox else { return };
-        self.io.holders =
-            self.leases.as_ref().map(|l| l.lock().unwrap_or_else(|p| p.into_inner()).len());
+        self.io.holders = match (self.released, &self.leases) {
+            (true, _) => Some(0),
+            (false, l) => l.as_ref().map(|l| l.lock().unwrap_or_else(|p| p.into_inner()).len()),
+        };
         self.io.commands.clear();
         self.io.malformed.clear();
         let mut inbox = inbox.lock().unwrap_or_else(|p| p.into_inner());

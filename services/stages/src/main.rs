@@ -20,8 +20,9 @@ use std::time::Duration;
 use anyhow::{Context, Result, anyhow};
 use clap::{Parser, ValueEnum};
 use wpg_common::keys::{self, Service};
-use wpg_common::msgs::{CartesianRef, JointState};
-use wpg_node::runtime::{Deadman, Driver, RunnerOptions};
+use wpg_common::msgs::{CartesianRef, JointState, WalkState};
+use wpg_footstep::FootstepStage;
+use wpg_node::runtime::{Deadman, Driver, Runner, RunnerOptions};
 use wpg_node::scheduler::{Scheduler, SchedulerConfig, Source};
 use wpg_node::{Health, NodeArgs, PeerWatch, StackArgs, Sub};
 use wpg_stages::{Chain, StageName};
@@ -144,11 +145,12 @@ async fn run(args: Args) -> Result<()> {
         Clock::External => Some(Sub::declare(&session, keys::CLOCK.key(&robot)).await?),
         Clock::Internal => None,
     };
+    let head = Arc::new(Mutex::new(footstep));
     let driver = Driver {
         scheduler: Scheduler::new(config, resumed.map_or(0, |t| t + 1), resumed),
         robot: robot.clone(),
         dt,
-        head: Arc::new(Mutex::new(footstep)),
+        head: head.clone(),
         local_answers: local,
         answers,
         clock,
@@ -158,7 +160,7 @@ async fn run(args: Args) -> Result<()> {
         log_ticks: if args.latency_log.is_some() { 1_000_000 } else { 0 },
     };
     eprintln!("[stages] {robot}: {:?} up", args.stages);
-    let log = driver.run(wpg_node::shutdown_signal()).await?;
+    let log = driver.run(stop_then_exit(head)).await?;
     if let Some(path) = &args.latency_log {
         let mut text = format!("# late {}\n", log.late);
         text.extend(log.ticks.iter().map(|(k, us)| format!("{k} {us:.1}\n")));
@@ -167,6 +169,46 @@ async fn run(args: Args) -> Result<()> {
     drop(fed);
     session.close().await.map_err(|e| anyhow!("closing the session: {e}"))?;
     Ok(())
+}
+
+/// How long a process asked to exit mid-walk keeps ticking for the walk's stopping steps
+/// (below the launcher's 5 s grace before SIGKILL).
+const STOP_BEFORE_EXIT: Duration = Duration::from_secs(4);
+/// No tick for this long while stopping before exit: the clock is gone.
+const NO_TICKS_TO_STOP_ON: Duration = Duration::from_millis(500);
+
+/// Resolves when the process may exit: after SIGTERM or Ctrl-C (the launcher stopping, or
+/// dying: its services get SIGTERM), once a walk in progress has gone through its normal
+/// stopping steps, as if its last operator had let go (the ticks keep coming meanwhile), or
+/// at once when no tick comes to stop on ([`NO_TICKS_TO_STOP_ON`], [`STOP_BEFORE_EXIT`]).
+async fn stop_then_exit(head: Arc<Mutex<Runner<FootstepStage>>>) {
+    wpg_node::shutdown_signal().await;
+    let walking = || {
+        let h = head.lock().unwrap_or_else(|p| p.into_inner());
+        h.stage().footstep().state() != WalkState::Idle
+    };
+    if !walking() {
+        return;
+    }
+    head.lock().unwrap_or_else(|p| p.into_inner()).release();
+    eprintln!("[footstep] asked to exit mid-walk: stopping the walk first");
+    let deadline = tokio::time::Instant::now() + STOP_BEFORE_EXIT;
+    let last_tick = || head.lock().unwrap_or_else(|p| p.into_inner()).last_tick();
+    let (mut tick, mut ticked) = (last_tick(), tokio::time::Instant::now());
+    while walking() {
+        let now = tokio::time::Instant::now();
+        if last_tick() != tick {
+            (tick, ticked) = (last_tick(), now);
+        }
+        // An external clock that stopped too (the simulator shutting down) gives nothing to
+        // stop on: do not wait for it.
+        if now > deadline || now - ticked > NO_TICKS_TO_STOP_ON {
+            eprintln!("[footstep] exiting mid-walk at tick {tick:?}: no ticks to stop on");
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    eprintln!("[footstep] standing: exiting");
 }
 
 /// Put the calling thread (and the threads it creates later) under SCHED_FIFO.
