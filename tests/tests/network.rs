@@ -230,7 +230,8 @@ fn two_hosts_joined_through_the_router() {
     // deploy/compose.multihost.toml: host "gait" runs the router, footstep and sync; host
     // "body" runs lateral and wbik; two launchers, one per host, on loopback.
     let dir = scratch("multihost");
-    let endpoint = free_endpoint();
+    // Between hosts, TLS with mutual authentication, as the compose file has it.
+    let endpoint = free_endpoint().replace("tcp/", "tls/");
     let scenario = "config/scenarios/hardware_steer10.toml";
     let net = dir.join("net");
     let compose = "deploy/compose.multihost.toml";

@@ -218,6 +218,7 @@ fn the_walk_stops_when_its_operator_is_killed_and_services_do_not_outlive_the_la
         assert!(killed.elapsed() < Duration::from_secs(10), "still walking 10 s after the kill");
     }
     let stopping_after = stopping_after.expect("the walk went through its stopping steps");
+    eprintln!("killed operator: stopping {stopping_after:?} after the SIGKILL");
     assert!(stopping_after < Duration::from_millis(400), "stopping after {stopping_after:?}");
     up.wait_for("no operator holds the walk any more (deadman)", Duration::from_secs(5));
     watcher.close().wait().unwrap();
@@ -290,4 +291,73 @@ fn a_launcher_stopped_mid_walk_stops_the_walk_before_its_services_exit() {
     assert!(asked < standing, "{log}");
     assert!(log[asked..].contains("no operator holds the walk any more"), "{log}");
     assert!(log.contains("pipeline │ stopped (exit status: 0)"), "{log}");
+}
+
+#[test]
+fn on_tls_endpoints_only_peers_with_a_certificate_of_the_local_ca_connect() {
+    let endpoint = free_endpoint().replace("tcp/", "tls/");
+    let mut up = up(&endpoint);
+    // A wpg client finds the certificates by itself: mutual TLS, then user/password.
+    let watcher = session(&endpoint, auth::OBSERVER);
+    let state: GaitState = newest(&watcher, &keys::GAIT_STATE.key(ROBOT));
+    assert_eq!(state.sagittal.state, WalkState::Idle);
+    watcher.close().wait().unwrap();
+    // Trusting the router's CA: with this machine's certificate admitted; with none, or one
+    // that CA did not sign, refused even with the right password.
+    let files = auth::tls_files().unwrap();
+    let dir = wpg_tests::scratch("tls-foreign");
+    let key = rcgen::KeyPair::generate().unwrap();
+    let foreign =
+        rcgen::CertificateParams::new(vec!["localhost".to_owned()]).unwrap().self_signed(&key);
+    std::fs::write(dir.join("foreign.pem"), foreign.unwrap().pem()).unwrap();
+    std::fs::write(dir.join("foreign.key"), key.serialize_pem()).unwrap();
+    let cases = [
+        (Some((files.cert.clone(), files.key.clone())), true),
+        (None, false),
+        (Some((dir.join("foreign.pem"), dir.join("foreign.key"))), false),
+    ];
+    for (client_cert, admitted) in cases {
+        let mut c = NodeArgs::client_of(&endpoint).config(auth::OPERATOR).unwrap();
+        let mut tls = serde_json::json!({
+            "root_ca_certificate": files.ca,
+            "enable_mtls": true,
+            "connect_certificate": null,
+            "connect_private_key": null,
+        });
+        if let Some((cert, key)) = &client_cert {
+            tls["connect_certificate"] = serde_json::json!(cert);
+            tls["connect_private_key"] = serde_json::json!(key);
+        }
+        c.insert_json5("transport/link/tls", &tls.to_string()).unwrap();
+        let opened = zenoh::open(c).wait();
+        assert_eq!(opened.is_ok(), admitted, "client certificate {client_cert:?}");
+        if let Ok(s) = opened {
+            s.close().wait().unwrap();
+        }
+    }
+    assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
+}
+
+#[test]
+fn a_frozen_operator_loses_the_walk_within_the_link_lease() {
+    // SIGSTOP: the teleop's process still exists and its socket stays open, but it answers
+    // nothing, as on a lost network. Its session, and its lease, expire after the link lease.
+    let endpoint = free_endpoint();
+    let up = up(&endpoint);
+    let mut holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
+    holder.wait_for("holding the walk", Duration::from_secs(30));
+    up.wait_for("step 2 landed", Duration::from_secs(30));
+    let pid = nix::unistd::Pid::from_raw(holder.child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
+    let frozen = Instant::now();
+    up.wait_for("no operator holds the walk any more (deadman)", Duration::from_secs(10));
+    let after = frozen.elapsed();
+    eprintln!("frozen operator: the deadman stopped the walk {after:?} after the freeze");
+    let lease = Duration::from_millis(wpg_node::LINK_LEASE_MS);
+    assert!(
+        after < lease + Duration::from_millis(800),
+        "the walk stopped {after:?} after the freeze"
+    );
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
+    let _ = holder.wait(Duration::from_secs(5));
 }

@@ -44,6 +44,19 @@ def secrets_dir() -> Path:
     return Path(home) / ".config" / "hybrid-wpg"
 
 
+def tls_files() -> tuple[Path, Path, Path]:
+    """The local CA's certificate, this machine's certificate and its key (``tls/``, made by
+    ``wpg up`` for ``tls/`` endpoints)."""
+    d = secrets_dir() / "tls"
+    files = (d / "ca.pem", d / "node.pem", d / "node.key")
+    for f in files:
+        if not f.is_file():
+            raise CredentialsError(
+                f"no TLS file {f}: `wpg up` with a tls/ router endpoint creates them; on another "
+                "host, copy the tls/ directory there")
+    return files
+
+
 def password(user: str) -> str:
     """The password of ``user``; refuses a file its group or others may read."""
     path = secrets_dir() / USERS_FILE

@@ -59,6 +59,8 @@ log = logging.getLogger("hybrid_wpg")
 
 #: Default router endpoint of ``wpg up``.
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+#: The link lease every session announces [ms], as ``wpg_node::LINK_LEASE_MS``.
+LINK_LEASE_MS = 2000
 #: How long to wait for a command's acknowledgement by default [s]: long enough for the
 #: launcher to restart a crashed footstep service, which then takes the re-sent command.
 ACK_TIMEOUT_S = 8.0
@@ -122,6 +124,17 @@ def session_config(
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if config_file is None or multicast:
         config.insert_json5("scouting/multicast/enabled", json.dumps(multicast))
+    if config_file is None:
+        # wpg_node::LINK_LEASE_MS: a lost operator's lease goes within 2 s (the deadman).
+        config.insert_json5("transport/link/tx/lease", json.dumps(LINK_LEASE_MS))
+    if any(e.startswith("tls/") for e in [*endpoints, *listen]):
+        # TLS with mutual authentication by the local CA, as wpg_node::auth::tls.
+        ca, cert, key = auth.tls_files()
+        side = "listen" if mode == "router" else "connect"
+        config.insert_json5("transport/link/tls", json.dumps({
+            "root_ca_certificate": str(ca), f"{side}_certificate": str(cert),
+            f"{side}_private_key": str(key), "enable_mtls": True,
+        }))
     if user is not None:
         config.insert_json5(
             "transport/auth/usrpwd", json.dumps({"user": user, "password": auth.password(user)})

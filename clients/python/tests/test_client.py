@@ -15,9 +15,11 @@ from typing import Iterator, List
 import pytest
 import zenoh
 
-from conftest import GOLDEN
+from conftest import GOLDEN, REPO
 from hybrid_wpg import Client, ClientError, auth, keys, wire
-from hybrid_wpg.client import STREAMS, AckTimeoutError, StreamTimeoutError, session_config
+from hybrid_wpg.client import (
+    LINK_LEASE_MS, STREAMS, AckTimeoutError, StreamTimeoutError, session_config,
+)
 
 ROBOT = "humanoid28"
 #: Offset of `id` in a CommandAck payload: prefix, header (robot "humanoid28", tick, t, origin).
@@ -39,6 +41,9 @@ def test_session_config_mirrors_node_args(tmp_path: Path) -> None:
     assert json.loads(c.get_json("mode")) == "client"  # through the router, listening nowhere
     assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
     assert json.loads(c.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(c.get_json("transport/link/tx/lease")) == LINK_LEASE_MS
+    node_rs = (REPO / "common" / "node" / "src" / "lib.rs").read_text()
+    assert f"pub const LINK_LEASE_MS: u64 = {LINK_LEASE_MS};" in node_rs
     c = session_config(connect=["tcp/127.0.0.1:7500"], mode="client", multicast=True,
                        listen=["tcp/127.0.0.1:7501"])
     assert json.loads(c.get_json("mode")) == "client"

@@ -140,6 +140,19 @@ impl Up {
                 serde_json::to_string(&compose.file.router.listen)?,
             )?;
             set(&mut config, "scouting/multicast/enabled", "false".into())?;
+            set(&mut config, "transport/link/tx/lease", wpg_node::LINK_LEASE_MS.to_string())?;
+            // TLS links (mutual, by the local CA) on tls/ endpoints.
+            let endpoints = compose
+                .file
+                .router
+                .listen
+                .iter()
+                .chain(compose.file.hosts.values().map(|h| &h.router));
+            if endpoints.clone().any(|e| wpg_node::auth::is_tls(e)) {
+                let names: Vec<&str> = endpoints.filter_map(|e| endpoint_host(e)).collect();
+                wpg_node::auth::ensure_tls(&names)?;
+                wpg_node::auth::tls(&mut config, true)?;
+            }
             // Only the users of the credentials file get in, and each only to its keys.
             let users = wpg_node::auth::ensure_users(&crate::acl::users(&compose))?;
             set(
@@ -281,6 +294,15 @@ impl Up {
         self.session.close().await.map_err(|e| anyhow!("closing the session: {e}"))?;
         Ok(())
     }
+}
+
+/// The host of an endpoint (`tls/192.168.1.10:7447` → `192.168.1.10`; `[::1]` → `::1`),
+/// for the router's certificate; `None` for a wildcard address.
+fn endpoint_host(endpoint: &str) -> Option<&str> {
+    let (_, address) = endpoint.split_once('/')?;
+    let (host, _) = address.rsplit_once(':')?;
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    (!host.is_empty() && host != "0.0.0.0" && host != "::").then_some(host)
 }
 
 /// Default endpoint when a host has none.

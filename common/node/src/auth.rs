@@ -9,11 +9,17 @@
 //! `wpg up` creates it on first use with a random 128-bit password per user; every `wpg`
 //! command, service and the Python client on the same machine read their own line from it,
 //! so nobody passes a password on a command line. For other hosts, copy the file (mode 0600).
+//!
+//! Links on `tls/` endpoints are TLS with mutual authentication: `wpg up` also makes a local
+//! certificate authority and one certificate it signs (`tls/` in the same directory; its
+//! names: localhost, the loopback addresses, this host's name and the compose file's router
+//! hosts). The router accepts only peers with a certificate of that CA, and peers accept only
+//! a router with one. For other hosts, copy the `tls/` directory with the users file.
 
 use std::fs::{self, File, OpenOptions};
 use std::io::Write;
 use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow, bail};
 
@@ -52,6 +58,33 @@ pub fn users_file() -> Result<PathBuf> {
     Ok(secrets_dir()?.join(USERS_FILE))
 }
 
+/// Create `dir` (0700) if needed and hold its lock file `lock` (concurrent launchers wait).
+fn private_dir_locked(dir: &Path, lock: &str) -> Result<nix::fcntl::Flock<File>> {
+    fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    fs::set_permissions(dir, fs::Permissions::from_mode(0o700))
+        .with_context(|| format!("restricting {} to its owner", dir.display()))?;
+    let lock_path = dir.join(lock);
+    let file =
+        File::create(&lock_path).with_context(|| format!("creating {}", lock_path.display()))?;
+    nix::fcntl::Flock::lock(file, nix::fcntl::FlockArg::LockExclusive)
+        .map_err(|(_, e)| anyhow!("locking {}: {e}", lock_path.display()))
+}
+
+/// Write `path` (0600) through a temporary file renamed over it.
+fn write_private(path: &Path, text: &str) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    let mut f = OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .open(&tmp)
+        .with_context(|| format!("creating {}", tmp.display()))?;
+    f.write_all(text.as_bytes()).with_context(|| format!("writing {}", tmp.display()))?;
+    f.sync_all().with_context(|| format!("writing {}", tmp.display()))?;
+    fs::rename(&tmp, path).with_context(|| format!("replacing {}", path.display()))
+}
+
 /// `(user, password)` pairs of a dictionary file's text; blank lines and `#` comments skipped.
 fn parse(text: &str) -> Vec<(&str, &str)> {
     text.lines()
@@ -72,14 +105,7 @@ fn new_password() -> String {
 /// launchers wait for each other on a lock file.
 pub fn ensure_users<S: AsRef<str>>(users: &[S]) -> Result<PathBuf> {
     let dir = secrets_dir()?;
-    fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    fs::set_permissions(&dir, fs::Permissions::from_mode(0o700))
-        .with_context(|| format!("restricting {} to its owner", dir.display()))?;
-    let lock_path = dir.join("users.lock");
-    let lock =
-        File::create(&lock_path).with_context(|| format!("creating {}", lock_path.display()))?;
-    let _lock = nix::fcntl::Flock::lock(lock, nix::fcntl::FlockArg::LockExclusive)
-        .map_err(|(_, e)| anyhow!("locking {}: {e}", lock_path.display()))?;
+    let _lock = private_dir_locked(&dir, "users.lock")?;
     let path = dir.join(USERS_FILE);
     let text = match fs::read_to_string(&path) {
         Ok(t) => t,
@@ -108,17 +134,7 @@ pub fn ensure_users<S: AsRef<str>>(users: &[S]) -> Result<PathBuf> {
     for u in missing {
         out.push_str(&format!("{u}:{}\n", new_password()));
     }
-    let tmp = dir.join("users.txt.tmp");
-    let mut f = OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(0o600)
-        .open(&tmp)
-        .with_context(|| format!("creating {}", tmp.display()))?;
-    f.write_all(out.as_bytes()).with_context(|| format!("writing {}", tmp.display()))?;
-    f.sync_all().with_context(|| format!("writing {}", tmp.display()))?;
-    fs::rename(&tmp, &path).with_context(|| format!("replacing {}", path.display()))?;
+    write_private(&path, &out)?;
     Ok(path)
 }
 
@@ -144,6 +160,111 @@ pub fn password(user: &str) -> Result<String> {
     parse(&text).into_iter().find(|(u, _)| *u == user).map(|(_, p)| p.to_owned()).ok_or_else(|| {
         anyhow!("{} has no user {user:?} (`wpg up` adds the users it needs)", path.display())
     })
+}
+
+/// The TLS files in the credentials directory.
+#[derive(Clone, Debug)]
+pub struct TlsFiles {
+    /// The local CA's certificate (PEM): what a peer's certificate must be signed by.
+    pub ca: PathBuf,
+    /// This machine's certificate (PEM), signed by the CA, and its private key.
+    pub cert: PathBuf,
+    pub key: PathBuf,
+}
+
+/// The TLS files' paths (they exist once [`ensure_tls`] ran).
+pub fn tls_files() -> Result<TlsFiles> {
+    let dir = secrets_dir()?.join("tls");
+    Ok(TlsFiles { ca: dir.join("ca.pem"), cert: dir.join("node.pem"), key: dir.join("node.key") })
+}
+
+/// The CA's fixed parameters: with its stored key, they make the issuer again.
+fn ca_params() -> Result<rcgen::CertificateParams> {
+    let mut p = rcgen::CertificateParams::new(Vec::<String>::new())?;
+    p.distinguished_name.push(rcgen::DnType::CommonName, "hybrid-wpg local CA");
+    p.is_ca = rcgen::IsCa::Ca(rcgen::BasicConstraints::Unconstrained);
+    p.key_usages = vec![rcgen::KeyUsagePurpose::KeyCertSign, rcgen::KeyUsagePurpose::CrlSign];
+    p.not_after = rcgen::date_time_ymd(2100, 1, 1);
+    Ok(p)
+}
+
+/// Make sure the CA and this machine's certificate exist, the certificate naming `names`
+/// besides localhost, 127.0.0.1, ::1 and this host's name (a new certificate, signed by the
+/// same CA, when a name is missing). Concurrent launchers wait for each other.
+pub fn ensure_tls<S: AsRef<str>>(names: &[S]) -> Result<TlsFiles> {
+    let files = tls_files()?;
+    let dir = files.ca.parent().expect("tls directory").to_owned();
+    let _lock = private_dir_locked(&dir, "tls.lock")?;
+    let ca_key_path = dir.join("ca.key");
+    let ca_key = match fs::read_to_string(&ca_key_path) {
+        Ok(pem) => rcgen::KeyPair::from_pem(&pem)
+            .with_context(|| format!("reading the CA key {}", ca_key_path.display()))?,
+        Err(_) => {
+            let key = rcgen::KeyPair::generate()?;
+            let ca = ca_params()?.self_signed(&key)?;
+            write_private(&ca_key_path, &key.serialize_pem())?;
+            write_private(&files.ca, &ca.pem())?;
+            key
+        }
+    };
+    let mut wanted: Vec<String> = ["localhost", "127.0.0.1", "::1"].map(String::from).to_vec();
+    if let Ok(host) = fs::read_to_string("/proc/sys/kernel/hostname") {
+        wanted.extend(Some(host.trim().to_owned()).filter(|h| !h.is_empty()));
+    }
+    wanted.extend(names.iter().map(|n| n.as_ref().to_owned()));
+    wanted.sort();
+    wanted.dedup();
+    let names_path = dir.join("node.names");
+    let have = fs::read_to_string(&names_path).unwrap_or_default();
+    let have: Vec<&str> = have.lines().collect();
+    if files.cert.exists() && wanted.iter().all(|n| have.contains(&n.as_str())) {
+        return Ok(files);
+    }
+    let issuer = rcgen::Issuer::new(ca_params()?, ca_key);
+    let key = rcgen::KeyPair::generate()?;
+    let mut params = rcgen::CertificateParams::new(wanted.clone())
+        .context("a certificate name is neither a DNS name nor an IP address")?;
+    params.distinguished_name.push(rcgen::DnType::CommonName, "hybrid-wpg node");
+    params.extended_key_usages = vec![
+        rcgen::ExtendedKeyUsagePurpose::ServerAuth,
+        rcgen::ExtendedKeyUsagePurpose::ClientAuth,
+    ];
+    params.not_after = rcgen::date_time_ymd(2100, 1, 1);
+    let cert = params.signed_by(&key, &issuer)?;
+    write_private(&files.key, &key.serialize_pem())?;
+    write_private(&files.cert, &cert.pem())?;
+    write_private(&names_path, &wanted.join("\n"))?;
+    Ok(files)
+}
+
+/// Whether an endpoint is a TLS link.
+pub fn is_tls(endpoint: &str) -> bool {
+    endpoint.starts_with("tls/")
+}
+
+/// Configure `config`'s TLS links with mutual authentication by the local CA: as a listener
+/// (the router) or a connecting peer.
+pub fn tls(config: &mut zenoh::Config, listener: bool) -> Result<()> {
+    let f = tls_files()?;
+    for p in [&f.ca, &f.cert, &f.key] {
+        if !p.is_file() {
+            bail!(
+                "no TLS file {}: `wpg up` with a tls/ router endpoint creates them; on another \
+                 host, copy the tls/ directory there",
+                p.display()
+            );
+        }
+    }
+    let side = if listener { "listen" } else { "connect" };
+    let tls = serde_json::json!({
+        "root_ca_certificate": f.ca,
+        format!("{side}_certificate"): f.cert,
+        format!("{side}_private_key"): f.key,
+        "enable_mtls": true,
+    });
+    config
+        .insert_json5("transport/link/tls", &tls.to_string())
+        .map_err(|e| anyhow!("zenoh config transport/link/tls: {e}"))
 }
 
 /// Authenticate `config`'s session as `user`.

@@ -56,6 +56,12 @@ pub struct NodeArgs {
     pub multicast: bool,
 }
 
+/// The link lease every session announces [ms] (Zenoh's `transport/link/tx/lease`, default
+/// 10 s): a peer that stops answering (network loss, a frozen process) is dropped after it,
+/// with its liveliness tokens, so the deadman stops the walk of an operator lost that way
+/// within 2 s (five steps of 0.4 s); a process that exits or crashes is dropped at once.
+pub const LINK_LEASE_MS: u64 = 2000;
+
 /// Default router endpoint of `wpg up`.
 pub const DEFAULT_ROUTER: &str = "tcp/127.0.0.1:7447";
 
@@ -97,6 +103,12 @@ impl NodeArgs {
         }
         if self.zenoh_config.is_none() || self.multicast {
             set(&mut config, "scouting/multicast/enabled", self.multicast.to_string())?;
+        }
+        if self.zenoh_config.is_none() {
+            set(&mut config, "transport/link/tx/lease", LINK_LEASE_MS.to_string())?;
+        }
+        if self.connect.iter().chain(&self.listen).any(|e| auth::is_tls(e)) {
+            auth::tls(&mut config, self.mode.as_deref() == Some("router"))?;
         }
         auth::authenticate(&mut config, self.user.as_deref().unwrap_or(default_user))?;
         Ok(config)
