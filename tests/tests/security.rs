@@ -361,3 +361,55 @@ fn a_frozen_operator_loses_the_walk_within_the_link_lease() {
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
     let _ = holder.wait(Duration::from_secs(5));
 }
+
+#[test]
+fn a_stopped_pipeline_is_reported_stalled_and_recovers_without_a_burst() {
+    let endpoint = free_endpoint();
+    let up = up(&endpoint);
+    let status = || {
+        let mut p =
+            Proc::spawn(&bin("wpg"), &["status", "--window", "1.2", "--connect", &endpoint]);
+        assert!(p.wait(Duration::from_secs(30)).success(), "{}", p.output());
+        p.output()
+    };
+    let pipeline = nix::unistd::Pid::from_raw(service_pid(&up, "pipeline").expect("pid"));
+    nix::sys::signal::kill(pipeline, nix::sys::signal::Signal::SIGSTOP).unwrap();
+    let table = status();
+    for service in ["footstep", "sync", "lateral", "wbik"] {
+        let row = table.lines().find(|l| l.trim_start().starts_with(service)).expect(&table);
+        assert!(row.contains("STALLED"), "{table}");
+    }
+    nix::sys::signal::kill(pipeline, nix::sys::signal::Signal::SIGCONT).unwrap();
+    // Back: its session reconnects to the router, its reports come again, and its clock
+    // issues ticks at the gait's rate, not the ones it missed at once.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let table = status();
+        let healthy = ["footstep", "sync", "lateral", "wbik"].iter().all(|s| {
+            table.lines().any(|l| {
+                let cols: Vec<&str> = l.split_whitespace().collect();
+                cols.first() == Some(s)
+                    && cols.get(1) == Some(&"yes")
+                    && cols
+                        .get(2)
+                        .and_then(|r| r.parse::<f64>().ok())
+                        .is_some_and(|r| (80.0..=120.0).contains(&r))
+            })
+        });
+        // No catching up: no rate above the gait's in any report after the pause.
+        for l in table.lines() {
+            let cols: Vec<&str> = l.split_whitespace().collect();
+            if let Some(rate) = cols.get(2).and_then(|r| r.parse::<f64>().ok()) {
+                assert!(rate <= 120.0, "a burst after SIGCONT:\n{table}");
+            }
+        }
+        if healthy {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "not healthy 30 s after SIGCONT:\n{table}\n{}",
+            up.output()
+        );
+    }
+}

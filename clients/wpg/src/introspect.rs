@@ -93,6 +93,14 @@ pub fn format_status(all: &BTreeMap<String, RobotStatus>) -> String {
                     r.latency_p99_us,
                     r.degraded.as_deref().unwrap_or("ok")
                 )),
+                // Alive but silent: a process stopped or starved (every service reports
+                // about once a second); its session expires after the link lease.
+                None if st.alive.contains(&service) => s.push_str(&format!(
+                    "  {:<9} {:<6} {:>8}  STALLED: alive but no health report in the window\n",
+                    service.name(),
+                    alive,
+                    "-"
+                )),
                 None => s.push_str(&format!(
                     "  {:<9} {:<6} {:>8}  (no health report)\n",
                     service.name(),

@@ -6,7 +6,8 @@
 //! Rules (DESIGN §2, "Ticks"):
 //! - **Source.** `Internal`: tick k is due at `start + (k − first)·period`, the schedule
 //!   anchored at the first tick issued (and again after every hold); a tick issued more than a
-//!   period after its due time counts as late. `External`: a tick is due when a clock tick at
+//!   period after its due time counts as late, and the schedule restarts from it (a stall is
+//!   never caught up with a burst). `External`: a tick is due when a clock tick at
 //!   least as new has arrived; the generator issues its own next tick number, one per clock
 //!   tick (a clock that jumped ahead is counted, not caught up with: no burst).
 //! - **Flow control.** At most `in_flight` ticks may be unanswered by the end of the chain; with
@@ -196,7 +197,11 @@ impl Scheduler {
                     return Decision::Wait { until: Some(due) };
                 }
                 if now > due + self.config.period {
+                    // Over a period late (a stall: a stopped or starved process, a slow
+                    // answer): issue it now and restart the schedule here, so the ticks
+                    // missed are not caught up at more than the rate.
                     self.late += 1;
+                    self.anchor = Some((now, self.next));
                 }
                 None
             }
@@ -299,13 +304,18 @@ mod tests {
     }
 
     #[test]
-    fn a_slow_answer_delays_the_next_tick_and_counts_it_late_in_lockstep() {
-        // Tick 5 takes 25 ms: tick 6 (due at 60 ms) goes at 75 ms, late; the schedule keeps its
-        // anchor, so ticks 7 and 8 (due at 70, 80 ms) go at once and on time.
+    fn a_slow_answer_delays_the_next_tick_counts_it_late_and_restarts_the_schedule() {
+        // Tick 5 takes 25 ms: tick 6 (due at 60 ms) goes at 75 ms, late; the schedule restarts
+        // there, so ticks 7 and 8 go a period apart (85, 95 ms), not at once to catch up.
         let (issued, late) = run_internal(1, 10, |k| if k == 5 { 25.0 } else { 1.0 });
         assert!((issued[6] - 75.0).abs() < 1e-6, "{issued:?}");
-        assert!((issued[7] - 76.0).abs() < 1e-6, "{issued:?}");
-        assert!((issued[8] - 80.0).abs() < 1e-6, "{issued:?}");
+        assert!((issued[7] - 85.0).abs() < 1e-6, "{issued:?}");
+        assert!((issued[8] - 95.0).abs() < 1e-6, "{issued:?}");
+        assert_eq!(late, 1);
+        // A stall of 15 periods (below the re-send time): the ticks after it are a period apart.
+        let (issued, late) = run_internal(1, 10, |k| if k == 3 { 150.0 } else { 1.0 });
+        let gaps: Vec<f64> = issued.windows(2).map(|w| w[1] - w[0]).collect();
+        assert!(gaps[4..].iter().all(|g| (g - 10.0).abs() < 1e-6), "{issued:?}");
         assert_eq!(late, 1);
     }
 
