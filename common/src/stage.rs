@@ -17,6 +17,8 @@ pub struct StageIo {
     pub commands: Vec<Command>,
     /// Why each command payload that did not decode was refused.
     pub malformed: Vec<String>,
+    /// Commands dropped since the last tick: more arrived than the runtime's queue holds.
+    pub dropped_commands: u64,
     /// How many operators hold the walk (the deadman's leases); `None`: no deadman.
     pub holders: Option<usize>,
     /// Acknowledgements to publish (`keys::ACK`).
@@ -40,6 +42,10 @@ impl StageIo {
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error("{0}")]
 pub struct StageError(pub String);
+
+/// How many commands may wait for the next tick; more are dropped and reported
+/// ([`StageIo::dropped_commands`]).
+pub const COMMAND_QUEUE: usize = 256;
 
 /// One stage of the pipeline.
 pub trait Stage: Send + 'static {

@@ -413,3 +413,45 @@ fn a_stopped_pipeline_is_reported_stalled_and_recovers_without_a_burst() {
         );
     }
 }
+
+#[test]
+fn a_command_flood_is_bounded_and_the_walk_still_starts_and_stops() {
+    let endpoint = free_endpoint();
+    let up = up(&endpoint);
+    let status = || {
+        let mut p =
+            Proc::spawn(&bin("wpg"), &["status", "--window", "1.2", "--connect", &endpoint]);
+        assert!(p.wait(Duration::from_secs(30)).success(), "{}", p.output());
+        p.output()
+    };
+    // 10 000 valid commands as fast as an operator's session puts them.
+    let flooder = session(&endpoint, auth::OPERATOR);
+    std::thread::sleep(Duration::from_millis(300));
+    let started = Instant::now();
+    for id in 0..10_000u64 {
+        let c = Command {
+            robot: ROBOT.into(),
+            id: 1_000_000 + id,
+            kind: CommandKind::Steer { phi: 0.1 },
+        };
+        flooder.put(keys::COMMAND.key(ROBOT), wire::encode(&c)).wait().unwrap();
+    }
+    let flood = started.elapsed();
+    // The clock keeps its rate through and after it: no freeze, no catch-up burst.
+    let table = status();
+    let footstep = table.lines().find(|l| l.trim_start().starts_with("footstep")).expect(&table);
+    let rate: f64 = footstep.split_whitespace().nth(2).unwrap().parse().unwrap();
+    assert!((80.0..=120.0).contains(&rate), "after a flood of {flood:?}:\n{table}");
+    flooder.close().wait().unwrap();
+    // Whatever the queue dropped (reported), an operator still starts and stops the walk.
+    let holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
+    holder.wait_for("holding the walk", Duration::from_secs(30));
+    let mut stop = Proc::spawn(&bin("wpg"), &["teleop", "--stop", "--connect", &endpoint]);
+    assert!(stop.wait(Duration::from_secs(30)).success(), "{}", stop.output());
+    assert!(stop.output().contains("stop accepted"), "{}", stop.output());
+    holder.wait_for("the walk ended at tick", Duration::from_secs(20));
+    eprintln!("10 000 commands put in {flood:?}; footstep at {rate} Hz after");
+    // More than the queue's 256 per tick came: the excess was dropped, and said so.
+    let dropped = up.wait_for("command(s) dropped: more than 256", Duration::from_secs(5));
+    eprintln!("{dropped}");
+}

@@ -20,7 +20,7 @@ use anyhow::{Result, anyhow};
 use wpg_common::keys::{self, Service};
 use wpg_common::msgs::{Command, CommandAck, Header, RobotInfo, Snapshot, Stamped, Tick};
 use wpg_common::seq::{TickAction, tick_action};
-use wpg_common::stage::{Stage, StageIo};
+use wpg_common::stage::{COMMAND_QUEUE, Stage, StageIo};
 use wpg_common::wire::{self, Message};
 use zenoh::Session;
 use zenoh::liveliness::LivelinessToken;
@@ -46,9 +46,6 @@ struct Inbox {
     queue: VecDeque<std::result::Result<Command, String>>,
     dropped: u64,
 }
-
-/// How many commands may wait for the next tick; more are dropped and reported.
-pub const COMMAND_QUEUE: usize = 256;
 
 /// An input this far ahead of the last tick processed [s of ticks] is refused: no upstream
 /// stage skips that far (a restarted one resumes its numbering, the scheduler re-sends within
@@ -302,13 +299,7 @@ impl<S: Stage> Runner<S> {
                 Err(e) => self.io.malformed.push(e),
             }
         }
-        if inbox.dropped > 0 {
-            let n = std::mem::take(&mut inbox.dropped);
-            drop(inbox);
-            self.io.malformed.push(format!(
-                "{n} command(s) dropped: more than {COMMAND_QUEUE} arrived within one tick"
-            ));
-        }
+        self.io.dropped_commands = std::mem::take(&mut inbox.dropped);
     }
 
     fn process(&mut self, input: &S::Input) -> Result<Option<usize>> {

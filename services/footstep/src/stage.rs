@@ -4,7 +4,7 @@
 
 use wpg_common::keys::{self, Service, Topic};
 use wpg_common::msgs::{AckOutcome, CommandAck, GaitState, Header, Snapshot, Tick};
-use wpg_common::stage::{Stage, StageError, StageIo};
+use wpg_common::stage::{COMMAND_QUEUE, Stage, StageError, StageIo};
 
 use crate::{Footstep, FootstepError, GaitModel, SNAPSHOT_FORMAT, TickEvents};
 
@@ -70,13 +70,20 @@ impl Stage for FootstepStage {
             ));
             io.acks.push(ack);
         }
-        for e in io.malformed.drain(..) {
-            io.log.push(format!("tick {t}: malformed command refused: {e}"));
+        let dropped = (io.dropped_commands > 0).then(|| {
+            format!(
+                "{} command(s) dropped: more than {COMMAND_QUEUE} arrived within one tick",
+                io.dropped_commands
+            )
+        });
+        let malformed = io.malformed.drain(..).map(|e| format!("malformed command: {e}"));
+        for reason in malformed.chain(dropped) {
+            io.log.push(format!("tick {t}: refused: {reason}"));
             io.acks.push(CommandAck {
                 header: Header::new(&self.robot, t, self.model.params.dt, tick.header.origin_ns),
                 id: 0,
                 requested: None,
-                outcome: AckOutcome::Refused { reason: format!("malformed command: {e}") },
+                outcome: AckOutcome::Refused { reason },
                 effective_step: 0,
             });
         }
