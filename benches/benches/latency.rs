@@ -147,9 +147,19 @@ async fn measure(
     let stack = wpg_common::config::Scenario::load(&root.join(scenario)).unwrap().stack;
     let robot = stack.robot.name.clone();
     let dt = stack.gait.dt;
-    let session = NodeArgs::client_of(&endpoint).open(wpg_node::auth::OPERATOR).await.unwrap();
-    let peers = PeerWatch::start(&session, &robot).await.unwrap();
     let deadline = Instant::now() + Duration::from_secs(120);
+    // A client session opens once the launcher's router listens.
+    let node = NodeArgs::client_of(&endpoint);
+    let session = loop {
+        match node.open(wpg_node::auth::OPERATOR).await {
+            Ok(s) => break s,
+            Err(_) if Instant::now() < deadline => {
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            Err(e) => panic!("{compose}: {e:#}"),
+        }
+    };
+    let peers = PeerWatch::start(&session, &robot).await.unwrap();
     while !peers.missing(&Service::PIPELINE).is_empty() {
         assert!(Instant::now() < deadline, "pipeline did not come up");
         tokio::time::sleep(Duration::from_millis(50)).await;
