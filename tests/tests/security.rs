@@ -57,6 +57,13 @@ fn newest<M: Message>(s: &zenoh::Session, key: &str) -> M {
     wire::decode(&sample.payload().to_bytes()).unwrap()
 }
 
+/// What `wpg status` prints, listening 1.2 s.
+fn status_table(endpoint: &str) -> String {
+    let mut p = Proc::spawn(&bin("wpg"), &["status", "--window", "1.2", "--connect", endpoint]);
+    assert!(p.wait(Duration::from_secs(30)).success(), "{}", p.output());
+    p.output()
+}
+
 /// Every tick seen on `wpg/**` by a watching session, for the forged ones.
 fn watch_ticks(s: &zenoh::Session) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<BTreeSet<u64>>>) {
     let seen = Arc::new(Mutex::new(BTreeSet::new()));
@@ -366,12 +373,7 @@ fn a_frozen_operator_loses_the_walk_within_the_link_lease() {
 fn a_stopped_pipeline_is_reported_stalled_and_recovers_without_a_burst() {
     let endpoint = free_endpoint();
     let up = up(&endpoint);
-    let status = || {
-        let mut p =
-            Proc::spawn(&bin("wpg"), &["status", "--window", "1.2", "--connect", &endpoint]);
-        assert!(p.wait(Duration::from_secs(30)).success(), "{}", p.output());
-        p.output()
-    };
+    let status = || status_table(&endpoint);
     let pipeline = nix::unistd::Pid::from_raw(service_pid(&up, "pipeline").expect("pid"));
     nix::sys::signal::kill(pipeline, nix::sys::signal::Signal::SIGSTOP).unwrap();
     let table = status();
@@ -418,12 +420,7 @@ fn a_stopped_pipeline_is_reported_stalled_and_recovers_without_a_burst() {
 fn a_command_flood_is_bounded_and_the_walk_still_starts_and_stops() {
     let endpoint = free_endpoint();
     let up = up(&endpoint);
-    let status = || {
-        let mut p =
-            Proc::spawn(&bin("wpg"), &["status", "--window", "1.2", "--connect", &endpoint]);
-        assert!(p.wait(Duration::from_secs(30)).success(), "{}", p.output());
-        p.output()
-    };
+    let status = || status_table(&endpoint);
     // 10 000 valid commands as fast as an operator's session puts them.
     let flooder = session(&endpoint, auth::OPERATOR);
     std::thread::sleep(Duration::from_millis(300));
