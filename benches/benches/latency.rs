@@ -66,6 +66,21 @@ async fn plain(mode: &str, endpoint: &str) -> zenoh::Session {
     zenoh::open(c).await.unwrap()
 }
 
+/// The bench's `wpg up`, stopped (SIGTERM, then waited for: it stops its processes, and the
+/// scheduler writes its latency log) when dropped, also when a measurement panics, so no
+/// pipeline outlives the bench.
+struct Launcher(Child);
+
+impl Drop for Launcher {
+    fn drop(&mut self) {
+        if matches!(self.0.try_wait(), Ok(None)) {
+            let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
+            let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+            let _ = self.0.wait();
+        }
+    }
+}
+
 /// The pong side of the ping: echo every sample back (run as a child of this bench).
 async fn pong(endpoint: &str) {
     let session = plain("client", endpoint).await;
@@ -121,16 +136,18 @@ async fn measure(
     assert!(wpg.exists(), "{} missing: run `cargo build --release --bins` first", wpg.display());
     let log = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("wpg-latency.txt");
     let _ = std::fs::remove_file(&log);
-    let mut up: Child = Command::new(&wpg)
-        .args(["up", "--compose", compose, "--router", &endpoint, "--scenario", scenario])
-        .arg("--latency-log")
-        .arg(&log)
-        .args(rt_priority.map(|p| format!("--rt-priority={p}")))
-        .current_dir(&root)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let up = Launcher(
+        Command::new(&wpg)
+            .args(["up", "--compose", compose, "--router", &endpoint, "--scenario", scenario])
+            .arg("--latency-log")
+            .arg(&log)
+            .args(rt_priority.map(|p| format!("--rt-priority={p}")))
+            .current_dir(&root)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
     let ping_endpoint = free_endpoint();
     let ping_router = match ping {
         true => Some(plain("router", &ping_endpoint).await),
@@ -206,12 +223,8 @@ async fn measure(
     if let Err(e) = session.close().await {
         eprintln!("closing the bench's session: {e}");
     }
-    // SIGTERM the launcher: it stops its processes, the scheduler's writes its log.
-    let _ = nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(up.id() as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    );
-    let _ = up.wait();
+    // Stop the launcher: it stops its processes, the scheduler's writes its log.
+    drop(up);
     if let Some(c) = pong_child.as_mut() {
         let _ = c.kill();
         let _ = c.wait();
