@@ -8,6 +8,7 @@ pub mod config;
 pub mod geometry;
 pub mod keys;
 pub mod msgs;
+pub mod rng;
 pub mod robot;
 pub mod seq;
 pub mod stage;

@@ -6,24 +6,8 @@
 
 use std::path::Path;
 
+use wpg_common::rng::Rng;
 use wpg_common::wire::{self, AnyMessage};
-
-/// SplitMix64: deterministic, so a failure reproduces.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
 
 fn mutate(golden: &[u8], rng: &mut Rng) -> Vec<u8> {
     let mut b = golden.to_vec();
@@ -35,12 +19,12 @@ fn mutate(golden: &[u8], rng: &mut Rng) -> Vec<u8> {
             }
             1 if !b.is_empty() => {
                 let i = rng.below(b.len());
-                b[i] = rng.next() as u8;
+                b[i] = rng.next_u64() as u8;
             }
             2 => b.truncate(rng.below(b.len() + 1)),
             3 => {
                 let i = rng.below(b.len() + 1);
-                b.insert(i, rng.next() as u8);
+                b.insert(i, rng.next_u64() as u8);
             }
             _ if b.len() >= 8 => {
                 // A u64 length field (or any 8 bytes) set huge.
@@ -87,7 +71,7 @@ fn a_hundred_thousand_mutated_messages_never_panic_and_what_decodes_is_canonical
         .collect();
     files.sort();
     assert!(files.len() >= 11, "{files:?}");
-    let mut rng = Rng(0x5EED);
+    let mut rng = Rng::new(0x5EED);
     let (mut total, mut decoded) = (0usize, 0usize);
     for path in &files {
         let golden = std::fs::read(path).unwrap();

@@ -27,6 +27,13 @@ fn up(endpoint: &str) -> Proc {
     up
 }
 
+/// `wpg teleop --start`: the walk started and held (the deadman's lease) by it.
+fn hold_walk(endpoint: &str) -> Proc {
+    let holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", endpoint]);
+    holder.wait_for("holding the walk", Duration::from_secs(30));
+    holder
+}
+
 fn session(endpoint: &str, user: &str) -> zenoh::Session {
     NodeArgs::client_of(endpoint)
         .config(user)
@@ -191,8 +198,7 @@ fn only_authenticated_users_connect_and_each_puts_only_its_own_keys() {
 fn the_walk_stops_when_its_operator_is_killed_and_services_do_not_outlive_the_launcher() {
     let endpoint = free_endpoint();
     let up = up(&endpoint);
-    let holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
-    holder.wait_for("holding the walk", Duration::from_secs(30));
+    let holder = hold_walk(&endpoint);
     let watcher = session(&endpoint, auth::OBSERVER);
     // Walk three steps, then SIGKILL the operator's teleop.
     let states = watcher.declare_subscriber(keys::GAIT_STATE.key(ROBOT)).wait().unwrap();
@@ -286,8 +292,7 @@ fn a_tick_far_ahead_from_an_authorised_peer_is_refused_and_the_walk_goes_on() {
 fn a_launcher_stopped_mid_walk_stops_the_walk_before_its_services_exit() {
     let endpoint = free_endpoint();
     let mut up = up(&endpoint);
-    let holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
-    holder.wait_for("holding the walk", Duration::from_secs(30));
+    let _holder = hold_walk(&endpoint);
     up.wait_for("step 2 landed", Duration::from_secs(30));
     // Ctrl-C / SIGTERM to `wpg up` mid-walk: the walk goes through its stopping steps (the
     // internal clock keeps ticking), then the process exits; the holder sees the walk end.
@@ -351,8 +356,7 @@ fn a_frozen_operator_loses_the_walk_within_the_link_lease() {
     // nothing, as on a lost network. Its session, and its lease, expire after the link lease.
     let endpoint = free_endpoint();
     let up = up(&endpoint);
-    let mut holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
-    holder.wait_for("holding the walk", Duration::from_secs(30));
+    let mut holder = hold_walk(&endpoint);
     up.wait_for("step 2 landed", Duration::from_secs(30));
     let pid = nix::unistd::Pid::from_raw(holder.child.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
@@ -441,8 +445,7 @@ fn a_command_flood_is_bounded_and_the_walk_still_starts_and_stops() {
     assert!((80.0..=120.0).contains(&rate), "after a flood of {flood:?}:\n{table}");
     flooder.close().wait().unwrap();
     // Whatever the queue dropped (reported), an operator still starts and stops the walk.
-    let holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
-    holder.wait_for("holding the walk", Duration::from_secs(30));
+    let holder = hold_walk(&endpoint);
     let mut stop = Proc::spawn(&bin("wpg"), &["teleop", "--stop", "--connect", &endpoint]);
     assert!(stop.wait(Duration::from_secs(30)).success(), "{}", stop.output());
     assert!(stop.output().contains("stop accepted"), "{}", stop.output());

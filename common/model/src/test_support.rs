@@ -36,29 +36,7 @@ pub fn shipped_robot(name: &str) -> (RobotConfig, RobotModel) {
     load_robot(&robot_config_path(name))
 }
 
-/// SplitMix64: deterministic pseudo-random numbers for the tests.
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Rng(seed)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Uniform in [lo, hi).
-    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-}
+pub use wpg_common::rng::Rng;
 
 /// A random posture strictly inside the joint limits (margin 5 % of the range; continuous
 /// joints in ±π).
