@@ -41,6 +41,14 @@ fn session(endpoint: &str, user: &str) -> zenoh::Session {
         .unwrap_or_else(|e| panic!("opening a session as {user}: {e:#}"))
 }
 
+/// A session as the service user `user` beside that service, which holds the id derived
+/// from the password (`auth::session_id`): the password's holder picks another id.
+fn impostor(endpoint: &str, user: &str) -> zenoh::Session {
+    let mut config = NodeArgs::client_of(endpoint).config(user).unwrap();
+    config.insert_json5("id", "\"a11ce0000000000000000000000000f0\"").unwrap();
+    zenoh::open(config).wait().unwrap_or_else(|e| panic!("opening a session as {user}: {e}"))
+}
+
 /// A raw session without credentials, or with `user` and a wrong password.
 fn open_without_valid_credentials(
     endpoint: &str,
@@ -265,7 +273,7 @@ fn a_tick_far_ahead_from_an_authorised_peer_is_refused_and_the_walk_goes_on() {
     let watcher = session(&endpoint, auth::OBSERVER);
     let (_watch, seen) = watch_ticks(&watcher);
     let real: wpg_common::msgs::LateralInput = newest(&watcher, &keys::PREVIEW.key(ROBOT));
-    let forger = session(&endpoint, &auth::service_user("gait"));
+    let forger = impostor(&endpoint, &auth::service_user("gait"));
     std::thread::sleep(Duration::from_millis(300));
     let mut forged = real.clone();
     forged.header.tick = FORGED_TICK;
@@ -454,4 +462,70 @@ fn a_command_flood_is_bounded_and_the_walk_still_starts_and_stops() {
     // More than the queue's 256 per tick came: the excess was dropped, and said so.
     let dropped = up.wait_for("command(s) dropped: more than 256", Duration::from_secs(5));
     eprintln!("{dropped}");
+}
+
+#[test]
+fn an_observer_that_stops_reading_does_not_slow_the_walk() {
+    let endpoint = free_endpoint();
+    let up = up(&endpoint);
+    // An authenticated observer whose session stops reading at its first sample (a callback
+    // that never returns blocks its receive task), with a tiny socket buffer so the router's
+    // queue toward it fills within a second instead of tens of seconds. It also watches
+    // liveliness, so the router owes it declarations too (the walk's lease below).
+    let mut stuck_config =
+        NodeArgs::client_of(&format!("{endpoint}#so_rcvbuf=4096")).config(auth::OBSERVER).unwrap();
+    stuck_config.insert_json5("transport/link/rx/buffer_size", "4096").unwrap();
+    let stuck = zenoh::open(stuck_config).wait().unwrap();
+    let entered = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (_never_tx, never) = std::sync::mpsc::channel::<()>();
+    let never = Arc::new(Mutex::new(never));
+    let (e2, n2) = (entered.clone(), never.clone());
+    let _data = stuck
+        .declare_subscriber(format!("{}/{ROBOT}/**", keys::ROOT))
+        .callback(move |_| {
+            e2.store(true, std::sync::atomic::Ordering::SeqCst);
+            let _ = n2.lock().unwrap().recv();
+        })
+        .wait()
+        .unwrap();
+    let _tokens = stuck
+        .liveliness()
+        .declare_subscriber(format!("{}/**", keys::ROOT))
+        .callback(move |_| {
+            let _ = never.lock().unwrap().recv();
+        })
+        .wait()
+        .unwrap();
+    // A healthy observer times the clock's ticks at arrival.
+    let watcher = session(&endpoint, auth::OBSERVER);
+    let arrivals = Arc::new(Mutex::new(Vec::<(Instant, u64)>::new()));
+    let a2 = arrivals.clone();
+    let _clock = watcher
+        .declare_subscriber(keys::GAIT_STATE.key(ROBOT))
+        .callback(move |s| {
+            if let Ok(g) = wire::decode::<GaitState>(&s.payload().to_bytes()) {
+                a2.lock().unwrap().push((Instant::now(), g.header().tick));
+            }
+        })
+        .wait()
+        .unwrap();
+    let holder = hold_walk(&endpoint);
+    assert!(entered.load(std::sync::atomic::Ordering::SeqCst), "the observer never got stuck");
+    let window = Duration::from_secs(12);
+    std::thread::sleep(window);
+    let seen = arrivals.lock().unwrap().clone();
+    let gaps: Vec<Duration> = seen.windows(2).map(|w| w[1].0 - w[0].0).collect();
+    let longest = gaps.iter().max().copied().unwrap_or_default();
+    let span = seen.last().unwrap().1 - seen.first().unwrap().1;
+    eprintln!(
+        "stuck observer: {} gait states in {window:?} (ticks {span}), longest gap {longest:?}",
+        seen.len()
+    );
+    // 100 Hz throughout: the ticks of the whole window, none held back for long.
+    assert!(span as f64 >= 0.9 * 100.0 * window.as_secs_f64(), "ticks {span} in {window:?}");
+    assert!(longest < Duration::from_millis(300), "a {longest:?} gap in the walk");
+    let log = up.output();
+    assert!(!log.contains("degraded"), "{log}");
+    assert!(!holder.output().contains("ended"), "{}", holder.output());
+    drop(holder);
 }

@@ -9,6 +9,7 @@ first ``wpg up`` on the machine).
 
 from __future__ import annotations
 
+import hashlib
 import os
 import stat
 from pathlib import Path
@@ -27,9 +28,22 @@ class CredentialsError(Exception):
     """The credentials file is missing, readable by others, or lacks the user."""
 
 
+#: How the users the processes of a compose file run as begin.
+SERVICE_PREFIX = "svc-"
+
+
 def service_user(process: str) -> str:
     """The user a process of the compose file runs as."""
-    return f"svc-{process}"
+    return f"{SERVICE_PREFIX}{process}"
+
+
+def session_id(user: str, secret: str) -> str | None:
+    """The Zenoh session id of a service's session, ``None`` for anyone else: as
+    ``wpg_node::auth::session_id``, 32 hex digits of SHA3-256 over a label, the user and its
+    password. The router blocks (never drops) only toward these ids."""
+    if not user.startswith(SERVICE_PREFIX):
+        return None
+    return hashlib.sha3_256(f"hybrid-wpg session id\0{user}\0{secret}".encode()).hexdigest()[:32]
 
 
 def secrets_dir() -> Path:

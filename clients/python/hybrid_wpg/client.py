@@ -136,9 +136,11 @@ def session_config(
             f"{side}_private_key": str(key), "enable_mtls": True,
         }))
     if user is not None:
-        config.insert_json5(
-            "transport/auth/usrpwd", json.dumps({"user": user, "password": auth.password(user)})
-        )
+        secret = auth.password(user)
+        sid = auth.session_id(user, secret)
+        if sid is not None:
+            config.insert_json5("id", json.dumps(sid))
+        config.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": secret}))
     return config
 
 

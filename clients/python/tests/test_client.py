@@ -76,6 +76,14 @@ def test_credentials_come_from_the_users_file_and_a_shared_file_is_refused(
     assert json.loads(c.get_json("transport/auth/usrpwd/password")) == "ffee:00"
     with pytest.raises(auth.CredentialsError, match="no user 'svc-sim'"):
         session_config(user=auth.service_user("sim"))
+    # A service's session takes the id derived from its secret (the router blocks only toward
+    # those); the Rust side's unit test pins the same value for the same inputs.
+    users.write_text("svc-pipeline:00112233445566778899aabbccddeeff\noperator:0123abcd\n")
+    c = session_config(user=auth.service_user("pipeline"))
+    assert json.loads(c.get_json("id")) == "ca9c4e2adb9babb9b55d3469d6a44233"
+    node_rs = (REPO / "common" / "node" / "src" / "auth.rs").read_text()
+    assert '"ca9c4e2adb9babb9b55d3469d6a44233"' in node_rs
+    assert json.loads(session_config(user="operator").get_json("id")) != json.loads(c.get_json("id"))
     users.chmod(0o644)
     with pytest.raises(auth.CredentialsError, match="readable by others"):
         session_config(user="operator")

@@ -14,6 +14,10 @@
 //!   filter. With the internal clock nobody may put ticks.
 //!
 //! A denied put still returns `Ok` to its publisher: the message is dropped at the router.
+//!
+//! Its QoS rules ([`congestion`]) keep blocking congestion control only toward the sessions
+//! of the compose file's processes: toward anyone else the router drops what it cannot send,
+//! so a subscriber that stops reading misses messages instead of holding the walk.
 
 use serde_json::{Value, json};
 use wpg_common::keys::{self, Service};
@@ -66,6 +70,46 @@ fn rule(id: &str, messages: &[&str], flow: &str, key_exprs: Vec<String>) -> Valu
         "messages": messages,
         "key_exprs": key_exprs,
     })
+}
+
+/// The router's `qos/network` rules for `compose`. Per-tick data are published with blocking
+/// congestion control (`wpg_node::Pub`), and a router that blocks toward a session whose
+/// queue is full stops forwarding to everyone, for up to its `wait_before_close` (5 s): one
+/// observer that never reads would freeze the walk. So the router sends every put, delete and
+/// reply with drop congestion control, but keeps blocking toward the services' sessions
+/// (their ids: [`auth::session_id`]), whose messages the pipeline needs.
+pub fn congestion(compose: &Compose) -> anyhow::Result<Value> {
+    let mut services = Vec::new();
+    for p in &compose.processes {
+        let user = auth::service_user(&p.name);
+        let id = auth::session_id(&user, &auth::password(&user)?);
+        services.extend(id);
+    }
+    let overwrite = |id: &str, zids: Option<&[String]>, cc: &str| {
+        let mut egress = json!({
+            "id": format!("{id}-egress"),
+            "messages": ["put", "delete"],
+            "flows": ["egress"],
+            "overwrite": { "congestion_control": cc },
+        });
+        // A reply takes its query's congestion control: set on the query as it comes in.
+        let mut queries = json!({
+            "id": format!("{id}-queries"),
+            "messages": ["query"],
+            "flows": ["ingress"],
+            "overwrite": { "congestion_control": cc },
+        });
+        if let Some(z) = zids {
+            egress["zids"] = json!(z);
+            queries["zids"] = json!(z);
+        }
+        [egress, queries]
+    };
+    let mut rules = overwrite("everyone-drops", None, "drop").to_vec();
+    if !services.is_empty() {
+        rules.extend(overwrite("services-block", Some(&services), "block"));
+    }
+    Ok(Value::Array(rules))
 }
 
 /// The `access_control` section of the router's configuration for `robot`'s `compose`.

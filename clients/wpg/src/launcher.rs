@@ -173,6 +173,7 @@ impl Up {
                 "access_control",
                 crate::acl::access_control(&compose, &robot, ticks).to_string(),
             )?;
+            set(&mut config, "qos/network", crate::acl::congestion(&compose)?.to_string())?;
             let session = zenoh::open(config).await.map_err(|e| {
                 anyhow!("starting the router on {:?}: {e}", compose.file.router.listen)
             })?;

@@ -34,9 +34,27 @@ pub const OPERATOR: &str = "operator";
 /// A read-only observer (`wpg status`, `wpg echo`, plots and recorders).
 pub const OBSERVER: &str = "observer";
 
+/// How the users the processes of a compose file run as begin.
+pub const SERVICE_PREFIX: &str = "svc-";
+
 /// The user a process of the compose file runs as (`svc-` and the process name).
 pub fn service_user(process: &str) -> String {
-    format!("svc-{process}")
+    format!("{SERVICE_PREFIX}{process}")
+}
+
+/// The Zenoh session id of a service's session (`user` begins with [`SERVICE_PREFIX`]),
+/// `None` for anyone else (a random id, Zenoh's default): 32 lowercase hex digits, the first
+/// 16 bytes of SHA3-256 over a fixed label, the user and its password. Every host holding the
+/// credentials file computes the same ids, and nobody without the password can predict them.
+/// The router keeps blocking congestion control toward these ids only (`wpg up`'s QoS
+/// rules), so a session that stops reading loses its own messages but never holds the walk.
+pub fn session_id(user: &str, password: &str) -> Option<String> {
+    use sha3::Digest;
+    if !user.starts_with(SERVICE_PREFIX) {
+        return None;
+    }
+    let digest = sha3::Sha3_256::digest(format!("hybrid-wpg session id\0{user}\0{password}"));
+    Some(digest[..16].iter().map(|b| format!("{b:02x}")).collect())
 }
 
 /// The credentials directory.
@@ -267,9 +285,15 @@ pub fn tls(config: &mut zenoh::Config, listener: bool) -> Result<()> {
         .map_err(|e| anyhow!("zenoh config transport/link/tls: {e}"))
 }
 
-/// Authenticate `config`'s session as `user`.
+/// Authenticate `config`'s session as `user`; a service's session also takes its
+/// [`session_id`].
 pub fn authenticate(config: &mut zenoh::Config, user: &str) -> Result<()> {
     let password = password(user)?;
+    if let Some(id) = session_id(user, &password) {
+        config
+            .insert_json5("id", &serde_json::to_string(&id)?)
+            .map_err(|e| anyhow!("zenoh config id: {e}"))?;
+    }
     let auth = serde_json::json!({ "user": user, "password": password });
     config
         .insert_json5("transport/auth/usrpwd", &auth.to_string())
@@ -286,5 +310,20 @@ mod tests {
         assert_eq!(parse(text), [("operator", "ab12"), ("svc-pipeline", "ff:00")]);
         assert_eq!(new_password().len(), 32);
         assert_ne!(new_password(), new_password());
+    }
+
+    /// `hashlib.sha3_256(b"hybrid-wpg session id\0svc-pipeline\0" + password).hexdigest()[:32]`
+    /// by Python's standard library (an independent implementation of SHA3).
+    const SVC_PIPELINE_ID: &str = "ca9c4e2adb9babb9b55d3469d6a44233";
+
+    #[test]
+    fn service_sessions_have_an_id_from_their_secret_and_nobody_else_has_one() {
+        // The same value as the Python client's `auth.session_id` (hashlib's SHA3-256).
+        let id = session_id("svc-pipeline", "00112233445566778899aabbccddeeff").unwrap();
+        assert_eq!(id, SVC_PIPELINE_ID);
+        assert!(id.parse::<zenoh::session::ZenohId>().is_ok(), "{id}");
+        assert_ne!(session_id("svc-pipeline", "another password"), Some(id.clone()));
+        assert_ne!(session_id("svc-sim", "00112233445566778899aabbccddeeff"), Some(id));
+        assert_eq!(session_id(OPERATOR, "00112233445566778899aabbccddeeff"), None);
     }
 }
