@@ -476,16 +476,19 @@ pub struct Command {
     /// Robot the command is meant for; another robot's footstep service refuses it.
     pub robot: String,
     /// Client-chosen identifier echoed in the acknowledgement. The footstep service takes an
-    /// id once and acknowledges later copies as already taken, so a client re-sends the same
-    /// command until it is acknowledged; ids must therefore be unique across clients
-    /// ([`CommandIds`]).
+    /// id once and acknowledges later copies of the same command with the first answer, so a
+    /// client re-sends the same command until it is acknowledged; another command under a
+    /// taken id is refused. Ids must therefore be unique across clients, and an interactive
+    /// client's unguessable ([`CommandIds`]), so that no other client can take them first.
     pub id: u64,
     pub kind: CommandKind,
 }
 
 /// The ids one client gives its commands: its tag in the high 32 bits, a counter from 1 in
-/// the low 32. Interactive clients draw a random tag, so two clients collide with probability
-/// 2⁻³² however close together they start; a scenario's script uses tag 0 (ids 1, 2, …).
+/// the low 32. A scenario's script uses tag 0 (ids 1, 2, …: a run is reproducible). An
+/// interactive client instead draws every id at random ([`CommandIds::interactive`]): another
+/// operator who saw its earlier ids in the acknowledgements cannot predict the next one and
+/// take it first.
 #[derive(Clone, Debug)]
 pub struct CommandIds {
     tag: u32,
@@ -501,6 +504,12 @@ impl CommandIds {
     pub fn next_id(&mut self) -> u64 {
         self.counter = self.counter.checked_add(1).unwrap_or(1);
         (u64::from(self.tag) << 32) | u64::from(self.counter)
+    }
+
+    /// An interactive client's id from `random`, 64 bits of a cryptographic generator: those
+    /// bits, with the high half made nonzero so it never is a script's id.
+    pub fn interactive(random: u64) -> u64 {
+        if random >> 32 == 0 { random | 1 << 32 } else { random }
     }
 }
 
@@ -521,6 +530,23 @@ pub enum CommandKind {
     FeetDistance {
         distance: f64,
     },
+}
+
+impl CommandKind {
+    /// The same command as `other`, value bits and all (a NaN equals the same NaN: a client
+    /// re-sending a refused NaN gets the first answer again).
+    pub fn same_as(&self, other: &CommandKind) -> bool {
+        use CommandKind::*;
+        match (self, other) {
+            (Start, Start) | (Stop, Stop) => true,
+            (Steer { phi: a }, Steer { phi: b })
+            | (Stride { stride: a }, Stride { stride: b })
+            | (FeetDistance { distance: a }, FeetDistance { distance: b }) => {
+                a.to_bits() == b.to_bits()
+            }
+            _ => false,
+        }
+    }
 }
 
 /// Footstep → client: what was done with a command (`keys::ack`), sent within one tick.
@@ -672,5 +698,9 @@ mod tests {
         let mut last = CommandIds { tag: 7, counter: u32::MAX - 1 };
         assert_eq!(last.next_id(), (7 << 32) | u64::from(u32::MAX));
         assert_eq!(last.next_id(), (7 << 32) | 1);
+        // An interactive id is its random bits, never one of a script's (high half 0).
+        assert_eq!(CommandIds::interactive(5), (1 << 32) | 5);
+        assert_eq!(CommandIds::interactive(u64::MAX), u64::MAX);
+        assert_eq!(CommandIds::interactive(7 << 32), 7 << 32);
     }
 }

@@ -278,10 +278,6 @@ class Client:
             self._tick_pub: Optional[zenoh.Publisher] = None
             self._lease: Optional[zenoh.LivelinessToken] = None
             self._info: Optional[RobotInfo] = None
-            # Command ids: a random 32-bit tag (never 0, the scripts' tag) in the high half, a
-            # counter from 1 in the low half, as `CommandIds` on the Rust side.
-            self._id_tag = max(1, secrets.randbits(32)) << 32
-            self._id_counter = 0
         except BaseException:
             self.session.close()
             raise
@@ -459,8 +455,10 @@ class Client:
         """A fresh id for ``kind``, awaited from now on, and the encoded command."""
         self.hold()
         with self._acks_changed:
-            self._id_counter = self._id_counter % 0xFFFF_FFFF + 1
-            command_id = self._id_tag | self._id_counter
+            # Unguessable, never a script's (tag 0): as `CommandIds::interactive`.
+            command_id = secrets.randbits(64)
+            if command_id >> 32 == 0:
+                command_id |= 1 << 32
             self._pending.add(command_id)
         return command_id, encode_command(Command(robot=self.robot, id=command_id, kind=kind))
 

@@ -151,7 +151,8 @@ def test_commands_get_their_own_acknowledgement(endpoint: str, services: FakeSer
         assert ack.requested == wire.Stride(stride=0.9)
         assert ack.outcome == wire.Clamped(applied=0.5, reason="stride range [0, 0.5] m")
         first = ack.id
-        assert c.steer(10.0).id == first + 1
+        steer = c.steer(10.0)
+        assert steer.id == services.commands[-1].id != first
         assert services.commands[-1].kind == wire.Steer(phi=0.17453292519943295)
         # Someone else's acknowledgement does not answer ours.
         services.answer = False
@@ -167,8 +168,11 @@ def test_an_unanswered_command_is_sent_again_with_its_id(
     endpoint: str, services: FakeServices
 ) -> None:
     with Client(connect=[endpoint], user=None) as c, Client(connect=[endpoint], user=None) as other:
-        # Two clients draw different tags: their ids never meet, however close they start.
-        assert c.stride(0.2).id >> 32 != other.stride(0.2).id >> 32
+        # Every id is drawn at random (none predictable from the last), never a script's
+        # (high half 0): 200 ids of two clients are all distinct.
+        ids = [cl.stride(0.2).id for _ in range(100) for cl in (c, other)]
+        assert len(set(ids)) == len(ids)
+        assert all(i >> 32 != 0 for i in ids)
         services.answer = False
         threading.Timer(0.6, lambda: setattr(services, "answer", True)).start()
         ack = c.request(wire.Stop(), timeout=3.0)

@@ -81,7 +81,6 @@ pub struct Teleop {
     robot: String,
     cmd: Pub<Command>,
     acks: Sub<CommandAck>,
-    ids: CommandIds,
     _lease: zenoh::liveliness::LivelinessToken,
 }
 
@@ -89,15 +88,13 @@ impl Teleop {
     pub async fn new(session: &zenoh::Session, robot: &str) -> Result<Self> {
         let cmd = Pub::declare(session, keys::COMMAND.key(robot)).await?;
         let acks = Sub::declare(session, keys::ACK.key(robot)).await?;
-        // A random tag (never 0, the scripts' tag): ids unique across clients.
-        let ids = CommandIds::new(rand::random::<u32>().max(1));
         let lease = wpg_node::hold_walk(session, robot).await?;
-        Ok(Teleop { robot: robot.to_owned(), cmd, acks, ids, _lease: lease })
+        Ok(Teleop { robot: robot.to_owned(), cmd, acks, _lease: lease })
     }
 
-    /// `kind` under a fresh id.
+    /// `kind` under a fresh, unguessable id (rand's thread generator is a CSPRNG).
     fn command(&mut self, kind: CommandKind) -> Command {
-        Command { robot: self.robot.clone(), id: self.ids.next_id(), kind }
+        Command { robot: self.robot.clone(), id: CommandIds::interactive(rand::random()), kind }
     }
 
     /// Send `kind` once and return its id.

@@ -45,7 +45,18 @@ impl Footstep {
             );
         }
         if let Some(t) = self.recent.iter().find(|t| t.id == cmd.id) {
-            return self.ack(cmd, t.outcome.clone(), t.effective_step);
+            if t.kind.same_as(&cmd.kind) {
+                return self.ack(cmd, t.outcome.clone(), t.effective_step);
+            }
+            // Not remembered: the id keeps the first command's answer.
+            return self.refuse(
+                cmd,
+                format!(
+                    "id {:#x} was already taken by another command ({:?}); send this one under \
+                     a fresh id",
+                    cmd.id, t.kind
+                ),
+            );
         }
         let ack = match cmd.kind {
             CommandKind::Start => self.handle_start(cmd),
@@ -59,6 +70,7 @@ impl Footstep {
         }
         self.recent.push_back(Taken {
             id: cmd.id,
+            kind: cmd.kind,
             outcome: ack.outcome.clone(),
             effective_step: ack.effective_step,
         });

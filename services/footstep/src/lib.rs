@@ -30,8 +30,8 @@ pub mod trajectory;
 use nalgebra::Vector2;
 use wpg_common::geometry::rotate;
 use wpg_common::msgs::{
-    AckOutcome, Command, CommandAck, FootPose, GaitState, Header, SagittalState, Side, Support,
-    WalkState, ZmpPlan, ZmpSegment,
+    AckOutcome, Command, CommandAck, CommandKind, FootPose, GaitState, Header, SagittalState, Side,
+    Support, WalkState, ZmpPlan, ZmpSegment,
 };
 
 use crate::machine::on_phase_end;
@@ -109,7 +109,7 @@ pub enum FootstepError {
 }
 
 /// Version of the [`Footstep::snapshot`] encoding.
-pub const SNAPSHOT_FORMAT: u32 = 4;
+pub const SNAPSHOT_FORMAT: u32 = 5;
 
 /// Most steps the ZMP plan looks ahead (the preview horizon is a few steps long; this only
 /// bounds the loop for degenerate configurations).
@@ -181,6 +181,7 @@ fn held_by_default() -> bool {
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 struct Taken {
     id: u64,
+    kind: CommandKind,
     outcome: AckOutcome,
     effective_step: u32,
 }

@@ -364,6 +364,46 @@ fn a_command_sent_twice_is_taken_once() {
 }
 
 #[test]
+fn another_command_under_a_taken_id_is_refused_and_the_id_keeps_its_first_answer() {
+    // An operator who learnt an id (or guessed a script's) sends another command under it
+    // first: the real one is refused, saying so, never answered with the first one's outcome.
+    let mut fs = footstep();
+    let mut out = fs.empty_state();
+    let mut ev = TickEvents::default();
+    let c = |id, kind| Command { robot: "r".into(), id, kind };
+    fs.next_tick(&[c(1, CommandKind::Start)], &mut out, &mut ev);
+    for _ in 0..100 {
+        fs.next_tick(&[], &mut out, &mut ev);
+    }
+    fs.next_tick(&[c(7, CommandKind::Steer { phi: 0.1 })], &mut out, &mut ev);
+    let first = ev.acks[0].clone();
+    let walking = out.sagittal.state;
+    fs.next_tick(&[c(7, CommandKind::Stop)], &mut out, &mut ev);
+    let squatted = &ev.acks[0];
+    assert_eq!(squatted.requested, Some(CommandKind::Stop));
+    match &squatted.outcome {
+        AckOutcome::Refused { reason } => {
+            assert!(reason.contains("already taken by another command (Steer"), "{reason}")
+        }
+        o => panic!("a squatted id answered {o:?}"),
+    }
+    assert_eq!(out.sagittal.state, walking, "the squatted stop changed nothing");
+    assert_ne!(walking, WalkState::Stopping);
+    // The first command's copies still get its answer; the stop under a fresh id stops.
+    fs.next_tick(&[c(7, CommandKind::Steer { phi: 0.1 })], &mut out, &mut ev);
+    assert_eq!(ev.acks[0].outcome, first.outcome);
+    fs.next_tick(&[c(8, CommandKind::Stop)], &mut out, &mut ev);
+    assert!(matches!(ev.acks[0].outcome, AckOutcome::Accepted { .. }), "{:?}", ev.acks[0]);
+    // A refused NaN sent again gets its first answer, not "another command".
+    let nan = c(9, CommandKind::Stride { stride: f64::NAN });
+    fs.next_tick(std::slice::from_ref(&nan), &mut out, &mut ev);
+    let refused = ev.acks[0].outcome.clone();
+    fs.next_tick(&[nan], &mut out, &mut ev);
+    assert_eq!(ev.acks[0].outcome, refused);
+    assert!(matches!(refused, AckOutcome::Refused { .. }));
+}
+
+#[test]
 fn losing_the_last_holder_stops_the_walk_exactly_as_a_stop_command_and_refuses_starts() {
     // Reference: a stop command at the first tick of step 6.
     let commanded = run(&[], Some(6), 3000);
