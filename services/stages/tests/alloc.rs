@@ -193,7 +193,11 @@ fn walking_ticks_of_the_all_in_one_pipeline_allocate_only_in_zenoh() {
         extra.len(),
         &extra[..extra.len().min(12)]
     );
-    assert_eq!(median, bare, "a steady tick allocates exactly what Zenoh's five puts do");
+    // A steady tick allocates exactly what Zenoh's five puts do: every allocation of ours on
+    // the tick path would show on every tick, so on the tenth percentile too. (Not the median:
+    // on a loaded machine Zenoh's queue adds one on most ticks.)
+    let p10 = sorted[sorted.len() / 10];
+    assert_eq!(p10, bare, "a steady tick allocates more than Zenoh's five puts (median {median})");
     assert!(sorted[0] >= bare, "fewer allocations than the puts: {}", sorted[0]);
     // Rare ticks: a landing's log line (one in 40 ticks here), the stages' status reports
     // (once per second each, 8 allocations: its strings and message), and +1 inside Zenoh's

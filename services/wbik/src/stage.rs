@@ -21,18 +21,23 @@ pub struct IkStage {
     ik: WholeBodyIk,
     robot: String,
     dt: f64,
-    /// The tick and the targets (CoM, left sole, right sole, world [m]) of the last
-    /// reference taken.
-    last_targets: Option<(u64, [[f64; 3]; 3])>,
+    /// The targets (CoM, left sole, right sole, world [m]) of the last reference taken, with
+    /// its tick; or, before the first one after a start or a resume, where the posture the IK
+    /// starts from puts them (forward kinematics; no tick).
+    last_targets: (Option<u64>, [[f64; 3]; 3]),
 }
 
 impl IkStage {
     pub fn new(robot: &str, dt: f64, model: RobotModel, ik: WholeBodyIk) -> Self {
-        IkStage { model, ik, robot: robot.to_owned(), dt, last_targets: None }
+        let last_targets = (None, posture_targets(&model, &ik));
+        IkStage { model, ik, robot: robot.to_owned(), dt, last_targets }
     }
 
     /// Refuse a reference that is not finite or whose targets move faster than
-    /// [`MAX_TARGET_SPEED`] since the last one taken.
+    /// [`MAX_TARGET_SPEED`] since the last one taken, or, for the first reference after a
+    /// start or a resume, farther than one tick at that speed from where the IK's posture
+    /// puts them: a stage restarted without its state (a refused cache) holds the joints
+    /// rather than jump to a walk under way.
     fn check_plausible(&self, r: &CartesianRef) -> Result<[[f64; 3]; 3], StageError> {
         let targets = [r.com, r.t_world_lsole.position, r.t_world_rsole.position];
         let tick = r.header.tick;
@@ -45,18 +50,25 @@ impl IkStage {
         if !finite {
             return Err(StageError(format!("reference of tick {tick} is not finite: refused")));
         }
-        if let Some((k, last)) = self.last_targets.filter(|(k, _)| tick > *k) {
-            let elapsed = (tick - k) as f64 * self.dt;
-            for (name, (a, b)) in
-                ["CoM", "left sole", "right sole"].iter().zip(last.iter().zip(&targets))
-            {
-                let moved = a.iter().zip(b).map(|(x, y)| (y - x).powi(2)).sum::<f64>().sqrt();
-                if moved > MAX_TARGET_SPEED * elapsed {
-                    return Err(StageError(format!(
-                        "reference of tick {tick}: the {name} moves {moved:.3} m in {elapsed} s \
-                         since tick {k} (over {MAX_TARGET_SPEED} m/s): refused"
-                    )));
-                }
+        let since = match self.last_targets.0 {
+            Some(k) if tick <= k => return Ok(targets),
+            since => since,
+        };
+        let elapsed = since.map_or(1, |k| tick - k) as f64 * self.dt;
+        let last = &self.last_targets.1;
+        for (name, (a, b)) in
+            ["CoM", "left sole", "right sole"].iter().zip(last.iter().zip(&targets))
+        {
+            let moved = a.iter().zip(b).map(|(x, y)| (y - x).powi(2)).sum::<f64>().sqrt();
+            if moved > MAX_TARGET_SPEED * elapsed {
+                let from = match since {
+                    Some(k) => format!("since tick {k}"),
+                    None => "from the posture the IK starts from".to_owned(),
+                };
+                return Err(StageError(format!(
+                    "reference of tick {tick}: the {name} moves {moved:.3} m in {elapsed} s \
+                     {from} (over {MAX_TARGET_SPEED} m/s): refused"
+                )));
             }
         }
         Ok(targets)
@@ -65,6 +77,18 @@ impl IkStage {
     pub fn model(&self) -> &RobotModel {
         &self.model
     }
+}
+
+/// CoM, left and right sole positions (world [m]) at the IK's current posture.
+fn posture_targets(model: &RobotModel, ik: &WholeBodyIk) -> [[f64; 3]; 3] {
+    let data = ik.kinematics();
+    let frames = model.task_frames();
+    let at = |v: nalgebra::Vector3<f64>| [v.x, v.y, v.z];
+    [
+        at(data.com()),
+        at(data.t_world_frame(model, frames.left_sole).translation.vector),
+        at(data.t_world_frame(model, frames.right_sole).translation.vector),
+    ]
 }
 
 impl Stage for IkStage {
@@ -85,7 +109,7 @@ impl Stage for IkStage {
         out: &mut JointState,
     ) -> Result<(), StageError> {
         let targets = self.check_plausible(reference)?;
-        self.last_targets = Some((reference.header.tick, targets));
+        self.last_targets = (Some(reference.header.tick), targets);
         let result = self.ik.solve(&self.model, reference, self.dt);
         result.write_joint_state(&reference.header, out);
         match &out.status {
@@ -101,7 +125,7 @@ impl Stage for IkStage {
         self.ik
             .set_state(&self.model, &last.q, &last.base)
             .map_err(|e| StageError(e.to_string()))?;
-        self.last_targets = None;
+        self.last_targets = (None, posture_targets(&self.model, &self.ik));
         Ok(last.header.tick)
     }
 

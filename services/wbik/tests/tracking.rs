@@ -127,4 +127,18 @@ fn the_stage_refuses_a_teleported_or_non_finite_reference_and_takes_the_next_rea
         stage.step(&real, &mut io, &mut out).unwrap_or_else(|e| panic!("tick {tick}: {e}"));
         assert_eq!(out.header.tick, tick);
     }
+    // A stage that starts afresh (no state, or its cached state refused) mid-walk: the
+    // walk's reference is far from its home posture, so it holds; resumed from the last
+    // joint state it takes the next reference.
+    let (config, model) = shipped_robot("humanoid28");
+    let ik = WholeBodyIk::new(&model, &config.ik).unwrap();
+    let mut fresh = IkStage::new("humanoid28", dt, model, ik);
+    let mut fresh_out = fresh.empty_output();
+    let e = fresh.step(&traj.reference(120), &mut io, &mut fresh_out).unwrap_err();
+    assert!(e.0.contains("from the posture the IK starts from"), "{e}");
+    fresh.resume(&out, None).unwrap();
+    fresh.step(&traj.reference(121), &mut io, &mut fresh_out).unwrap();
+    stage.step(&traj.reference(121), &mut io, &mut out).unwrap();
+    (fresh_out.solve_time_us, out.solve_time_us) = (0.0, 0.0); // wall-clock time
+    assert_eq!(fresh_out, out, "resumed: the same joints as the uninterrupted stage");
 }
