@@ -529,3 +529,40 @@ fn an_observer_that_stops_reading_does_not_slow_the_walk() {
     assert!(!holder.output().contains("ended"), "{}", holder.output());
     drop(holder);
 }
+
+#[test]
+fn a_poisoned_cached_joint_state_makes_the_restarted_ik_hold_not_jump_nor_crash_loop() {
+    // Mid-walk, the cache's last joint state is replaced by an implausible one (a knee beyond
+    // its limit), published under the pipeline's own user while the pipeline is stopped;
+    // then the pipeline dies and the launcher restarts it, resuming from that cache.
+    let endpoint = free_endpoint();
+    let up = up(&endpoint);
+    let _holder = hold_walk(&endpoint);
+    up.wait_for("step 2 landed", Duration::from_secs(30));
+    let watcher = session(&endpoint, auth::OBSERVER);
+    let mut poisoned: JointState = newest(&watcher, &keys::JOINTS.key(ROBOT));
+    let pid = nix::unistd::Pid::from_raw(service_pid(&up, "pipeline").expect("pid"));
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
+    poisoned.header.tick += 1;
+    poisoned.q[3] = 7.0;
+    let forger = impostor(&endpoint, &auth::service_user("pipeline"));
+    forger.put(keys::JOINTS.key(ROBOT), wire::encode(&poisoned)).wait().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let joints = watcher.declare_subscriber(keys::JOINTS.key(ROBOT)).wait().unwrap();
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
+    up.wait_for("[wbik] degraded: not resuming from the cache", Duration::from_secs(30));
+    up.wait_for("from the posture the IK starts from", Duration::from_secs(10));
+    // It stays up, holding: one restart and no joints published for 3 s.
+    std::thread::sleep(Duration::from_secs(3));
+    let log = up.output();
+    assert_eq!(log.matches("pipeline │ restarting").count(), 1, "{log}");
+    let mut moved = Vec::new();
+    while let Ok(Some(s)) = joints.try_recv() {
+        let j: JointState = wire::decode(&s.payload().to_bytes()).unwrap();
+        moved.push(j.header.tick);
+    }
+    assert!(moved.is_empty(), "joints published after the refused resume: ticks {moved:?}\n{log}");
+    let table = status_table(&endpoint);
+    let wbik = table.lines().find(|l| l.trim_start().starts_with("wbik")).expect(&table);
+    assert!(wbik.contains("yes"), "the IK is not alive:\n{table}");
+}
