@@ -32,4 +32,35 @@ impl Rng {
     pub fn below(&mut self, n: usize) -> usize {
         (self.next_u64() % n.max(1) as u64) as usize
     }
+
+    /// `bytes` damaged as a faulty link or a hostile peer would: one to four of a bit flip,
+    /// a random byte, a truncation, an inserted byte, or 8 bytes (a length field, say) set
+    /// huge.
+    pub fn mutate(&mut self, bytes: &[u8]) -> Vec<u8> {
+        let mut b = bytes.to_vec();
+        for _ in 0..1 + self.below(4) {
+            match self.below(5) {
+                0 if !b.is_empty() => {
+                    let i = self.below(b.len());
+                    b[i] ^= 1 << self.below(8);
+                }
+                1 if !b.is_empty() => {
+                    let i = self.below(b.len());
+                    b[i] = self.next_u64() as u8;
+                }
+                2 => b.truncate(self.below(b.len() + 1)),
+                3 => {
+                    let i = self.below(b.len() + 1);
+                    b.insert(i, self.next_u64() as u8);
+                }
+                _ if b.len() >= 8 => {
+                    let i = self.below(b.len() - 7);
+                    let huge = u64::MAX - self.below(1000) as u64;
+                    b[i..i + 8].copy_from_slice(&huge.to_le_bytes());
+                }
+                _ => {}
+            }
+        }
+        b
+    }
 }

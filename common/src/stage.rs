@@ -15,8 +15,10 @@ use crate::wire::Message;
 pub struct StageIo {
     /// Commands received since the last tick, in arrival order.
     pub commands: Vec<Command>,
-    /// Why each command payload that did not decode was refused.
-    pub malformed: Vec<String>,
+    /// Command payloads since the last tick that did not decode: how many, and why the first
+    /// was refused. They take no place in the command queue, so garbage never crowds out a
+    /// valid command.
+    pub malformed: Option<(u64, String)>,
     /// Commands dropped since the last tick: more arrived than the runtime's queue holds.
     pub dropped_commands: u64,
     /// How many operators hold the walk (the deadman's leases); `None`: no deadman.

@@ -1,6 +1,6 @@
 //! Hostile bytes: every golden vector (`common/tests/golden/*.bin`, one per message type and
-//! command kind) mutated 8 000 times (bit flips, random bytes, truncation, insertion, a
-//! length field set huge) through the decoder of every type. None may panic or allocate
+//! command kind) mutated 100 000 times (`Rng::mutate`: bit flips, random bytes, truncation,
+//! insertion, a length field set huge) through the decoder of every type. None may panic or allocate
 //! without bound; a mutation that still decodes must re-encode to exactly its bytes (the
 //! codec is canonical: one encoding per message, so what is accepted is what is meant).
 
@@ -8,34 +8,6 @@ use std::path::Path;
 
 use wpg_common::rng::Rng;
 use wpg_common::wire::{self, AnyMessage};
-
-fn mutate(golden: &[u8], rng: &mut Rng) -> Vec<u8> {
-    let mut b = golden.to_vec();
-    for _ in 0..1 + rng.below(4) {
-        match rng.below(5) {
-            0 if !b.is_empty() => {
-                let i = rng.below(b.len());
-                b[i] ^= 1 << rng.below(8);
-            }
-            1 if !b.is_empty() => {
-                let i = rng.below(b.len());
-                b[i] = rng.next_u64() as u8;
-            }
-            2 => b.truncate(rng.below(b.len() + 1)),
-            3 => {
-                let i = rng.below(b.len() + 1);
-                b.insert(i, rng.next_u64() as u8);
-            }
-            _ if b.len() >= 8 => {
-                // A u64 length field (or any 8 bytes) set huge.
-                let i = rng.below(b.len() - 7);
-                b[i..i + 8].copy_from_slice(&(u64::MAX - rng.below(1000) as u64).to_le_bytes());
-            }
-            _ => {}
-        }
-    }
-    b
-}
 
 /// What decoded, encoded again: the same bytes.
 fn reencodes_to(m: &AnyMessage, bytes: &[u8]) -> bool {
@@ -61,8 +33,30 @@ fn reencodes_to(m: &AnyMessage, bytes: &[u8]) -> bool {
     )
 }
 
+/// Every typed decoder, whatever the bytes' type prefix says.
+fn decode_as_every_type(bytes: &[u8]) {
+    use wpg_common::msgs::*;
+    macro_rules! each {
+        ($($ty:ident),*) => { $(let _ = wire::decode::<$ty>(bytes);)* };
+    }
+    each!(
+        Tick,
+        Command,
+        CommandAck,
+        GaitState,
+        LateralInput,
+        CartesianRef,
+        JointState,
+        RobotInfo,
+        Snapshot,
+        ServiceStatus,
+        SimState
+    );
+}
+
 #[test]
-fn a_hundred_thousand_mutated_messages_never_panic_and_what_decodes_is_canonical() {
+fn a_hundred_thousand_mutations_of_every_message_never_panic_and_what_decodes_is_canonical() {
+    const PER_VECTOR: usize = 100_000;
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden");
     let mut files: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
@@ -76,8 +70,8 @@ fn a_hundred_thousand_mutated_messages_never_panic_and_what_decodes_is_canonical
     for path in &files {
         let golden = std::fs::read(path).unwrap();
         assert!(wire::decode_any(&golden).is_ok(), "{} decodes", path.display());
-        for _ in 0..8_000 {
-            let bytes = mutate(&golden, &mut rng);
+        for _ in 0..PER_VECTOR {
+            let bytes = rng.mutate(&golden);
             total += 1;
             if let Ok(m) = wire::decode_any(&bytes) {
                 decoded += 1;
@@ -87,12 +81,8 @@ fn a_hundred_thousand_mutated_messages_never_panic_and_what_decodes_is_canonical
                     path.display()
                 );
             }
-            // Every typed decoder, whatever the prefix says.
-            let _ = wire::decode::<wpg_common::msgs::Command>(&bytes);
-            let _ = wire::decode::<wpg_common::msgs::CartesianRef>(&bytes);
-            let _ = wire::decode::<wpg_common::msgs::Snapshot>(&bytes);
+            decode_as_every_type(&bytes);
         }
     }
     println!("{total} mutations of {} vectors, {decoded} still decoded", files.len());
-    assert!(total >= 100_000);
 }

@@ -353,6 +353,10 @@ pub async fn walk(
     let mut player = ScriptPlayer::new(robot, &scenario.script);
     let mut summary = WalkSummary::default();
     let mut commands = Vec::new();
+    // The ids of this driver's commands: only their acknowledgements are its business (the
+    // others', and those of malformed commands, are counted).
+    let mut sent_ids = std::collections::BTreeSet::new();
+    let mut other_acks = 0u64;
     let mut last_gait: Option<GaitState> = None;
     let mut refs = References::new();
     let mut last_joint_tick: Option<u64> = None;
@@ -378,6 +382,7 @@ pub async fn walk(
             }
             commands.clear();
             player.due(tick, last_gait.as_ref().map(|g| &g.sagittal), &mut commands);
+            sent_ids.extend(commands.iter().map(|c| c.id));
             for c in &commands {
                 cmd_pub.put(c)?;
             }
@@ -396,6 +401,7 @@ pub async fn walk(
                         let k0 = *first_tick.get_or_insert(g.header.tick);
                         commands.clear();
                         player.due(g.header.tick + 1 - k0, Some(&g.sagittal), &mut commands);
+                        sent_ids.extend(commands.iter().map(|c| c.id));
                         for c in &commands {
                             cmd_pub.put(c)?;
                         }
@@ -451,9 +457,12 @@ pub async fn walk(
                     sim_in = true;
                 }
                 a = ack_sub.recv() => {
-                    if let Some(Ok(a)) = a {
-                        eprintln!("\r  ack tick {} command {}: {:?}{:30}", a.header.tick, a.id, a.outcome, "");
-                        summary.acks.push(a);
+                    match a {
+                        Some(Ok(a)) if sent_ids.contains(&a.id) => {
+                            eprintln!("\r  ack tick {} command {}: {:?}{:30}", a.header.tick, a.id, a.outcome, "");
+                            summary.acks.push(a);
+                        }
+                        _ => other_acks += 1,
                     }
                 }
                 _ = tokio::time::sleep_until(resend_at), if external => {
@@ -485,7 +494,15 @@ pub async fn walk(
     while let Ok(Some(Ok(a))) =
         tokio::time::timeout(Duration::from_millis(100), ack_sub.recv()).await
     {
-        summary.acks.push(a);
+        match sent_ids.contains(&a.id) {
+            true => summary.acks.push(a),
+            false => other_acks += 1,
+        }
+    }
+    if other_acks > 0 {
+        eprintln!(
+            "  {other_acks} acknowledgement(s) of other clients' (or malformed) commands seen"
+        );
     }
     latencies.sort_by(f64::total_cmp);
     let pct = |p: f64| {

@@ -43,8 +43,10 @@ impl<M, T: Sink<M> + ?Sized> Sink<M> for Box<T> {
 
 /// Commands received and not yet taken by a tick, bounded.
 struct Inbox {
-    queue: VecDeque<std::result::Result<Command, String>>,
+    queue: VecDeque<Command>,
     dropped: u64,
+    /// Payloads that did not decode: counted, never queued ([`StageIo::malformed`]).
+    malformed: Option<(u64, String)>,
 }
 
 /// An input this far ahead of the last tick processed [s of ticks] is refused: no upstream
@@ -202,6 +204,7 @@ impl<S: Stage> Runner<S> {
             let inbox = Arc::new(Mutex::new(Inbox {
                 queue: VecDeque::with_capacity(COMMAND_QUEUE),
                 dropped: 0,
+                malformed: None,
             }));
             let i2 = inbox.clone();
             let key = keys::COMMAND.key(robot);
@@ -209,13 +212,14 @@ impl<S: Stage> Runner<S> {
                 session
                     .declare_subscriber(key.clone())
                     .callback(move |sample: Sample| {
-                        let c = wire::decode::<Command>(&sample.payload().to_bytes())
-                            .map_err(|e| e.to_string());
+                        let c = wire::decode::<Command>(&sample.payload().to_bytes());
                         let mut inbox = i2.lock().unwrap_or_else(|p| p.into_inner());
-                        if inbox.queue.len() < COMMAND_QUEUE {
-                            inbox.queue.push_back(c);
-                        } else {
-                            inbox.dropped += 1;
+                        match c {
+                            Ok(c) if inbox.queue.len() < COMMAND_QUEUE => inbox.queue.push_back(c),
+                            Ok(_) => inbox.dropped += 1,
+                            Err(e) => {
+                                inbox.malformed.get_or_insert_with(|| (0, e.to_string())).0 += 1
+                            }
                         }
                     })
                     .await
@@ -291,14 +295,9 @@ impl<S: Stage> Runner<S> {
             (false, l) => l.as_ref().map(|l| l.lock().unwrap_or_else(|p| p.into_inner()).len()),
         };
         self.io.commands.clear();
-        self.io.malformed.clear();
         let mut inbox = inbox.lock().unwrap_or_else(|p| p.into_inner());
-        for c in inbox.queue.drain(..) {
-            match c {
-                Ok(c) => self.io.commands.push(c),
-                Err(e) => self.io.malformed.push(e),
-            }
-        }
+        self.io.commands.extend(inbox.queue.drain(..));
+        self.io.malformed = inbox.malformed.take();
         self.io.dropped_commands = std::mem::take(&mut inbox.dropped);
     }
 
@@ -398,27 +397,66 @@ async fn info_queryable(
 }
 
 /// The head of an in-process chain whose producer runs elsewhere: its input key's samples,
-/// decoded, handed to it on the receiving thread. Undecodable samples are counted and
-/// reported by the head's service.
+/// decoded, handed to it on the receiving thread. Undecodable and refused samples are
+/// reported by the head's service, at most once a second ([`BadInput`]).
 pub async fn feed<M: Message + Send + 'static>(
     session: &Session,
     key: String,
     head: Arc<Mutex<dyn Sink<M>>>,
     service: Service,
 ) -> Result<zenoh::pubsub::Subscriber<()>> {
+    let bad = BadInput::new(service, key.clone());
     session
         .declare_subscriber(key.clone())
         .callback(move |sample: Sample| match wire::decode::<M>(&sample.payload().to_bytes()) {
             Ok(m) => {
                 let mut head = head.lock().unwrap_or_else(|p| p.into_inner());
                 if let Err(e) = head.accept(&m) {
-                    eprintln!("[{service}] {e:#}");
+                    bad.report(|| format!("{e:#}"));
                 }
             }
-            Err(e) => eprintln!("[{service}] undecodable input on {}: {e}", sample.key_expr()),
+            Err(e) => bad.report(|| format!("undecodable input: {e}")),
         })
         .await
         .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+}
+
+/// How often [`BadInput`] reports at most.
+const BAD_INPUT_REPORT: Duration = Duration::from_secs(1);
+
+/// The log of bad input on one key (undecodable bytes, a refused tick): the first at once,
+/// then at most one line per [`BAD_INPUT_REPORT`] with how many came and the last reason, so
+/// a peer flooding garbage cannot flood the log (nor spend the receiving thread on it).
+pub struct BadInput {
+    service: Service,
+    key: String,
+    /// When the last line was written, and how many came since.
+    state: Mutex<(Option<Instant>, u64)>,
+}
+
+impl BadInput {
+    pub fn new(service: Service, key: String) -> Self {
+        BadInput { service, key, state: Mutex::new((None, 0)) }
+    }
+
+    /// One more bad sample; `reason` is formatted only when a line is due.
+    pub fn report(&self, reason: impl FnOnce() -> String) {
+        let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        st.1 += 1;
+        let due = st.0.is_none_or(|t| t.elapsed() >= BAD_INPUT_REPORT);
+        if !due {
+            return;
+        }
+        let (service, key, n) = (self.service, &self.key, st.1);
+        match n {
+            1 => eprintln!("[{service}] {key}: {}", reason()),
+            _ => eprintln!(
+                "[{service}] {key}: {n} bad inputs refused since the last report; the last: {}",
+                reason()
+            ),
+        }
+        *st = (Some(Instant::now()), 0);
+    }
 }
 
 /// The per-tick chain latency the scheduler measured: from issuing a tick to the end of the
@@ -494,6 +532,7 @@ impl Driver {
             issued: VecDeque::with_capacity(64),
             log: LatencyLog { ticks: Vec::with_capacity(self.log_ticks), late: 0 },
         };
+        let bad_clock = BadInput::new(Service::Clock, keys::CLOCK.key(&self.robot));
         self.peers_changed(&mut f)?;
         loop {
             let now = Instant::now();
@@ -550,7 +589,7 @@ impl Driver {
                         },
                         c = clock => match c {
                             Some(Ok(t)) => self.scheduler.clock(t.header.tick, t.header.origin_ns),
-                            Some(Err(e)) => self.health.set_degraded(Some(format!("undecodable clock tick: {e}"))),
+                            Some(Err(e)) => bad_clock.report(|| format!("undecodable tick: {e}")),
                             None => break,
                         },
                         _ = self.peers.changed() => self.peers_changed(&mut f)?,
