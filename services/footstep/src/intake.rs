@@ -25,7 +25,7 @@ impl Footstep {
         match self.phase {
             Phase::Standing => 1,
             Phase::Shift { .. } => 2,
-            Phase::Step(_) => self.step + 1,
+            Phase::Step { .. } => self.step + 1,
         }
     }
 
@@ -85,9 +85,9 @@ impl Footstep {
                  lease (wpg teleop, the Python client, a scenario driver)",
             );
         }
-        if self.state != WalkState::Idle {
+        if self.state() != WalkState::Idle {
             return self
-                .refuse(cmd, format!("already {}; start is taken when Idle", self.state.name()));
+                .refuse(cmd, format!("already {}; start is taken when Idle", self.state().name()));
         }
         let p = &self.model.params;
         let stance = p.first_swing.other();
@@ -106,7 +106,6 @@ impl Footstep {
         self.prev_turns = [0.0; 2];
         self.phase = Phase::Shift { first, ticks: p.shift_ticks };
         self.phase_tick = 1;
-        self.state = WalkState::Starting;
         self.plan_version += 1;
         let note = format!(
             "weight shift {:.2} s onto the {:?} foot, then the first step ({:?} foot)",
@@ -129,17 +128,19 @@ impl Footstep {
     /// Stop the walk (a stop command or the deadman): what it does and the step it takes
     /// effect on, or why it cannot.
     fn stop_walk(&mut self) -> Result<(String, u32), String> {
-        match on_stop(self.state, matches!(self.phase, Phase::Shift { .. })) {
+        match on_stop(self.state(), matches!(self.phase, Phase::Shift { .. })) {
             StopRequest::Refused(reason) => Err(reason),
             StopRequest::AbortStart => {
                 self.phase = Phase::Standing;
                 self.phase_tick = 1;
-                self.state = WalkState::Idle;
                 self.plan_version += 1;
                 Ok(("start aborted before lift-off".into(), 0))
             }
             StopRequest::Stopping => {
-                self.state = WalkState::Stopping;
+                // on_stop asks it of a starting or walking step only.
+                if let Phase::Step { stopping, .. } = &mut self.phase {
+                    *stopping = true;
+                }
                 let dropped = if self.pending_steer != 0.0 {
                     format!("; pending steer {:.1}° dropped", self.pending_steer.to_degrees())
                 } else {
@@ -166,7 +167,7 @@ impl Footstep {
     /// The deadman's stop: a walk starting or walking stops as on a stop command; `None` when
     /// it is already stopping or standing.
     pub(crate) fn release(&mut self) -> Option<String> {
-        match self.state {
+        match self.state() {
             WalkState::Starting | WalkState::Walking => self.stop_walk().ok().map(|(n, _)| n),
             _ => None,
         }
@@ -176,10 +177,10 @@ impl Footstep {
         if !phi.is_finite() {
             return self.refuse(cmd, format!("steering angle {phi} is not finite"));
         }
-        if !matches!(self.state, WalkState::Starting | WalkState::Walking) {
+        if !matches!(self.state(), WalkState::Starting | WalkState::Walking) {
             return self.refuse(
                 cmd,
-                format!("steering applies while walking, state is {}", self.state.name()),
+                format!("steering applies while walking, state is {}", self.state().name()),
             );
         }
         let max = self.model.params.steer_max;

@@ -34,7 +34,6 @@ use wpg_common::msgs::{
     Support, WalkState, ZmpPlan, ZmpSegment,
 };
 
-use crate::machine::on_phase_end;
 use crate::plan::side_index;
 pub use crate::plan::{GaitModel, PlanInput, SteerLimit, StepKind, StepPlan, plan_step};
 pub use crate::stage::FootstepStage;
@@ -115,15 +114,29 @@ pub const SNAPSHOT_FORMAT: u32 = 5;
 /// bounds the loop for degenerate configurations).
 const MAX_LOOKAHEAD_STEPS: usize = 64;
 
-/// The current support phase.
+/// The walking state, one value: what the feet are doing and the plan they follow. The
+/// published [`WalkState`] is derived from it ([`Phase::walk_state`]), so the two can never
+/// disagree (no "Idle in the middle of a step").
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 enum Phase {
     /// Standing on both feet (Idle).
     Standing,
-    /// Double-support weight shift before the first step, whose plan is already made.
+    /// Double-support weight shift before the first step, whose plan is already made
+    /// (Starting).
     Shift { first: StepPlan, ticks: u32 },
-    /// A step in progress.
-    Step(StepPlan),
+    /// A step in progress; `stopping` once a stop was taken during it (a first or walking
+    /// step then reports Stopping).
+    Step { plan: StepPlan, stopping: bool },
+}
+
+impl Phase {
+    fn walk_state(&self) -> WalkState {
+        match self {
+            Phase::Standing => WalkState::Idle,
+            Phase::Shift { .. } => WalkState::Starting,
+            Phase::Step { plan, stopping } => machine::walk_state(plan.kind, *stopping),
+        }
+    }
 }
 
 /// The sagittal-plane generator: model (read-only) and walking state (mutable).
@@ -133,7 +146,6 @@ pub struct Footstep {
     model: GaitModel,
     started: bool,
     tick: u64,
-    state: WalkState,
     step: u32,
     phase: Phase,
     /// Ticks elapsed in the phase, 1 ..= phase length.
@@ -212,7 +224,6 @@ impl Footstep {
             robot: robot.to_owned(),
             started: false,
             tick: 0,
-            state: WalkState::Idle,
             step: 0,
             phase: Phase::Standing,
             phase_tick: 1,
@@ -302,7 +313,7 @@ impl Footstep {
     }
 
     pub fn state(&self) -> WalkState {
-        self.state
+        self.phase.walk_state()
     }
 
     /// Number of the step in progress (0 before the first).
@@ -313,7 +324,7 @@ impl Footstep {
     /// The plan of the step in progress, if any.
     pub fn current_plan(&self) -> Option<&StepPlan> {
         match &self.phase {
-            Phase::Step(p) => Some(p),
+            Phase::Step { plan, .. } => Some(plan),
             _ => None,
         }
     }
@@ -368,7 +379,7 @@ impl Footstep {
         match &self.phase {
             Phase::Standing => 1,
             Phase::Shift { ticks, .. } => *ticks,
-            Phase::Step(p) => p.ticks,
+            Phase::Step { plan, .. } => plan.ticks,
         }
     }
 
@@ -404,20 +415,21 @@ impl Footstep {
     /// What the next step will be if no further command arrives: the plan the next impact
     /// will make. `None` when the walk ends at the next impact or no step is in progress.
     pub fn predict_next(&self) -> Option<StepPlan> {
-        let (plan, kind) =
-            match (&self.phase, machine::next_step_kind(self.state, self.speed_end(), &self.model))
-            {
-                (Phase::Step(plan), Some(kind)) => (plan, kind),
-                (Phase::Shift { first, .. }, _) => (first, StepKind::Walk),
-                _ => return None,
-            };
+        let (plan, kind) = match (
+            &self.phase,
+            machine::next_step_kind(self.state(), self.speed_end(), &self.model),
+        ) {
+            (Phase::Step { plan, .. }, Some(kind)) => (plan, kind),
+            (Phase::Shift { first, .. }, _) => (first, StepKind::Walk),
+            _ => return None,
+        };
         Some(plan_step(&self.model, &self.plan_input_at_impact(plan, kind)))
     }
 
     /// CoM speed at the end of the current phase [m/s].
     fn speed_end(&self) -> f64 {
         match &self.phase {
-            Phase::Step(p) => p.speed_end,
+            Phase::Step { plan, .. } => plan.speed_end,
             Phase::Shift { first, .. } => first.speed_end,
             Phase::Standing => 0.0,
         }
@@ -434,31 +446,32 @@ impl Footstep {
             Phase::Shift { first, .. } => {
                 self.step = 1;
                 self.zmp_start = self.standing_zmp(&self.feet, self.heading);
-                self.phase = Phase::Step(first);
+                self.phase = Phase::Step { plan: first, stopping: false };
                 None
             }
-            Phase::Step(plan) => {
+            Phase::Step { plan, stopping } => {
                 let landing = Landing {
                     step: self.step,
                     tick: self.tick - 1,
                     side: plan.swing_side(),
                     pose: plan.swing.goal,
                 };
-                let end = on_phase_end(self.state, plan.speed_end, &self.model);
-                let input = end.next_kind.map(|kind| self.plan_input_at_impact(&plan, kind));
+                let state = machine::walk_state(plan.kind, stopping);
+                let next = machine::next_step_kind(state, plan.speed_end, &self.model);
+                let input = next.map(|kind| self.plan_input_at_impact(&plan, kind));
                 self.feet[side_index(plan.swing_side())] = plan.swing.goal;
                 self.com = plan.com.p1;
                 self.com_vel = plan.com.v1;
                 self.heading = plan.heading_end();
                 self.prev_turns = [plan.heading.phi, self.prev_turns[0]];
                 self.zmp_start = self.zmp_ref_at(&plan, plan.ticks);
-                self.state = end.state;
                 if let Some(input) = input {
                     if input.kind == StepKind::Walk {
                         self.pending_steer = 0.0;
                     }
                     self.step += 1;
-                    self.phase = Phase::Step(plan_step(&self.model, &input));
+                    self.phase =
+                        Phase::Step { plan: plan_step(&self.model, &input), stopping: false };
                 } else {
                     self.phase = Phase::Standing;
                 }
@@ -497,7 +510,7 @@ impl Footstep {
         out.header.origin_ns = 0;
         out.plan_version = self.plan_version;
         let s = &mut out.sagittal;
-        s.state = self.state;
+        s.state = self.state();
         s.step = self.step;
         s.com_z = self.model.geometry.home_com[2];
         s.phase_tick = self.phase_tick;
@@ -525,7 +538,7 @@ impl Footstep {
                 s.com_sag_vel = [0.0; 2];
                 s.com_sag_acc = [0.0; 2];
             }
-            Phase::Step(plan) => {
+            Phase::Step { plan, .. } => {
                 let t = f64::from(self.phase_tick) * dt;
                 let c = plan.com.at(t);
                 let (psi, psi_rate, _) = plan.heading.at(t);
@@ -599,7 +612,7 @@ impl Footstep {
                 return;
             }
             Phase::Shift { first, ticks } => (first, mid, *ticks),
-            Phase::Step(p) => (p, self.zmp_start, 0),
+            Phase::Step { plan, .. } => (plan, self.zmp_start, 0),
         };
         if shift > 0 {
             plan.segments.push(ZmpSegment::hold(mid, shift));
@@ -609,7 +622,7 @@ impl Footstep {
         }
         let need = self.phase_ticks() + self.model.preview_ticks;
         let mut covered = shift;
-        let mut state = self.state;
+        let mut state = self.state();
         let mut steer = self.pending_steer;
         let mut feet = self.feet;
         let mut prev = start;
@@ -628,8 +641,7 @@ impl Footstep {
             self.push_compensation(&step, &mut plan.compensation);
             covered += step.ticks;
             prev = impact;
-            let end = on_phase_end(state, step.speed_end, &self.model);
-            let Some(kind) = end.next_kind else {
+            let Some(kind) = machine::next_step_kind(state, step.speed_end, &self.model) else {
                 // The walk ends with this step: the feet side by side, the ZMP between them.
                 feet[side_index(step.swing_side())] = step.swing.goal;
                 let standing = self.standing_zmp(&feet, step.heading_end());
@@ -644,7 +656,7 @@ impl Footstep {
             if kind == StepKind::Walk {
                 steer = 0.0;
             }
-            state = end.state;
+            state = machine::walk_state(kind, false);
             step = plan_step(&self.model, &input);
         }
     }

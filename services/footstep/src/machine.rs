@@ -13,39 +13,31 @@ use wpg_common::msgs::WalkState;
 
 use crate::plan::{GaitModel, StepKind};
 
-/// What happens at the end of a step.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct PhaseEnd {
-    pub state: WalkState,
-    /// The step to plan next; `None` when the robot stands.
-    pub next_kind: Option<StepKind>,
-}
-
 /// Tolerance on speeds compared with the per-step speed change [m/s].
 const SPEED_EPS: f64 = 1e-9;
 
-/// Transition at an impact, the CoM moving at `speed_end` [m/s].
-pub fn on_phase_end(state: WalkState, speed_end: f64, model: &GaitModel) -> PhaseEnd {
+/// Transition at an impact, the CoM moving at `speed_end` [m/s]: the kind of the step to
+/// plan next (the state after it is that step's, [`walk_state`]), `None` when the robot then
+/// stands (Idle).
+pub fn next_step_kind(state: WalkState, speed_end: f64, model: &GaitModel) -> Option<StepKind> {
     match state {
-        WalkState::Starting | WalkState::Walking => {
-            PhaseEnd { state: WalkState::Walking, next_kind: Some(StepKind::Walk) }
+        WalkState::Starting | WalkState::Walking => Some(StepKind::Walk),
+        WalkState::Stopping if speed_end <= model.speed_change_per_step() + SPEED_EPS => {
+            Some(StepKind::Closing)
         }
-        WalkState::Stopping => {
-            if speed_end <= model.speed_change_per_step() + SPEED_EPS {
-                PhaseEnd { state: WalkState::LastStep, next_kind: Some(StepKind::Closing) }
-            } else {
-                PhaseEnd { state: WalkState::Stopping, next_kind: Some(StepKind::Decelerate) }
-            }
-        }
-        WalkState::LastStep | WalkState::Idle => {
-            PhaseEnd { state: WalkState::Idle, next_kind: None }
-        }
+        WalkState::Stopping => Some(StepKind::Decelerate),
+        WalkState::LastStep | WalkState::Idle => None,
     }
 }
 
-/// Kind of the step the next impact will plan.
-pub fn next_step_kind(state: WalkState, speed_end: f64, model: &GaitModel) -> Option<StepKind> {
-    on_phase_end(state, speed_end, model).next_kind
+/// The walking state during a step of `kind`, `stopping` once a stop was taken during it.
+pub fn walk_state(kind: StepKind, stopping: bool) -> WalkState {
+    match (kind, stopping) {
+        (StepKind::First | StepKind::Walk, true) | (StepKind::Decelerate, _) => WalkState::Stopping,
+        (StepKind::First, false) => WalkState::Starting,
+        (StepKind::Walk, false) => WalkState::Walking,
+        (StepKind::Closing, _) => WalkState::LastStep,
+    }
 }
 
 /// Decelerating steps needed before the closing step from speed `speed` [m/s].
@@ -114,25 +106,21 @@ pub(crate) mod tests {
 
     #[test]
     fn impact_transitions() {
+        // The table above: (state before the impact, CoM speed) → state after it.
         let m = model();
         let dv = m.speed_change_per_step();
-        assert_eq!(
-            on_phase_end(WalkState::Starting, 0.3, &m),
-            PhaseEnd { state: WalkState::Walking, next_kind: Some(StepKind::Walk) }
-        );
-        assert_eq!(on_phase_end(WalkState::Walking, 0.3, &m).next_kind, Some(StepKind::Walk));
-        assert_eq!(
-            on_phase_end(WalkState::Stopping, dv, &m),
-            PhaseEnd { state: WalkState::LastStep, next_kind: Some(StepKind::Closing) }
-        );
-        assert_eq!(
-            on_phase_end(WalkState::Stopping, dv + 0.01, &m),
-            PhaseEnd { state: WalkState::Stopping, next_kind: Some(StepKind::Decelerate) }
-        );
-        assert_eq!(
-            on_phase_end(WalkState::LastStep, 0.0, &m),
-            PhaseEnd { state: WalkState::Idle, next_kind: None }
-        );
+        let after = |state, speed| next_step_kind(state, speed, &m).map(|k| walk_state(k, false));
+        assert_eq!(after(WalkState::Starting, 0.3), Some(WalkState::Walking));
+        assert_eq!(after(WalkState::Walking, 0.3), Some(WalkState::Walking));
+        assert_eq!(after(WalkState::Stopping, dv), Some(WalkState::LastStep));
+        assert_eq!(after(WalkState::Stopping, dv + 0.01), Some(WalkState::Stopping));
+        assert_eq!(after(WalkState::LastStep, 0.0), None);
+        assert_eq!(next_step_kind(WalkState::Stopping, dv, &m), Some(StepKind::Closing));
+        assert_eq!(next_step_kind(WalkState::Stopping, dv + 0.01, &m), Some(StepKind::Decelerate));
+        // A stop taken during a first or walking step makes it a stopping one.
+        assert_eq!(walk_state(StepKind::First, true), WalkState::Stopping);
+        assert_eq!(walk_state(StepKind::Walk, true), WalkState::Stopping);
+        assert_eq!(walk_state(StepKind::First, false), WalkState::Starting);
     }
 
     #[test]
