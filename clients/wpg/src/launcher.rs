@@ -174,6 +174,10 @@ impl Up {
                 crate::acl::access_control(&compose, &robot, ticks).to_string(),
             )?;
             set(&mut config, "qos/network", crate::acl::congestion(&compose)?.to_string())?;
+            // The slack before the router drops toward a slow reader: 16 batches (the most;
+            // ≈ 1 MB, over a second of every message at 1 kHz) of the priority per-tick data
+            // use, instead of Zenoh's 2.
+            set(&mut config, "transport/link/tx/queue/size/real_time", "16".into())?;
             let session = zenoh::open(config).await.map_err(|e| {
                 anyhow!("starting the router on {:?}: {e}", compose.file.router.listen)
             })?;
