@@ -9,6 +9,25 @@ use std::path::Path;
 use wpg_common::rng::Rng;
 use wpg_common::wire::{self, AnyMessage};
 
+/// `$then!(…)` with every message type.
+macro_rules! every_type {
+    ($then:ident) => {
+        $then!(
+            Tick,
+            Command,
+            CommandAck,
+            GaitState,
+            LateralInput,
+            CartesianRef,
+            JointState,
+            RobotInfo,
+            Snapshot,
+            ServiceStatus,
+            SimState
+        )
+    };
+}
+
 /// What decoded, encoded again: the same bytes.
 fn reencodes_to(m: &AnyMessage, bytes: &[u8]) -> bool {
     macro_rules! check {
@@ -18,19 +37,7 @@ fn reencodes_to(m: &AnyMessage, bytes: &[u8]) -> bool {
             }
         };
     }
-    check!(
-        Tick,
-        Command,
-        CommandAck,
-        GaitState,
-        LateralInput,
-        CartesianRef,
-        JointState,
-        RobotInfo,
-        Snapshot,
-        ServiceStatus,
-        SimState
-    )
+    every_type!(check)
 }
 
 /// Every typed decoder, whatever the bytes' type prefix says.
@@ -39,19 +46,7 @@ fn decode_as_every_type(bytes: &[u8]) {
     macro_rules! each {
         ($($ty:ident),*) => { $(let _ = wire::decode::<$ty>(bytes);)* };
     }
-    each!(
-        Tick,
-        Command,
-        CommandAck,
-        GaitState,
-        LateralInput,
-        CartesianRef,
-        JointState,
-        RobotInfo,
-        Snapshot,
-        ServiceStatus,
-        SimState
-    );
+    every_type!(each);
 }
 
 #[test]

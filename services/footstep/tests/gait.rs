@@ -254,7 +254,6 @@ fn stop_during_the_weight_shift_stands_again_and_feet_distance_applies() {
     let mut fs = footstep();
     let mut out = fs.empty_state();
     let mut ev = TickEvents::default();
-    let c = |id, kind| Command { robot: "r".into(), id, kind };
     fs.next_tick(&[c(1, CommandKind::Start)], &mut out, &mut ev);
     fs.next_tick(&[], &mut out, &mut ev);
     assert_eq!(out.sagittal.state, WalkState::Starting);
@@ -311,7 +310,6 @@ fn a_snapshot_resumes_the_walk_exactly() {
     let mut a = footstep();
     let mut out_a = a.empty_state();
     let mut ev = TickEvents::default();
-    let c = |id, kind| Command { robot: "r".into(), id, kind };
     a.next_tick(&[c(1, CommandKind::Start)], &mut out_a, &mut ev);
     for i in 0..230 {
         let cmds = if i == 150 { vec![c(2, CommandKind::Steer { phi: -0.3 })] } else { vec![] };
@@ -335,16 +333,26 @@ fn a_snapshot_resumes_the_walk_exactly() {
     assert!(Footstep::restore(&bytes[..10], "r", a.model()).is_err());
 }
 
-#[test]
-fn a_command_sent_twice_is_taken_once() {
+/// A command of id `id`.
+fn c(id: u64, kind: CommandKind) -> Command {
+    Command { robot: "r".into(), id, kind }
+}
+
+/// A generator started (command id 1) 100 ticks ago, its output and events.
+fn started() -> (Footstep, GaitState, TickEvents) {
     let mut fs = footstep();
     let mut out = fs.empty_state();
     let mut ev = TickEvents::default();
-    let c = |id, kind| Command { robot: "r".into(), id, kind };
     fs.next_tick(&[c(1, CommandKind::Start)], &mut out, &mut ev);
     for _ in 0..100 {
         fs.next_tick(&[], &mut out, &mut ev);
     }
+    (fs, out, ev)
+}
+
+#[test]
+fn a_command_sent_twice_is_taken_once() {
+    let (mut fs, mut out, mut ev) = started();
     let steer = c(2, CommandKind::Steer { phi: -0.2 });
     fs.next_tick(&[steer.clone(), steer.clone()], &mut out, &mut ev);
     // Every copy gets the first answer, later ones too (a client re-sending until it hears).
@@ -367,14 +375,7 @@ fn a_command_sent_twice_is_taken_once() {
 fn another_command_under_a_taken_id_is_refused_and_the_id_keeps_its_first_answer() {
     // An operator who learnt an id (or guessed a script's) sends another command under it
     // first: the real one is refused, saying so, never answered with the first one's outcome.
-    let mut fs = footstep();
-    let mut out = fs.empty_state();
-    let mut ev = TickEvents::default();
-    let c = |id, kind| Command { robot: "r".into(), id, kind };
-    fs.next_tick(&[c(1, CommandKind::Start)], &mut out, &mut ev);
-    for _ in 0..100 {
-        fs.next_tick(&[], &mut out, &mut ev);
-    }
+    let (mut fs, mut out, mut ev) = started();
     fs.next_tick(&[c(7, CommandKind::Steer { phi: 0.1 })], &mut out, &mut ev);
     let first = ev.acks[0].clone();
     let walking = out.sagittal.state;
