@@ -28,13 +28,16 @@ const AT_LEAST: u64 = 100_000;
 /// the fuzz lasts the whole walk rather than drowning its first ticks.
 const BURST: u64 = 20;
 
-/// A session as `user` with an id of its own (the services hold theirs).
+/// A session as `user` with an id of its own (the services hold theirs), once the launcher
+/// has written the user's credentials (on a fresh machine, this test's `wpg up` does) and
+/// its router listens.
 fn session(endpoint: &str, user: &str, id: u8) -> zenoh::Session {
-    let mut config = NodeArgs::client_of(endpoint).config(user).unwrap();
-    config.insert_json5("id", &format!("\"f022{id:028x}\"")).unwrap();
     for _ in 0..600 {
-        if let Ok(s) = zenoh::open(config.clone()).wait() {
-            return s;
+        if let Ok(mut config) = NodeArgs::client_of(endpoint).config(user) {
+            config.insert_json5("id", &format!("\"f022{id:028x}\"")).unwrap();
+            if let Ok(s) = zenoh::open(config).wait() {
+                return s;
+            }
         }
         std::thread::sleep(Duration::from_millis(100));
     }
