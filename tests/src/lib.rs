@@ -205,3 +205,40 @@ pub fn listening_ports(pid: i32) -> Vec<u16> {
     ports.dedup();
     ports
 }
+
+/// `wpg sim --scenario SCENARIO --ik` into `out`: the offline run.
+pub fn offline(scenario: &str, out: &Path) {
+    let mut p = Proc::spawn(
+        &bin("wpg"),
+        &["sim", "--scenario", scenario, "--ik", "--no-plots", "--out", out.to_str().unwrap()],
+    );
+    assert!(p.wait(Duration::from_secs(120)).success(), "{}", p.output());
+}
+
+/// The run files of `a` and `b` are the same, byte for byte.
+pub fn same_files(a: &Path, b: &Path) {
+    for f in ["trajectory.csv", "footsteps.csv", "joints.csv"] {
+        assert_same_file(&a.join(f), &b.join(f));
+    }
+}
+
+/// `wpg up --compose COMPOSE --walk SCENARIO` on the external lockstep clock, recording into
+/// `net`.
+pub fn walk_recorded(compose: &str, scenario: &str, net: &Path, endpoint: &str) -> Proc {
+    let net = net.to_str().unwrap();
+    Proc::spawn(
+        &bin("wpg"),
+        &[
+            "up",
+            "--compose",
+            compose,
+            "--walk",
+            scenario,
+            "--external-clock",
+            "--record",
+            net,
+            "--router",
+            endpoint,
+        ],
+    )
+}

@@ -18,7 +18,7 @@ use wpg_common::msgs::{
 use wpg_common::rng::Rng;
 use wpg_common::wire::{self, Message};
 use wpg_node::{NodeArgs, auth};
-use wpg_tests::{Proc, assert_same_file, bin, free_endpoint, root, scratch};
+use wpg_tests::{free_endpoint, offline, root, same_files, scratch, walk_recorded};
 use zenoh::Wait;
 
 const ROBOT: &str = "humanoid28";
@@ -84,21 +84,7 @@ fn a_hundred_thousand_mutated_messages_on_live_inputs_change_nothing_of_the_walk
     let endpoint = free_endpoint();
     let scenario = "config/scenarios/paper_fig10.toml";
     let net = dir.join("net");
-    let mut up = Proc::spawn(
-        &bin("wpg"),
-        &[
-            "up",
-            "--compose",
-            "deploy/compose.per-stage.toml",
-            "--walk",
-            scenario,
-            "--external-clock",
-            "--record",
-            net.to_str().unwrap(),
-            "--router",
-            &endpoint,
-        ],
-    );
+    let mut up = walk_recorded("deploy/compose.per-stage.toml", scenario, &net, &endpoint);
     // Sessions first, then the services: the fuzz starts as the walk does.
     let sessions: Vec<zenoh::Session> = (0..6u8)
         .map(|i| {
@@ -186,12 +172,6 @@ fn a_hundred_thousand_mutated_messages_on_live_inputs_change_nothing_of_the_walk
     assert!(log.contains("32 steps landed, 0 references and 0 joint messages lost"), "{log}");
     // The walk is the offline run's.
     let off = dir.join("off");
-    let mut p = Proc::spawn(
-        &bin("wpg"),
-        &["sim", "--scenario", scenario, "--ik", "--no-plots", "--out", off.to_str().unwrap()],
-    );
-    assert!(p.wait(Duration::from_secs(120)).success(), "{}", p.output());
-    for f in ["trajectory.csv", "footsteps.csv", "joints.csv"] {
-        assert_same_file(&off.join(f), &net.join(f));
-    }
+    offline(scenario, &off);
+    same_files(&off, &net);
 }

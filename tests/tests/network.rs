@@ -7,49 +7,16 @@ use std::time::Duration;
 use wpg_common::keys;
 use wpg_common::msgs::{AckOutcome, Command, CommandAck, CommandKind};
 use wpg_common::wire;
-use wpg_tests::{Proc, assert_same_file, bin, free_endpoint, scratch, service_pid};
+use wpg_tests::{
+    Proc, bin, free_endpoint, offline, same_files, scratch, service_pid, walk_recorded,
+};
 
 const STARTUP: Duration = Duration::from_secs(90);
-
-fn offline(scenario: &str, out: &std::path::Path) {
-    let mut p = Proc::spawn(
-        &bin("wpg"),
-        &["sim", "--scenario", scenario, "--ik", "--no-plots", "--out", out.to_str().unwrap()],
-    );
-    assert!(p.wait(Duration::from_secs(120)).success(), "{}", p.output());
-}
-
-fn same_files(a: &std::path::Path, b: &std::path::Path) {
-    for f in ["trajectory.csv", "footsteps.csv", "joints.csv"] {
-        assert_same_file(&a.join(f), &b.join(f));
-    }
-}
 
 /// The shipped deployments of the pipeline on one host (deploy/): all stages in one process,
 /// gait | body, a process per stage.
 const DEPLOYMENTS: [&str; 3] =
     ["deploy/compose.toml", "deploy/compose.split.toml", "deploy/compose.per-stage.toml"];
-
-/// `wpg up --compose COMPOSE --walk SCENARIO` on the external lockstep clock, recording into
-/// `net`.
-fn walk_recorded(compose: &str, scenario: &str, net: &std::path::Path, endpoint: &str) -> Proc {
-    let net = net.to_str().unwrap();
-    Proc::spawn(
-        &bin("wpg"),
-        &[
-            "up",
-            "--compose",
-            compose,
-            "--walk",
-            scenario,
-            "--external-clock",
-            "--record",
-            net,
-            "--router",
-            endpoint,
-        ],
-    )
-}
 
 /// paper_fig10 through the stages deployed by `compose` on an external lockstep clock, the
 /// commands sent as teleop commands by the launcher's driver, recorded from what the pipeline
