@@ -158,13 +158,15 @@ fn a_hundred_thousand_mutated_messages_on_live_inputs_change_nothing_of_the_walk
     eprintln!("malformed commands refused at {ticks_fuzzed} ticks");
     assert!(ticks_fuzzed > 1000, "garbage came at {ticks_fuzzed} ticks only");
     // They arrived, and were refused with a bounded log.
-    for (service, topic) in
-        [("sync", keys::GAIT_STATE), ("lateral", keys::PREVIEW), ("wbik", keys::REFERENCE)]
-    {
+    for (service, topic) in [
+        ("sync", keys::GAIT_STATE),
+        ("lateral", keys::PREVIEW),
+        ("wbik", keys::REFERENCE),
+        ("footstep", keys::COMMAND),
+    ] {
         let key = topic.key(ROBOT);
         assert!(log.contains(&format!("[{service}] {key}: ")), "{key}:\n{log}");
     }
-    assert!(log.contains("malformed commands; the first:"), "{log}");
     // A line per second per key at most, whatever the flood.
     let lines = log.lines().count();
     assert!(lines < 2_000, "the log grew to {lines} lines");

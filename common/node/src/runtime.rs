@@ -208,6 +208,10 @@ impl<S: Stage> Runner<S> {
             }));
             let i2 = inbox.clone();
             let key = keys::COMMAND.key(robot);
+            // Refused commands are answered every tick (by the stage); the log says so at
+            // most once a second.
+            let (bad, full) =
+                (BadInput::new(service, key.clone()), BadInput::new(service, key.clone()));
             subscriptions.push(
                 session
                     .declare_subscriber(key.clone())
@@ -216,8 +220,14 @@ impl<S: Stage> Runner<S> {
                         let mut inbox = i2.lock().unwrap_or_else(|p| p.into_inner());
                         match c {
                             Ok(c) if inbox.queue.len() < COMMAND_QUEUE => inbox.queue.push_back(c),
-                            Ok(_) => inbox.dropped += 1,
+                            Ok(_) => {
+                                inbox.dropped += 1;
+                                full.report(|| {
+                                    format!("command(s) dropped: more than {COMMAND_QUEUE} arrived within one tick")
+                                });
+                            }
                             Err(e) => {
+                                bad.report(|| format!("malformed command: {e}"));
                                 inbox.malformed.get_or_insert_with(|| (0, e.to_string())).0 += 1
                             }
                         }
@@ -424,9 +434,10 @@ pub async fn feed<M: Message + Send + 'static>(
 /// How often [`BadInput`] reports at most.
 const BAD_INPUT_REPORT: Duration = Duration::from_secs(1);
 
-/// The log of bad input on one key (undecodable bytes, a refused tick): the first at once,
-/// then at most one line per [`BAD_INPUT_REPORT`] with how many came and the last reason, so
-/// a peer flooding garbage cannot flood the log (nor spend the receiving thread on it).
+/// The log of bad input on one key (undecodable bytes, a refused tick, a dropped command):
+/// the first at once, then at most one line per [`BAD_INPUT_REPORT`] with how many came and
+/// the last reason, so a peer flooding garbage cannot flood the log (nor spend the receiving
+/// thread on it).
 pub struct BadInput {
     service: Service,
     key: String,

@@ -14,13 +14,7 @@ pub struct FootstepStage {
     model: GaitModel,
     robot: String,
     events: TickEvents,
-    /// The refused commands' log: the tick of its last line, and what was refused since.
-    refused_log: (Option<u64>, u64),
 }
-
-/// Ticks between two log lines about refused malformed or dropped commands (each tick still
-/// acknowledges them): a flood of garbage shows as one line a second at 100 Hz.
-const REFUSED_LOG_TICKS: u64 = 100;
 
 impl FootstepStage {
     pub fn new(robot: &str, model: GaitModel) -> Result<Self, FootstepError> {
@@ -29,7 +23,6 @@ impl FootstepStage {
             model,
             robot: robot.to_owned(),
             events: TickEvents::default(),
-            refused_log: (None, 0),
         })
     }
 
@@ -84,21 +77,13 @@ impl Stage for FootstepStage {
             )
         });
         // One answer per tick for all malformed commands: their ids are unknown, so nobody
-        // waits for them one by one, and a flood of garbage cannot flood the acks.
+        // waits for them one by one, and a flood of garbage cannot flood the acks. (The
+        // runtime logs them, at most once a second.)
         let malformed = io.malformed.take().map(|(n, e)| match n {
             1 => format!("malformed command: {e}"),
             n => format!("{n} malformed commands; the first: {e}"),
         });
         for reason in malformed.into_iter().chain(dropped) {
-            self.refused_log.1 += 1;
-            if self.refused_log.0.is_none_or(|k| t >= k + REFUSED_LOG_TICKS) {
-                let more = match self.refused_log.1 {
-                    1 => String::new(),
-                    n => format!(" ({n} such refusals since the last line)"),
-                };
-                io.log.push(format!("tick {t}: refused: {reason}{more}"));
-                self.refused_log = (Some(t), 0);
-            }
             io.acks.push(CommandAck {
                 header: Header::new(&self.robot, t, self.model.params.dt, tick.header.origin_ns),
                 id: 0,
