@@ -13,6 +13,14 @@
 //! bench and a child process through a router of the bench's own (the pipeline's lets no
 //! foreign key through), while the all-in-one pipeline runs.
 //!
+//! Two floors are measured in the same run, so the chain's figures read against what this
+//! machine allows any code: `compute`, the four stages' own work per tick (the library calls
+//! they make, in this process, no transport), and `timer`, how late a thread sleeping to an
+//! absolute deadline at the period wakes up (cyclictest's measure; under SCHED_FIFO where
+//! permitted). A chain cannot beat compute + timer; a `max` above the period in the `timer`
+//! row means no deployment can keep every tick within the period on this machine at that
+//! moment.
+//!
 //! Needs the release binaries: `cargo build --release --bins`, then
 //! `cargo bench -p wpg-benches --bench latency` (add `-- --ticks 2000` for a shorter run).
 
@@ -276,6 +284,93 @@ async fn ping_pong(session: &zenoh::Session, dt: f64, ticks: u64) -> Stats {
     stats(times)
 }
 
+/// The chain's own work without transport: per tick, the library calls of the four stages
+/// (`wpg::offline::Pipeline`, then the IK), timed in this process while walking `scenario`
+/// as the deployments walk it (start, a steering command every 4000 ticks), on a thread under
+/// SCHED_FIFO at `rt_priority` where given, like the pipeline's processes in the FIFO rows [µs].
+fn compute_floor(scenario: &'static str, ticks: u64, rt_priority: Option<u8>) -> Stats {
+    std::thread::spawn(move || {
+        set_fifo(rt_priority);
+        compute_times(scenario, ticks)
+    })
+    .join()
+    .map(stats)
+    .unwrap()
+}
+
+/// Put the calling thread under SCHED_FIFO at `rt_priority`, if given; whether it is now
+/// (the table says whether FIFO is permitted here).
+fn set_fifo(rt_priority: Option<u8>) -> bool {
+    rt_priority.is_some_and(|p| {
+        let param = libc::sched_param { sched_priority: i32::from(p) };
+        // SAFETY: `param` is valid for the call; the policy applies to this thread only.
+        unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
+    })
+}
+
+/// Per-tick times of [`compute_floor`] [µs].
+fn compute_times(scenario: &str, ticks: u64) -> Vec<f64> {
+    const WARMUP: u64 = 500;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let stack = wpg_common::config::Scenario::load(&root.join(scenario)).unwrap().stack;
+    let body = wpg::robot::RobotBody::load(&stack.robot, &stack.robot_path).unwrap();
+    let robot = stack.robot.name.clone();
+    let mut pipeline = wpg::offline::Pipeline::new(
+        &robot,
+        stack.gait.clone(),
+        &stack.lateral,
+        body.gait_geometry().unwrap(),
+        stack.robot.multibody.clone(),
+    )
+    .unwrap();
+    let mut ik = wpg::robot::Ik::new(&body, &stack.robot, stack.gait.dt).unwrap();
+    let mut times = Vec::with_capacity(ticks as usize);
+    let mut commands = vec![GaitCommand { robot: robot.clone(), id: 1, kind: CommandKind::Start }];
+    for k in 0..WARMUP + ticks {
+        if k % 4000 == 2000 {
+            let id = k + 2;
+            commands.push(GaitCommand {
+                robot: robot.clone(),
+                id,
+                kind: CommandKind::Steer { phi: 0.1 },
+            });
+        }
+        let t = Instant::now();
+        let reference = pipeline.tick(&commands).unwrap();
+        let joints = ik.solve(&body, reference);
+        let us = t.elapsed().as_secs_f64() * 1e6;
+        std::hint::black_box(joints);
+        commands.clear();
+        if k >= WARMUP {
+            times.push(us);
+        }
+    }
+    times
+}
+
+/// How late a thread sleeping to absolute deadlines `dt` [s] apart wakes up, over `ticks`
+/// periods, under SCHED_FIFO at `rt_priority` where given (cyclictest's measure) [µs].
+fn timer_floor(dt: f64, ticks: u64, rt_priority: Option<u8>) -> Stats {
+    std::thread::spawn(move || {
+        set_fifo(rt_priority);
+        let period = Duration::from_secs_f64(dt);
+        let start = Instant::now() + period;
+        (0..ticks)
+            .map(|k| {
+                let due = start + period * k as u32;
+                // std's sleep is a relative nanosleep: recompute the rest each time, so a
+                // late wake-up shows in this period and does not shift the next deadlines.
+                let left = due.saturating_duration_since(Instant::now());
+                std::thread::sleep(left);
+                Instant::now().saturating_duration_since(due).as_secs_f64() * 1e6
+            })
+            .collect::<Vec<f64>>()
+    })
+    .join()
+    .map(stats)
+    .unwrap()
+}
+
 /// The shipped deployments, by compose file.
 const DEPLOYMENTS: [(&str, &str); 3] = [
     ("all-in-one", "deploy/compose.toml"),
@@ -285,13 +380,7 @@ const DEPLOYMENTS: [(&str, &str); 3] = [
 
 /// Whether this machine lets a process take SCHED_FIFO (probed on a throw-away thread).
 fn fifo_permitted() -> bool {
-    std::thread::spawn(|| {
-        let param = libc::sched_param { sched_priority: 1 };
-        // SAFETY: `param` is valid for the call; the policy dies with this thread.
-        unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
-    })
-    .join()
-    .unwrap_or(false)
+    std::thread::spawn(|| set_fifo(Some(1))).join().unwrap_or(false)
 }
 
 /// The priority the pipeline's processes get in the SCHED_FIFO rows.
@@ -353,11 +442,24 @@ fn main() {
             );
             assert_eq!(r.chain.n as u64, ticks);
         }
-        if let Some(p) = ping {
+        let floor = |name: &str, sched: &str, s: &Stats| {
             println!(
                 "{:>5}Hz {:<12} {:<5} | {:>8.0} {:>8.0} {:>8.0} |",
-                rate, "bare ping", "other", p.p50, p.p99, p.max
+                rate, name, sched, s.p50, s.p99, s.max
             );
+        };
+        if let Some(p) = ping {
+            floor("bare ping", "other", &p);
+        }
+        let (sched, priority) = if fifo { ("FIFO", Some(RT_PRIORITY)) } else { ("other", None) };
+        floor("compute", sched, &compute_floor(scenario, ticks, priority));
+        // The timer floor at 1 kHz only, where the period is tight (at 100 Hz it would add
+        // 100 s per row for a floor ten times below the period).
+        if rate == 1000 {
+            if fifo {
+                floor("timer", "FIFO", &timer_floor(1e-3, ticks, Some(RT_PRIORITY)));
+            }
+            floor("timer", "other", &timer_floor(1e-3, ticks, None));
         }
     }
 }
