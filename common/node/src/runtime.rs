@@ -9,6 +9,13 @@
 //! The per-tick path of co-located stages runs on one thread, synchronously: the scheduler
 //! issues tick k, the footstep stage runs, its output is encoded and put, the sync stage runs
 //! on the same value, and so on to the IK, whose output closes tick k. No decode, no hop.
+//!
+//! The order is an invariant of resuming, not a detail: a stage's output and snapshot are in
+//! the router's cache before the next stage runs, so when tick k's answer leaves, every stage
+//! upstream can resume at k. Putting the joints first and the intermediate values on the way
+//! back up (tried, for latency) lets a process killed in between restart its upstream stage
+//! one tick behind a scheduler or simulator that already moved on: a lost tick
+//! (`killed_body_process_is_restarted_and_the_walk_resumes_exactly` catches it).
 
 use std::collections::{BTreeSet, VecDeque};
 use std::future::Future;
