@@ -311,8 +311,16 @@ impl LateralConfig {
 pub struct RobotConfig {
     /// Robot name: the `{robot}` key segment.
     pub name: String,
-    /// URDF file, relative to the robot config file.
+    /// URDF file: a path relative to the robot config file, a `file://` path or a
+    /// `package://PKG/rest` URI found through the package search path (`package_path`, then
+    /// the environment's `WPG_PACKAGE_PATH`, `ROS_PACKAGE_PATH` and `AMENT_PREFIX_PATH`; see
+    /// `wpg_model::resources`).
     pub urdf: PathBuf,
+    /// Directories that contain description packages (`D/PKG/…` for `package://PKG/…`),
+    /// relative to the robot config file, searched before the environment's; resolves the
+    /// `urdf` key and the URDF's mesh filenames. Empty when absent.
+    #[serde(default)]
+    pub package_path: Vec<PathBuf>,
     pub frames: FrameNames,
     pub sole: SoleConfig,
     /// Home (walking) posture: joint name → position [rad]; joints not listed are at 0.
@@ -429,9 +437,11 @@ pub struct JointOverride {
 }
 
 impl RobotConfig {
-    /// The URDF path, resolved against the directory of the robot file `path`.
-    pub fn urdf_path(&self, path: &Path) -> PathBuf {
-        path.parent().unwrap_or(Path::new(".")).join(&self.urdf)
+    /// The `package_path` directories, resolved against the directory of the robot file
+    /// `path`.
+    pub fn package_dirs(&self, path: &Path) -> Vec<PathBuf> {
+        let dir = path.parent().unwrap_or(Path::new("."));
+        self.package_path.iter().map(|d| dir.join(d)).collect()
     }
 
     /// Check the values that do not need the URDF.

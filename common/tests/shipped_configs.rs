@@ -33,7 +33,10 @@ fn every_shipped_file_loads() {
     for r in robots {
         let c: RobotConfig = load(&r).unwrap_or_else(|e| panic!("{e}"));
         c.validate(&r).unwrap_or_else(|e| panic!("{e}"));
-        assert!(c.urdf_path(&r).exists(), "{}: URDF", r.display());
+        // A URI (`package://…`) is resolved, with the model, by wpg-model's tests.
+        if !c.urdf.to_string_lossy().contains("://") {
+            assert!(r.parent().unwrap().join(&c.urdf).exists(), "{}: URDF", r.display());
+        }
     }
     let scenarios = files("config/scenarios");
     assert!(scenarios.len() >= 4);

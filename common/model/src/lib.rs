@@ -13,6 +13,8 @@
 //!   centroidal momentum of a configuration moving with a velocity; [`whole_body_zmp`], the
 //!   momentum rate and the whole-body ZMP along a trajectory (what the IK publishes per tick).
 //! - [`MomentumJacobian`]: the centroidal angular-momentum matrix A_L (L_G = A_L·v).
+//! - [`resources`]: `package://`, `file://` and relative resource URIs (the robot config's
+//!   `urdf`, mesh filenames) resolved through a package search path.
 //! - [`log_so3`] and the quaternion helpers: rotations on SO(3) and in the wire order.
 //!
 //! Module order (none uses a later one): `spatial` → `model` (the tree, read from the URDF
@@ -40,6 +42,7 @@ mod kinematics;
 mod loader;
 mod model;
 mod momentum;
+pub mod resources;
 mod spatial;
 #[doc(hidden)]
 pub mod test_support;

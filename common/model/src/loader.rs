@@ -10,12 +10,13 @@ use wpg_common::config::RobotConfig;
 use crate::model::{CentroidalModel, ModelError, RobotModel};
 
 impl RobotModel {
-    /// Read the robot config's URDF (`config.urdf`, relative to `config_path`) and build the
-    /// model: tree, limits with the config's overrides, home posture, task frames, and the base
-    /// placement of [`RobotModel::gait_geometry`]. Validates the config first.
+    /// Read the robot config's URDF (`config.urdf`, a path relative to `config_path` or a
+    /// URI, [`crate::resources::urdf_file`]) and build the model: tree, limits with the
+    /// config's overrides, home posture, task frames, and the base placement of
+    /// [`RobotModel::gait_geometry`]. Validates the config first.
     pub fn load(config: &RobotConfig, config_path: &Path) -> Result<RobotModel, ModelError> {
         config.validate(config_path)?;
-        let path = config.urdf_path(config_path);
+        let path = crate::resources::urdf_file(config, config_path)?;
         let urdf = urdf_rs::read_file(&path)
             .map_err(|e| ModelError::Urdf { path: path.clone(), message: e.to_string() })?;
         Self::from_urdf(&urdf, config)

@@ -35,6 +35,8 @@ pub enum ModelError {
     Urdf { path: PathBuf, message: String },
     #[error(transparent)]
     Config(#[from] ConfigError),
+    #[error("robot config `urdf`: {0}")]
+    Resource(#[from] crate::resources::ResourceError),
     #[error("the URDF has no link")]
     NoLink,
     #[error("link `{name}` is defined twice")]

@@ -8,6 +8,7 @@ use std::path::Path;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
 use wpg_common::config::RobotConfig;
 use wpg_common::msgs::Pose;
+use wpg_model::resources::urdf_file;
 use wpg_model::test_support::{Rng, fixture, load_robot, random_posture, robot_config_path};
 use wpg_model::{
     CentroidalData, CentroidalError, CentroidalModel, CentroidalSample, KinematicsData, RobotModel,
@@ -341,7 +342,7 @@ struct UrdfLinks(Vec<(wpg_model::FrameId, f64, Isometry3<f64>, Matrix3<f64>)>);
 
 impl UrdfLinks {
     fn read(config: &RobotConfig, path: &Path, model: &RobotModel) -> Self {
-        let urdf = urdf_rs::read_file(config.urdf_path(path)).unwrap();
+        let urdf = urdf_rs::read_file(urdf_file(config, path).unwrap()).unwrap();
         let links = urdf
             .links
             .iter()
@@ -572,7 +573,7 @@ fn shipped_inertias_are_physical() {
 fn bad_inertias_and_trajectories_are_refused() {
     let path = fixture("rigid_body.toml");
     let (config, model) = load_robot(&path);
-    let urdf = urdf_rs::read_file(config.urdf_path(&path)).unwrap();
+    let urdf = urdf_rs::read_file(urdf_file(&config, &path).unwrap()).unwrap();
     let mut bad = urdf.clone();
     bad.links[0].inertial.inertia.iyy = 2.0; // 0.9 + 0.6 < 2
     let err = CentroidalModel::new(&model, &bad).unwrap_err();

@@ -1,6 +1,7 @@
 //! Forward kinematics, Jacobians and CoM against independent computations.
 
 use nalgebra::{Isometry3, Matrix3xX, Matrix6xX, Translation3, UnitQuaternion, Vector3};
+use wpg_model::resources::urdf_file;
 use wpg_model::test_support::{
     Rng, biped, fixture, load_robot, random_posture, robot_config_path, shipped_robot,
 };
@@ -87,7 +88,7 @@ fn com_equals_mass_weighted_link_coms_from_the_urdf() {
     {
         let (config, model) = load_robot(&path);
         let name = &config.name;
-        let urdf = urdf_rs::read_file(config.urdf_path(&path)).unwrap();
+        let urdf = urdf_rs::read_file(urdf_file(&config, &path).unwrap()).unwrap();
         let mut rng = Rng::new(11);
         let mut data = KinematicsData::new(&model);
         let base = random_base(&mut rng);

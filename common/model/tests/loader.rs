@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use wpg_common::config::{JointOverride, RobotConfig, load};
+use wpg_model::resources::ResourceError;
 use wpg_model::test_support::fixture;
 use wpg_model::{ModelError, RobotModel};
 
@@ -154,7 +155,12 @@ fn soles_must_be_flat_and_level_at_home() {
 fn unreadable_urdf_names_the_file() {
     let err = load_with(|c| c.urdf = "missing.urdf".into()).unwrap_err();
     assert!(
-        matches!(&err, ModelError::Urdf { path, .. } if path.ends_with("missing.urdf")),
+        matches!(&err, ModelError::Resource(ResourceError::FileNotFound { path, .. })
+            if path.ends_with("missing.urdf")),
         "{err}"
     );
+    assert!(err.to_string().starts_with("robot config `urdf`: `missing.urdf`: "), "{err}");
+    // A file that exists but is no URDF.
+    let err = load_with(|c| c.urdf = "biped.toml".into()).unwrap_err();
+    assert!(matches!(&err, ModelError::Urdf { path, .. } if path.ends_with("biped.toml")), "{err}");
 }

@@ -233,13 +233,15 @@ fn position_limits_are_constraints_and_reported() {
 fn velocity_limits_are_constraints_and_reported() {
     // All joints limited to 0.3 rad/s; a 5 cm sideways CoM step needs more.
     let (config, model) = humanoid28_with(|c| {
-        let names: Vec<String> = urdf_rs::read_file(c.urdf_path(&robot_config_path("humanoid28")))
-            .unwrap()
-            .joints
-            .iter()
-            .filter(|j| j.joint_type == urdf_rs::JointType::Revolute)
-            .map(|j| j.name.clone())
-            .collect();
+        let names: Vec<String> = urdf_rs::read_file(
+            wpg_model::resources::urdf_file(c, &robot_config_path("humanoid28")).unwrap(),
+        )
+        .unwrap()
+        .joints
+        .iter()
+        .filter(|j| j.joint_type == urdf_rs::JointType::Revolute)
+        .map(|j| j.name.clone())
+        .collect();
         for n in names {
             c.joints.insert(n, JointOverride { lower: None, upper: None, velocity: Some(0.3) });
         }
