@@ -1,6 +1,7 @@
 //! The `wpg` command line's library: the offline pipeline ([`offline`]), scenario runs
 //! ([`sim`]) and their files ([`record`], [`plots`]), their feasibility ([`feasibility`]), the command script player
-//! ([`script`]), the robot body over the whole-body IK ([`robot`]), the launcher
+//! ([`script`]), the robot body over the whole-body IK ([`robot`]), new robot configs ([`robot_init`]) and
+//! their check ([`robot_check`]), the launcher
 //! ([`compose`], [`launcher`]) and its networked walks ([`walk`]), teleop ([`teleop`]) and
 //! introspection ([`introspect`]).
 
@@ -15,6 +16,8 @@ pub mod plots;
 pub mod python_env;
 pub mod record;
 pub mod robot;
+pub mod robot_check;
+pub mod robot_init;
 pub mod script;
 pub mod sim;
 pub mod teleop;

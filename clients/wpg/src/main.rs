@@ -33,6 +33,9 @@ enum Cmd {
         /// Skip the PNG plots.
         #[arg(long)]
         no_plots: bool,
+        /// Walk this robot config (config/robots/*.toml) instead of the scenario's robot.
+        #[arg(long, value_name = "CONFIG")]
+        robot: Option<PathBuf>,
     },
     /// Start the router and the services of a compose file; with --walk, play a scenario.
     Up(UpArgs),
@@ -109,6 +112,35 @@ enum RobotCmd {
         #[arg(long, default_value = "config/lateral.toml")]
         lateral: PathBuf,
     },
+    /// Propose a robot config for a URDF (frames, sole, a bent-knee home posture solved by the
+    /// IK, IK settings) and print it as commented TOML.
+    Init {
+        /// URDF file, or package://PKG/path resolved through the package search path.
+        urdf: String,
+        /// Write the config to this file instead of printing it (its `urdf` is then relative
+        /// to the file).
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+        /// Robot name (default: the URDF's).
+        #[arg(long)]
+        name: Option<String>,
+        /// CoM height above the soles at home [m] (default: the straight-legged height less
+        /// 6 % of the leg length).
+        #[arg(long, value_name = "M")]
+        com_height: Option<f64>,
+    },
+    /// Load a robot config against its URDF, print its geometry and walk a scenario on it
+    /// through the IK (joints near their limits), or name its problems.
+    Check {
+        /// Robot config (config/robots/*.toml).
+        config: PathBuf,
+        /// Scenario whose commands are walked.
+        #[arg(long, default_value = "config/scenarios/paper_fig10.toml")]
+        scenario: PathBuf,
+        /// Report joints that come closer than this to a position limit [rad or m].
+        #[arg(long, default_value_t = 0.05)]
+        margin: f64,
+    },
 }
 
 fn robot(command: RobotCmd) -> Result<()> {
@@ -119,11 +151,42 @@ fn robot(command: RobotCmd) -> Result<()> {
             print!("{}", wpg::calibrate::toml_section(&c));
             Ok(())
         }
+        RobotCmd::Init { urdf, out, name, com_height } => {
+            let started = std::time::Instant::now();
+            let (path, key) = wpg::robot_init::urdf_and_key(&urdf, out.as_deref())?;
+            let options = wpg::robot_init::InitOptions { name, com_height };
+            let proposal = wpg::robot_init::propose(&path, &key, &options)?;
+            let text = proposal.to_toml();
+            match &out {
+                Some(file) => {
+                    std::fs::write(file, &text)
+                        .with_context(|| format!("writing {}", file.display()))?;
+                    eprintln!("wrote {}", file.display());
+                }
+                None => print!("{text}"),
+            }
+            eprintln!("proposed in {:.2} s", started.elapsed().as_secs_f64());
+            Ok(())
+        }
+        RobotCmd::Check { config, scenario, margin } => {
+            let report = wpg::robot_check::check(&config, &scenario, margin)?;
+            print!("{}", report.describe(&scenario, margin));
+            Ok(())
+        }
     }
 }
 
-fn sim(scenario: PathBuf, out: PathBuf, ik: bool, no_plots: bool) -> Result<()> {
-    let s = Scenario::load(&scenario)?;
+fn sim(
+    scenario: PathBuf,
+    out: PathBuf,
+    ik: bool,
+    no_plots: bool,
+    robot: Option<PathBuf>,
+) -> Result<()> {
+    let mut s = Scenario::load(&scenario)?;
+    if let Some(robot) = &robot {
+        wpg::robot::swap_robot(&mut s, robot)?;
+    }
     let started = std::time::Instant::now();
     let run = wpg::sim::simulate(&s, ik)?;
     let elapsed = started.elapsed();
@@ -132,6 +195,9 @@ fn sim(scenario: PathBuf, out: PathBuf, ik: bool, no_plots: bool) -> Result<()> 
     let ticks = run.references.len();
     let simulated = ticks as f64 * s.stack.gait.dt;
     println!("{}: {}", scenario.display(), s.description);
+    if let Some(robot) = &robot {
+        println!("  robot {} ({})", s.stack.robot.name, robot.display());
+    }
     println!(
         "  {ticks} ticks ({simulated:.2} s simulated) in {:.3} s wall, {:.0}x real time; {} steps landed; final state {}",
         elapsed.as_secs_f64(),
@@ -372,8 +438,8 @@ async fn teleop(
 
 async fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
-        Cmd::Sim { scenario, out, ik, no_plots } => {
-            sim(scenario, out, ik, no_plots).map(|()| ExitCode::SUCCESS)
+        Cmd::Sim { scenario, out, ik, no_plots, robot } => {
+            sim(scenario, out, ik, no_plots, robot).map(|()| ExitCode::SUCCESS)
         }
         Cmd::Up(a) => up(a).await,
         Cmd::Teleop {

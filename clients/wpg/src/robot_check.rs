@@ -1,0 +1,232 @@
+//! `wpg robot check CONFIG`: load a robot config against its URDF and measure it, or name
+//! its exact problems.
+//!
+//! - Problems: a frame, `home` or `joints` entry naming no link / joint of the URDF is
+//!   reported with the closest names the URDF has (all such entries at once), then anything
+//!   else the model refuses (limits, soles not level, …).
+//! - Geometry at home: CoM height above the soles and above the ankles, CoM offset from the
+//!   ankles' midpoint, feet distance, mass, joint count.
+//! - The walk: a scenario (the paper walk by default) on this robot through the whole-body
+//!   IK, offline: the worst feet and CoM tracking errors, ticks the IK did not meet, and the
+//!   joints that come within a margin of a position limit.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use wpg_common::config::{RobotConfig, Scenario, load};
+use wpg_common::msgs::IkStatus;
+use wpg_common::robot::GaitGeometry;
+use wpg_model::RobotModel;
+
+use crate::robot::swap_robot;
+use crate::robot_init::ankles_midpoint;
+use crate::sim::simulate;
+
+/// How many close names a problem lists.
+const CLOSE_NAMES: usize = 4;
+
+/// One joint's closest approach to a position limit during the walk.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NearLimit {
+    pub joint: String,
+    /// Distance to the limit at the closest approach [rad or m].
+    pub distance: f64,
+    /// The joint's position then and the limit it approached [rad or m].
+    pub value: f64,
+    pub limit: f64,
+}
+
+/// The walk through the IK.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WalkCheck {
+    pub ticks: usize,
+    pub landings: usize,
+    /// Worst sole position [m] and orientation [rad] errors and CoM error [m] over the walk.
+    pub feet_position: f64,
+    pub feet_orientation: f64,
+    pub com: f64,
+    /// Ticks whose IK status was not Ok, and the first one's tick and reason.
+    pub not_ok: usize,
+    pub first_not_ok: Option<(u64, String)>,
+    /// Joints within the margin of a limit, closest first.
+    pub near_limits: Vec<NearLimit>,
+}
+
+/// What `check` measured.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckReport {
+    pub mass: f64,
+    pub joint_count: usize,
+    pub geometry: GaitGeometry,
+    pub walk: WalkCheck,
+}
+
+/// The `CLOSE_NAMES` names of `names` most like `wrong`.
+pub fn close_names<'a>(wrong: &str, names: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
+    let wrong = wrong.to_lowercase();
+    let mut scored: Vec<(f64, &str)> =
+        names.map(|n| (strsim::jaro_winkler(&wrong, &n.to_lowercase()), n)).collect();
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(b.1)));
+    scored.into_iter().take(CLOSE_NAMES).map(|(_, n)| n).collect()
+}
+
+/// The entries of `config` that name no link or joint of `urdf`, each with close names.
+fn naming_problems(config: &RobotConfig, urdf: &urdf_rs::Robot) -> Vec<String> {
+    let links = || urdf.links.iter().map(|l| l.name.as_str());
+    let joints = || {
+        urdf.joints
+            .iter()
+            .filter(|j| j.joint_type != urdf_rs::JointType::Fixed)
+            .map(|j| j.name.as_str())
+    };
+    let f = &config.frames;
+    let mut problems = Vec::new();
+    for (role, name) in [
+        ("left_sole", &f.left_sole),
+        ("right_sole", &f.right_sole),
+        ("left_ankle", &f.left_ankle),
+        ("right_ankle", &f.right_ankle),
+        ("waist", &f.waist),
+        ("torso", &f.torso),
+    ] {
+        if !links().any(|l| l == name) {
+            problems.push(format!(
+                "frames.{role} = `{name}` is not a link of the URDF; close link names: {:?}",
+                close_names(name, links())
+            ));
+        }
+    }
+    for (section, keys) in [
+        ("home", config.home.keys().collect::<Vec<_>>()),
+        ("joints", config.joints.keys().collect()),
+    ] {
+        for k in keys {
+            if !joints().any(|j| j == k) {
+                problems.push(format!(
+                    "{section}.{k} names no movable joint of the URDF; close joint names: {:?}",
+                    close_names(k, joints())
+                ));
+            }
+        }
+    }
+    problems
+}
+
+/// Load the robot config at `config_path` against its URDF and measure it, walking
+/// `scenario_path`'s commands through the IK; joints closer than `margin` [rad or m] to a
+/// limit are reported. An error lists the config's problems.
+pub fn check(config_path: &Path, scenario_path: &Path, margin: f64) -> Result<CheckReport> {
+    let config: RobotConfig = load(config_path)?;
+    config.validate(config_path)?;
+    let urdf_path = wpg_model::resources::urdf_file(&config, config_path)?;
+    let urdf = urdf_rs::read_file(&urdf_path)
+        .map_err(|e| anyhow::anyhow!("{}: cannot read the URDF: {e}", urdf_path.display()))?;
+    let problems = naming_problems(&config, &urdf);
+    if !problems.is_empty() {
+        bail!(
+            "{}: {} problem(s) against {}:\n  {}",
+            config_path.display(),
+            problems.len(),
+            urdf_path.display(),
+            problems.join("\n  ")
+        );
+    }
+    let model = RobotModel::from_urdf(&urdf, &config)
+        .with_context(|| format!("{}: the model refuses the config", config_path.display()))?;
+    let mut scenario = Scenario::load(scenario_path)?;
+    swap_robot(&mut scenario, config_path)?;
+    let run = simulate(&scenario, true)
+        .with_context(|| format!("walking {} on this robot", scenario_path.display()))?;
+    let (lo, hi) = (model.position_lower(), model.position_upper());
+    let mut closest: Vec<Option<NearLimit>> = vec![None; model.nq()];
+    let (mut feet_position, mut feet_orientation, mut com) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut not_ok, mut first_not_ok) = (0, None);
+    for j in &run.joints {
+        let e = &j.errors;
+        feet_position = feet_position.max(e.feet_position);
+        feet_orientation = feet_orientation.max(e.feet_orientation);
+        com = com.max(e.com);
+        if let IkStatus::Degraded { reason } | IkStatus::Holding { reason } = &j.status {
+            not_ok += 1;
+            first_not_ok.get_or_insert_with(|| (j.header.tick, reason.clone()));
+        }
+        for (k, &q) in j.q.iter().enumerate() {
+            let (distance, limit) =
+                if q - lo[k] < hi[k] - q { (q - lo[k], lo[k]) } else { (hi[k] - q, hi[k]) };
+            if closest[k].as_ref().is_none_or(|c| distance < c.distance) {
+                closest[k] = Some(NearLimit {
+                    joint: model.joint_names()[k].clone(),
+                    distance,
+                    value: q,
+                    limit,
+                });
+            }
+        }
+    }
+    let mut near_limits: Vec<NearLimit> =
+        closest.into_iter().flatten().filter(|c| c.distance < margin).collect();
+    near_limits.sort_by(|a, b| a.distance.total_cmp(&b.distance));
+    Ok(CheckReport {
+        mass: model.mass(),
+        joint_count: model.nq(),
+        geometry: model.gait_geometry(),
+        walk: WalkCheck {
+            ticks: run.joints.len(),
+            landings: run.landings.len(),
+            feet_position,
+            feet_orientation,
+            com,
+            not_ok,
+            first_not_ok,
+            near_limits,
+        },
+    })
+}
+
+impl CheckReport {
+    /// The report as `wpg robot check` prints it; `margin` as passed to [`check`].
+    pub fn describe(&self, scenario: &Path, margin: f64) -> String {
+        let g = &self.geometry;
+        let mid = ankles_midpoint(g);
+        let w = &self.walk;
+        let mut s = format!(
+            "mass {:.2} kg, {} joints\n\
+             CoM at home: {:.4} m above the soles, {:.4} m above the ankles, {:+.4} / {:+.4} m \
+             from the ankles' midpoint (x / y)\n\
+             feet {:.4} m apart; sole {:.4} x {:.4} m\n\
+             {}: {} ticks through the IK, {} steps landed; worst errors: feet {:.1e} m / {:.1e} \
+             rad, CoM {:.1e} m; {} tick(s) not Ok\n",
+            self.mass,
+            self.joint_count,
+            g.h_com(),
+            g.h_sag(),
+            g.home_com[0] - mid[0],
+            g.home_com[1] - mid[1],
+            g.home_feet_distance(),
+            g.sole_length,
+            g.sole_width,
+            scenario.display(),
+            w.ticks,
+            w.landings,
+            w.feet_position,
+            w.feet_orientation,
+            w.com,
+            w.not_ok
+        );
+        if let Some((tick, reason)) = &w.first_not_ok {
+            s.push_str(&format!("first tick not Ok: {tick}: {reason}\n"));
+        }
+        if w.near_limits.is_empty() {
+            s.push_str(&format!("no joint comes within {margin} of a position limit\n"));
+        } else {
+            s.push_str(&format!("joints within {margin} of a position limit:\n"));
+            for n in &w.near_limits {
+                s.push_str(&format!(
+                    "  {}: {:.4} from its limit {:.4} (at {:.4})\n",
+                    n.joint, n.distance, n.limit, n.value
+                ));
+            }
+        }
+        s
+    }
+}
