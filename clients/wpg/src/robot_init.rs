@@ -531,7 +531,9 @@ pub fn propose(urdf_path: &Path, urdf_key: &Path, options: &InitOptions) -> Resu
             foot.y
         );
     }
-    let (length, width) = (length.min(r_length), width.min(r_width));
+    // To 0.1 mm, so that the printed value is the config's.
+    let mm10 = |v: f64| (v * 1e4).round() / 1e4;
+    let (length, width) = (mm10(length.min(r_length)), mm10(width.min(r_width)));
 
     // The seed: legs bent a little, everything else at 0 or just inside its limits.
     let leg_joints: Vec<usize> =
@@ -819,9 +821,9 @@ impl Proposal {
             w,
             "[sole]\n\
              # Heel-to-toe length l of the sole's contact rectangle (eq. 19) [m].\n\
-             length_m = {:.4}\n\
+             length_m = {}\n\
              # Width of the sole's contact rectangle [m].\n\
-             width_m = {:.4}\n",
+             width_m = {}\n",
             c.sole.length_m, c.sole.width_m
         );
         comment(

@@ -1,0 +1,264 @@
+//! New robots (issue 13, items 4-5): `wpg robot init` on every URDF the project ships
+//! (humanoid28, strider31) or installs (Talos of `example-robot-data`), its config's paper walk
+//! through the IK; `wpg robot check` naming a wrong frame; the shipped Talos config walked
+//! through the IK. Talos comes from the package search path (`WPG_PACKAGE_PATH`, which
+//! tests/run points at its test environment's `example-robot-data`): without it the Talos
+//! tests say so and pass, unless `WPG_REQUIRE_LIVE=1`, which makes them fail.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use wpg::robot::swap_robot;
+use wpg::robot_check::check;
+use wpg::robot_init::{InitOptions, ankles_midpoint, propose, urdf_and_key};
+use wpg::sim::{ScenarioRun, simulate};
+use wpg_common::config::{RobotConfig, Scenario, load};
+use wpg_model::RobotModel;
+use wpg_model::resources::{SearchPath, resolve};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// `package://` URI of a Talos URDF of example-robot-data.
+fn talos_uri(file: &str) -> String {
+    format!("package://example-robot-data/robots/talos_data/robots/{file}")
+}
+
+/// Whether `uri` resolves; if not, fail under `WPG_REQUIRE_LIVE=1`, else say why and skip.
+fn installed(uri: &str) -> bool {
+    match resolve(uri, Path::new("."), &SearchPath::from_env(Vec::new())) {
+        Ok(_) => true,
+        Err(e) => {
+            let why =
+                format!("{e} (tests/run installs example-robot-data and sets WPG_PACKAGE_PATH)");
+            if std::env::var("WPG_REQUIRE_LIVE").as_deref() == Ok("1") {
+                panic!("{why}");
+            }
+            eprintln!("skipped: {why}");
+            false
+        }
+    }
+}
+
+/// The paper walk with the robot config at `robot`, through the IK.
+fn paper_walk(robot: &Path) -> (Scenario, ScenarioRun) {
+    let mut s = Scenario::load(&root().join("config/scenarios/paper_fig10.toml")).unwrap();
+    swap_robot(&mut s, robot).unwrap_or_else(|e| panic!("{e:#}"));
+    let run = simulate(&s, true).unwrap_or_else(|e| panic!("{}: {e:#}", robot.display()));
+    (s, run)
+}
+
+/// Worst feet position [m], orientation [rad] and CoM [m] errors, after checking every joint
+/// against its position and velocity limits at every tick.
+fn worst_errors(model: &RobotModel, run: &ScenarioRun) -> [f64; 3] {
+    let (lo, hi, vmax) = (model.position_lower(), model.position_upper(), model.velocity_limit());
+    let mut worst = [0.0f64; 3];
+    for j in &run.joints {
+        let e = &j.errors;
+        worst =
+            [worst[0].max(e.feet_position), worst[1].max(e.feet_orientation), worst[2].max(e.com)];
+        for (k, (&q, &v)) in j.q.iter().zip(&j.q_vel).enumerate() {
+            let name = &model.joint_names()[k];
+            assert!(lo[k] <= q && q <= hi[k], "tick {}: {name} = {q}", j.header.tick);
+            assert!(v.abs() <= vmax[k], "tick {}: {name} at {v} rad/s", j.header.tick);
+        }
+    }
+    worst
+}
+
+/// `init` on `urdf` (a path or URI), written next to a scratch config: it loads as written,
+/// stands the CoM over the ankles at the height it chose, and its paper walk through the IK
+/// tracks the feet within 1e-6 m / 1e-6 rad at every tick within the joint limits. Returns the
+/// config's path.
+fn init_and_walk(urdf: &str, label: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("robot-init");
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join(format!("{label}.toml"));
+    let started = Instant::now();
+    let (path, key) = urdf_and_key(urdf, Some(&out)).unwrap_or_else(|e| panic!("{e:#}"));
+    let proposal =
+        propose(&path, &key, &InitOptions::default()).unwrap_or_else(|e| panic!("{label}: {e:#}"));
+    let text = proposal.to_toml();
+    let took = started.elapsed();
+    std::fs::write(&out, &text).unwrap();
+    let config: RobotConfig = load(&out).unwrap_or_else(|e| panic!("{label}: {e}\n{text}"));
+    assert_eq!(config, proposal.config, "{label}: the printed config is not the proposal");
+    for line in text.lines() {
+        assert!(line.chars().count() <= 100, "{label}: line too long: {line}");
+    }
+
+    let model = RobotModel::load(&config, &out).unwrap_or_else(|e| panic!("{label}: {e}"));
+    let g = model.gait_geometry();
+    let mid = ankles_midpoint(&g);
+    assert!((g.h_com() - proposal.com_height).abs() < 1e-6, "{label}: h_com {}", g.h_com());
+    assert!(
+        (g.home_com[0] - mid[0]).hypot(g.home_com[1] - mid[1]) < 1e-6,
+        "{label}: CoM {:?} not over the ankles {mid:?}",
+        g.home_com
+    );
+    let knees = &proposal.legs.map(|l| model.home()[model.joint_index(&l.pitch[1]).unwrap()]);
+    assert!(knees.iter().all(|k| k.abs() > 0.3), "{label}: knees {knees:?} barely bent");
+
+    let (_, run) = paper_walk(&out);
+    assert_eq!(run.landings.len(), 32, "{label}");
+    let worst = worst_errors(&model, &run);
+    assert!(worst[0] < 1e-6 && worst[1] < 1e-6, "{label}: feet {worst:?}");
+    println!(
+        "{label}: init {:.3} s; {} joints, {:.2} kg, sole {} x {} m, CoM {:.4} m above the soles; \
+         paper walk: feet {:.1e} m / {:.1e} rad, CoM {:.1e} m",
+        took.as_secs_f64(),
+        model.nq(),
+        model.mass(),
+        config.sole.length_m,
+        config.sole.width_m,
+        g.h_com(),
+        worst[0],
+        worst[1],
+        worst[2]
+    );
+    out
+}
+
+/// The shipped config of `robot` and the one `init` proposes for its URDF agree on what the
+/// URDF fixes: the frames (the ankles in position: init names the foot link) and the sole,
+/// which is the generator's sole box.
+fn agrees_with_shipped(robot: &str) {
+    let urdf = root().join(format!("models/{robot}/{robot}.urdf"));
+    let out = init_and_walk(urdf.to_str().unwrap(), robot);
+    let shipped_path = root().join(format!("config/robots/{robot}.toml"));
+    let shipped: RobotConfig = load(&shipped_path).unwrap();
+    let proposed: RobotConfig = load(&out).unwrap();
+    let (s, p) = (&shipped.frames, &proposed.frames);
+    assert_eq!(
+        [&s.left_sole, &s.right_sole, &s.waist, &s.torso],
+        [&p.left_sole, &p.right_sole, &p.waist, &p.torso],
+        "{robot}"
+    );
+    assert_eq!(shipped.sole, proposed.sole, "{robot}");
+    let ankles = |c: &RobotConfig, path: &Path| {
+        let g = RobotModel::load(c, path).unwrap().gait_geometry();
+        [g.l_ankle_in_sole, g.r_ankle_in_sole]
+    };
+    let (a, b) = (ankles(&shipped, &shipped_path), ankles(&proposed, &out));
+    for (x, y) in a.iter().flatten().zip(b.iter().flatten()) {
+        assert!((x - y).abs() < 1e-9, "{robot}: ankles {a:?} vs {b:?}");
+    }
+}
+
+#[test]
+fn init_on_humanoid28_walks_and_agrees_with_its_shipped_config() {
+    agrees_with_shipped("humanoid28");
+}
+
+#[test]
+fn init_on_strider31_walks_and_agrees_with_its_shipped_config() {
+    agrees_with_shipped("strider31");
+}
+
+#[test]
+fn init_on_talos_reduced_measures_its_mesh_sole_and_walks() {
+    let uri = talos_uri("talos_reduced.urdf");
+    if !installed(&uri) {
+        return;
+    }
+    let out = init_and_walk(&uri, "talos_reduced");
+    let c: RobotConfig = load(&out).unwrap();
+    assert_eq!(
+        [c.frames.left_sole.as_str(), &c.frames.left_ankle, &c.frames.waist, &c.frames.torso],
+        ["left_sole_link", "leg_left_6_link", "base_link", "torso_2_link"]
+    );
+    // The foot's collision mesh spans about 0.221 x 0.134 m (its box twin,
+    // talos_reduced_box.urdf, has a 0.21 x 0.13 m foot box); the centred rectangle is cut at
+    // the toe, 0.1046 m ahead of the sole frame.
+    assert!((c.sole.length_m - 0.2091).abs() < 2e-4 && (c.sole.width_m - 0.1344).abs() < 2e-4);
+}
+
+#[test]
+fn init_on_talos_box_measures_its_foot_box() {
+    let uri = talos_uri("talos_reduced_box.urdf");
+    if !installed(&uri) {
+        return;
+    }
+    let out = init_and_walk(&uri, "talos_reduced_box");
+    let c: RobotConfig = load(&out).unwrap();
+    let urdf = std::fs::read_to_string(
+        resolve(&uri, Path::new("."), &SearchPath::from_env(Vec::new())).unwrap(),
+    )
+    .unwrap();
+    // The box of the left foot as the URDF states it.
+    let at = urdf.find("<link name=\"leg_left_6_link\"").unwrap();
+    let size = &urdf[at..][urdf[at..].find("<box size=\"").unwrap() + 11..];
+    let size: Vec<f64> =
+        size[..size.find('"').unwrap()].split_whitespace().map(|v| v.parse().unwrap()).collect();
+    assert!(
+        (c.sole.length_m - size[0]).abs() < 1e-4 && (c.sole.width_m - size[1]).abs() < 1e-4,
+        "sole {:?} vs box {size:?}",
+        c.sole
+    );
+}
+
+#[test]
+fn check_names_a_wrong_frame_and_close_link_names() {
+    let path = root().join("config/robots/humanoid28.toml");
+    let mut table: toml::Table = std::fs::read_to_string(&path).unwrap().parse().unwrap();
+    let urdf = root().join("models/humanoid28/humanoid28.urdf").canonicalize().unwrap();
+    table.insert("urdf".into(), urdf.to_str().unwrap().into());
+    let frames = table["frames"].as_table_mut().unwrap();
+    frames.insert("left_sole".into(), "l_soel".into());
+    frames.insert("torso".into(), "Torso".into());
+    table["home"].as_table_mut().unwrap().insert("LKneeSagg".into(), 0.7.into());
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("robot-check");
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("misnamed.toml");
+    std::fs::write(&bad, toml::to_string(&table).unwrap()).unwrap();
+    let scenario = root().join("config/scenarios/paper_fig10.toml");
+    let err = format!("{:#}", check(&bad, &scenario, 0.05).unwrap_err());
+    println!("{err}");
+    assert!(err.contains("3 problem(s)"), "{err}");
+    let line = |needle: &str| {
+        err.lines().find(|l| l.contains(needle)).unwrap_or_else(|| panic!("{err}")).to_owned()
+    };
+    let sole = line("frames.left_sole = `l_soel`");
+    assert!(sole.contains("is not a link of the URDF") && sole.contains("\"l_sole\""), "{sole}");
+    assert!(line("frames.torso = `Torso`").contains("\"torso\""), "{err}");
+    assert!(line("home.LKneeSagg").contains("\"LKneeSag\""), "{err}");
+
+    // The shipped config passes, with its measured geometry.
+    let report = check(&path, &scenario, 0.05).unwrap_or_else(|e| panic!("{e:#}"));
+    assert_eq!(report.joint_count, 28);
+    assert!((report.geometry.h_com() - 0.8858).abs() < 1e-4);
+    assert_eq!(report.walk.landings, 32);
+    assert_eq!(report.walk.not_ok, 0);
+}
+
+/// The shipped Talos config on the paper walk through the IK: feet within 1e-6 m / rad and
+/// the CoM within 0.1 mm at every tick, no joint outside its position limits or above its
+/// velocity limit (the Python client's test_talos.py checks the same walk with Pinocchio's
+/// forward kinematics).
+#[test]
+fn shipped_talos_config_walks_the_paper_walk_through_the_ik() {
+    if !installed(&talos_uri("talos_reduced.urdf")) {
+        return;
+    }
+    let path = root().join("config/robots/talos.toml");
+    let config: RobotConfig = load(&path).unwrap();
+    let model = RobotModel::load(&config, &path).unwrap_or_else(|e| panic!("{e}"));
+    // example_robot_data.load("talos") in Pinocchio: 90.27 kg, 32 joints besides the free-flyer.
+    assert_eq!(model.nq(), 32);
+    assert!((model.mass() - 90.272).abs() < 1e-3, "{}", model.mass());
+    let (_, run) = paper_walk(&path);
+    assert_eq!(run.landings.len(), 32);
+    let worst = worst_errors(&model, &run);
+    assert!(worst[0] < 1e-6 && worst[1] < 1e-6 && worst[2] < 1e-4, "{worst:?}");
+    let degraded = run.joints.iter().filter(|j| j.status != wpg_common::msgs::IkStatus::Ok);
+    println!(
+        "talos: paper walk over {} ticks: feet {:.1e} m / {:.1e} rad, CoM {:.1e} m; {} ticks \
+         not Ok",
+        run.joints.len(),
+        worst[0],
+        worst[1],
+        worst[2],
+        degraded.count()
+    );
+}
