@@ -142,18 +142,21 @@ impl CentroidalModel {
         urdf: &urdf_rs::Robot,
     ) -> Result<CentroidalModel, CentroidalError> {
         let nb = model.bodies.len();
-        if urdf.links.len() != model.frames.len() {
+        // The dropped `world` link (module `model`) has no mass and is no frame.
+        let model_links =
+            || urdf.links.iter().filter(|l| model.world_link.as_ref() != Some(&l.name));
+        if model_links().count() != model.frames.len() {
             return Err(CentroidalError::ModelMismatch {
                 detail: format!(
                     "the URDF has {} links, the model {} frames",
-                    urdf.links.len(),
+                    model_links().count(),
                     model.frames.len()
                 ),
             });
         }
         // Each link's mass, CoM in its body frame and inertia in the body axes about that CoM.
         let mut links = Vec::with_capacity(urdf.links.len());
-        for link in &urdf.links {
+        for link in model_links() {
             let id = model
                 .frame_id(&link.name)
                 .ok_or_else(|| CentroidalError::UnknownLink { link: link.name.clone() })?;

@@ -11,6 +11,9 @@
 //! A frame Jacobian J (6 × (6 + n)) maps `v` to the frame's twist `[ṗ; ω]`: the linear
 //! velocity of the frame's origin and its angular velocity, both in world axes (Pinocchio's
 //! `LOCAL_WORLD_ALIGNED`). The CoM Jacobian (3 × (6 + n)) maps `v` to ċ in world.
+//! With mimic joints every Jacobian has the mimic columns folded into their masters'
+//! ([`RobotModel::fold_mimic_columns`]): it maps the independent velocities (a mimic joint's
+//! entry of `v` is ignored), exact for any motion that keeps the mimic relation.
 //! [`integrate`] is the matching exponential map.
 
 use nalgebra::{Isometry3, Matrix3xX, Matrix6xX, Translation3, UnitQuaternion, Vector3};
@@ -130,6 +133,7 @@ impl KinematicsData {
             }
             b = parent;
         }
+        model.fold_mimic_columns(j);
     }
 
     /// The CoM Jacobian (3 × (6 + n)) into `j`, overwritten.
@@ -163,6 +167,7 @@ impl KinematicsData {
             } / model.mass;
             j.fixed_view_mut::<3, 1>(0, 6 + b - 1).copy_from(&col);
         }
+        model.fold_mimic_columns(j);
     }
 }
 

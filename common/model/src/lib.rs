@@ -52,6 +52,6 @@ pub use centroidal::{
     ZmpSettings, whole_body_zmp, zmp_from_momentum_rate,
 };
 pub use kinematics::{KinematicsData, integrate};
-pub use model::{CentroidalModel, FrameId, ModelError, RobotModel, TaskFrames};
+pub use model::{CentroidalModel, FrameId, Mimic, ModelError, Notice, RobotModel, TaskFrames};
 pub use momentum::MomentumJacobian;
 pub use spatial::{log_so3, quat_from_xyzw, quat_to_xyzw, scale_rotation};

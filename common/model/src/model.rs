@@ -4,7 +4,12 @@
 //! split).
 //!
 //! - Bodies: the root link is body 0 (the floating base); every revolute, continuous or
-//!   prismatic joint starts a new body. Fixed joints are merged into their parent body: their
+//!   prismatic joint starts a new body. A root link without mass or geometry joined to the
+//!   rest by a `floating` joint (the `world` link of robot description packages) is dropped:
+//!   the floating base is that joint's child (a [`Notice`] says so). A root link named `world`
+//!   joined by any other joint (a fixed-base robot), a `floating` joint anywhere else, and
+//!   `planar` and `spherical` joints are refused: the walking robot needs a free 6-D base and
+//!   1-DoF joints. Fixed joints are merged into their parent body: their
 //!   links stay queryable as frames ([`RobotModel::frame_id`]) and their masses are added to the
 //!   body they are welded to.
 //! - Joint order (the index of `q`): depth-first over the tree from the root, children in
@@ -12,7 +17,14 @@
 //! - Limits: position and velocity limits from the URDF `<limit>`, replaced key by key by
 //!   `RobotConfig::joints`; every movable joint needs a velocity limit, and every revolute or
 //!   prismatic one a position range (continuous joints have none).
-//! - Mimic tags are ignored: such a joint is an independent DoF held by the posture task.
+//! - Mimic joints (`<mimic joint=… multiplier=… offset=…>`): q_mimic = multiplier·q_master +
+//!   offset, chains resolved to their first non-mimic master ([`Mimic`]). The mimic joint
+//!   stays in `q` (every URDF joint is published and servoed) but is no DoF: the Jacobians
+//!   fold its column into the master's, [`RobotModel::apply_mimic`] sets it from the master,
+//!   the master's position range and velocity limit are narrowed to what the mimic's limits
+//!   allow through the relation, and the home posture of a mimic joint is its mimic value.
+//! - Geometry (`<visual>`, `<collision>`) is not read: the model is kinematics and inertias
+//!   only; meshes left out are counted in a [`Notice`].
 //!
 //! This module reads the URDF's tree and the config and needs no kinematics. The methods
 //! that do are defined after the modules they need: the base placement at home and
@@ -51,10 +63,16 @@ pub enum ModelError {
     SeveralRoots { roots: Vec<String> },
     #[error("link `{link}` is not connected to the root link (a kinematic loop)")]
     Disconnected { link: String },
+    #[error("joint `{joint}` has unsupported type `{kind}`: {reason}")]
+    UnsupportedJoint { joint: String, kind: String, reason: String },
     #[error(
-        "joint `{joint}` has unsupported type `{kind}` (revolute, continuous, prismatic, fixed)"
+        "joint `{joint}` ({kind}) attaches the robot to the root link `{link}`, a fixed base: \
+         the walking robot needs a free base (make the joint `floating`, or remove `{link}` \
+         and the joint)"
     )]
-    UnsupportedJoint { joint: String, kind: String },
+    FixedBase { joint: String, kind: String, link: String },
+    #[error("joint `{joint}` mimics `{master}`: {reason}")]
+    BadMimic { joint: String, master: String, reason: String },
     #[error("joint `{joint}` has a zero or non-finite axis")]
     BadAxis { joint: String },
     #[error(
@@ -81,6 +99,51 @@ pub enum ModelError {
     NoMass,
     #[error("soles not flat and level at home: {detail}")]
     SolesNotLevel { detail: String },
+}
+
+/// Something the loader did that the user should know, which is not an error (binaries print
+/// [`RobotModel::notices`]; the library does not).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Notice {
+    /// Mesh geometry of `<visual>` and `<collision>` elements was not loaded.
+    MeshesNotLoaded { count: usize },
+    /// The root link `link`, without mass or geometry, was dropped with its `floating` joint
+    /// `joint`: the floating base is `base`.
+    WorldLinkDropped { link: String, joint: String, base: String },
+}
+
+impl std::fmt::Display for Notice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Notice::MeshesNotLoaded { count } => {
+                write!(f, "{count} visual/collision meshes not loaded (kinematics only)")
+            }
+            Notice::WorldLinkDropped { link, joint, base } => write!(
+                f,
+                "root link `{link}` and its floating joint `{joint}` dropped: the floating base \
+                 is `{base}`"
+            ),
+        }
+    }
+}
+
+/// A mimic joint: q[joint] = multiplier·q[master] + offset, `master` not itself a mimic (chains
+/// are composed). Indices into `q`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Mimic {
+    pub joint: usize,
+    pub master: usize,
+    /// [-] (rad/rad, m/m, or m/rad between a prismatic and a revolute joint).
+    pub multiplier: f64,
+    /// [rad or m].
+    pub offset: f64,
+}
+
+impl Mimic {
+    /// The mimic joint's position for the master's `q_master`.
+    pub fn value(&self, q_master: f64) -> f64 {
+        self.multiplier * q_master + self.offset
+    }
 }
 
 /// Index of a frame (a URDF link) of a [`RobotModel`].
@@ -145,6 +208,10 @@ pub struct RobotModel {
     velocity: Vec<f64>,
     home: Vec<f64>,
     task_frames: TaskFrames,
+    mimics: Vec<Mimic>,
+    notices: Vec<Notice>,
+    /// The dropped root link (`world`), if any: a URDF link that is no frame.
+    pub(crate) world_link: Option<String>,
     pub(crate) sole_length: f64,
     pub(crate) sole_width: f64,
     pub(crate) mass: f64,
@@ -169,6 +236,12 @@ pub struct CentroidalModel {
     pub(crate) t_frame_body: Vec<Isometry3<f64>>,
 }
 
+/// How far `home.{joint}` of a mimic joint may be from its mimic value [rad or m].
+const MIMIC_HOME_TOLERANCE: f64 = 1e-9;
+
+/// Narrowest position range a mimic joint may leave its master [rad or m].
+const MIMIC_MIN_RANGE: f64 = 1e-9;
+
 /// Limits of one joint after the robot config's overrides.
 struct Limits {
     lower: f64,
@@ -187,7 +260,28 @@ impl RobotModel {
         let tree = Tree::new(urdf)?;
         let mut model = tree.build(urdf)?;
         model.name = config.name.clone();
+        if let Some((link, joint)) = &tree.world {
+            model.world_link = Some(link.clone());
+            let base = urdf.links[tree.root].name.clone();
+            model.notices.push(Notice::WorldLinkDropped {
+                link: link.clone(),
+                joint: joint.clone(),
+                base,
+            });
+        }
+        let meshes = urdf
+            .links
+            .iter()
+            .flat_map(|l| {
+                l.visual.iter().map(|v| &v.geometry).chain(l.collision.iter().map(|c| &c.geometry))
+            })
+            .filter(|g| matches!(g, urdf_rs::Geometry::Mesh { .. }))
+            .count();
+        if meshes > 0 {
+            model.notices.push(Notice::MeshesNotLoaded { count: meshes });
+        }
         model.apply_limits(urdf, config)?;
+        model.resolve_mimics(urdf)?;
         model.apply_home(config)?;
         model.task_frames = model.resolve_task_frames(config)?;
         model.sole_length = config.sole.length_m;
@@ -225,7 +319,45 @@ impl RobotModel {
         self.joint_names.iter().position(|n| n == name)
     }
 
-    /// Lower position limits [rad or m] (−∞ for continuous joints).
+    /// What the loader did that is no error but worth telling (see [`Notice`]).
+    pub fn notices(&self) -> &[Notice] {
+        &self.notices
+    }
+
+    /// The mimic joints, in joint order.
+    pub fn mimics(&self) -> &[Mimic] {
+        &self.mimics
+    }
+
+    /// The mimic relation of joint `j`, if it is a mimic joint.
+    pub fn mimic_of(&self, j: usize) -> Option<&Mimic> {
+        self.mimics.iter().find(|m| m.joint == j)
+    }
+
+    /// Set every mimic joint of `q` from its master.
+    pub fn apply_mimic(&self, q: &mut [f64]) {
+        for m in &self.mimics {
+            q[m.joint] = m.value(q[m.master]);
+        }
+    }
+
+    /// Fold the mimic joints' columns of a Jacobian (nv columns, joint j at column 6 + j) into
+    /// their masters' (col_master += multiplier·col_mimic, col_mimic = 0): the Jacobian of the
+    /// independent coordinates, exact for velocities that keep the mimic relation.
+    pub fn fold_mimic_columns<R: nalgebra::Dim, S: nalgebra::StorageMut<f64, R, nalgebra::Dyn>>(
+        &self,
+        j: &mut nalgebra::Matrix<f64, R, nalgebra::Dyn, S>,
+    ) {
+        for m in &self.mimics {
+            for r in 0..j.nrows() {
+                let v = std::mem::take(&mut j[(r, 6 + m.joint)]);
+                j[(r, 6 + m.master)] += m.multiplier * v;
+            }
+        }
+    }
+
+    /// Lower position limits [rad or m] (−∞ for continuous joints); a mimic joint's master is
+    /// narrowed to what the mimic's limits allow.
     pub fn position_lower(&self) -> &[f64] {
         &self.lower
     }
@@ -235,12 +367,14 @@ impl RobotModel {
         &self.upper
     }
 
-    /// Velocity limits [rad/s or m/s], all finite and positive.
+    /// Velocity limits [rad/s or m/s], all finite and positive; a mimic joint's master is held
+    /// to what the mimic's limit allows (v_mimic / |multiplier|).
     pub fn velocity_limit(&self) -> &[f64] {
         &self.velocity
     }
 
-    /// The home (walking) posture `RobotConfig::home` [rad or m]; unlisted joints at 0.
+    /// The home (walking) posture `RobotConfig::home` [rad or m]; unlisted joints at 0, mimic
+    /// joints at their mimic value.
     pub fn home(&self) -> &[f64] {
         &self.home
     }
@@ -305,6 +439,23 @@ impl RobotModel {
                 .ok_or_else(|| ModelError::UnknownJoint { section: "home", joint: name.clone() })?;
             self.home[i] = value;
         }
+        for m in &self.mimics {
+            let value = m.value(self.home[m.master]);
+            let name = &self.joint_names[m.joint];
+            if let Some(&given) = config.home.get(name) {
+                if (given - value).abs() > MIMIC_HOME_TOLERANCE {
+                    return Err(ModelError::BadMimic {
+                        joint: name.clone(),
+                        master: self.joint_names[m.master].clone(),
+                        reason: format!(
+                            "`home.{name}` = {given} contradicts its mimic value {value} \
+                             (leave it out: it follows its master)"
+                        ),
+                    });
+                }
+            }
+            self.home[m.joint] = value;
+        }
         for (i, name) in self.joint_names.iter().enumerate() {
             let (value, lower, upper) = (self.home[i], self.lower[i], self.upper[i]);
             if !(lower..=upper).contains(&value) {
@@ -316,6 +467,128 @@ impl RobotModel {
                 });
             }
         }
+        Ok(())
+    }
+
+    /// Read the `<mimic>` tags: compose chains to their first non-mimic master, refuse what
+    /// cannot be a mimic relation, and narrow each master's limits to what its mimics allow.
+    fn resolve_mimics(&mut self, urdf: &urdf_rs::Robot) -> Result<(), ModelError> {
+        let joint = |name: &str| urdf.joints.iter().find(|j| j.name == name);
+        let bad = |joint: &str, master: &str, reason: String| ModelError::BadMimic {
+            joint: joint.to_owned(),
+            master: master.to_owned(),
+            reason,
+        };
+        for j in &urdf.joints {
+            if let (Some(m), urdf_rs::JointType::Fixed) = (&j.mimic, &j.joint_type) {
+                return Err(bad(
+                    &j.name,
+                    &m.joint,
+                    "a fixed joint has no position to mimic".into(),
+                ));
+            }
+        }
+        self.mimics.clear();
+        for (index, name) in self.joint_names.iter().enumerate() {
+            let Some(tag) = joint(name).and_then(|j| j.mimic.as_ref()) else { continue };
+            let (mut multiplier, mut offset) = (1.0, 0.0);
+            let mut current = name.as_str();
+            let mut tag = tag;
+            let mut steps = 0;
+            // Walk the chain name → master → …; a chain longer than the joint count is a loop.
+            let master = loop {
+                let (k, o) = (tag.multiplier.unwrap_or(1.0), tag.offset.unwrap_or(0.0));
+                if !(k.is_finite() && o.is_finite()) {
+                    return Err(bad(
+                        current,
+                        &tag.joint,
+                        format!("multiplier {k} and offset {o} must be finite"),
+                    ));
+                }
+                // q_current = k·q_next + o, and q_name = multiplier·q_current + offset.
+                offset += multiplier * o;
+                multiplier *= k;
+                let next = tag.joint.as_str();
+                let Some(master) = joint(next) else {
+                    return Err(bad(current, next, "the URDF has no such joint".into()));
+                };
+                let Some(m_index) = self.joint_index(next) else {
+                    return Err(bad(
+                        current,
+                        next,
+                        format!(
+                            "`{next}` is a {} joint, which has no position",
+                            format!("{:?}", master.joint_type).to_lowercase()
+                        ),
+                    ));
+                };
+                steps += 1;
+                if m_index == index || steps > self.joint_names.len() {
+                    return Err(bad(current, next, "the mimic chain is a loop".into()));
+                }
+                match &master.mimic {
+                    None => break m_index,
+                    Some(t) => {
+                        current = next;
+                        tag = t;
+                    }
+                }
+            };
+            self.mimics.push(Mimic { joint: index, master, multiplier, offset });
+        }
+        for m in self.mimics.clone() {
+            self.narrow_master(&m)?;
+        }
+        Ok(())
+    }
+
+    /// Intersect the master's position range and velocity limit with those of mimic `m`
+    /// mapped through the relation, so that any master position in range keeps the mimic in
+    /// its own.
+    fn narrow_master(&mut self, m: &Mimic) -> Result<(), ModelError> {
+        let (j, k) = (m.joint, m.master);
+        let (lo_m, hi_m) = (self.lower[j], self.upper[j]);
+        let bad = |reason: String| ModelError::BadMimic {
+            joint: self.joint_names[j].clone(),
+            master: self.joint_names[k].clone(),
+            reason,
+        };
+        if m.multiplier == 0.0 {
+            if !(lo_m..=hi_m).contains(&m.offset) {
+                return Err(bad(format!(
+                    "multiplier 0 holds it at {} outside its limits [{lo_m}, {hi_m}]",
+                    m.offset
+                )));
+            }
+            return Ok(());
+        }
+        let (a, b) = ((lo_m - m.offset) / m.multiplier, (hi_m - m.offset) / m.multiplier);
+        let (mapped_lo, mapped_hi) = if m.multiplier > 0.0 { (a, b) } else { (b, a) };
+        let inside = |q: f64| (lo_m..=hi_m).contains(&m.value(q));
+        let mut lower = self.lower[k].max(mapped_lo);
+        let mut upper = self.upper[k].min(mapped_hi);
+        // Rounding of the division: step each bound inward (by about one rounding) until its
+        // mimic value is in range.
+        let ulp = |x: f64| f64::EPSILON * x.abs().max(1.0);
+        for _ in 0..4 {
+            if lower.is_finite() && !inside(lower) {
+                lower += ulp(lower);
+            }
+            if upper.is_finite() && !inside(upper) {
+                upper -= ulp(upper);
+            }
+        }
+        let range = upper - lower;
+        let outside = |q: f64| q.is_finite() && !inside(q);
+        if range.is_nan() || range <= MIMIC_MIN_RANGE || outside(lower) || outside(upper) {
+            return Err(bad(format!(
+                "its limits [{lo_m}, {hi_m}] leave `{}` no range within [{}, {}]",
+                self.joint_names[k], self.lower[k], self.upper[k]
+            )));
+        }
+        self.lower[k] = lower;
+        self.upper[k] = upper;
+        self.velocity[k] = self.velocity[k].min(self.velocity[j] / m.multiplier.abs());
         Ok(())
     }
 
@@ -371,7 +644,10 @@ struct Tree<'a> {
     link_index: BTreeMap<&'a str, usize>,
     /// Joints (URDF indices) whose parent is each link, in URDF order.
     children: Vec<Vec<usize>>,
+    /// The floating base's link.
     root: usize,
+    /// The dropped `world` link and its floating joint, if the URDF has them.
+    world: Option<(String, String)>,
 }
 
 impl<'a> Tree<'a> {
@@ -422,7 +698,7 @@ impl<'a> Tree<'a> {
                 });
             }
         };
-        let tree = Tree { urdf, link_index, children, root };
+        let mut tree = Tree { urdf, link_index, children, root, world: None };
         let mut reached = vec![false; urdf.links.len()];
         let mut stack = vec![root];
         while let Some(link) = stack.pop() {
@@ -432,7 +708,48 @@ impl<'a> Tree<'a> {
         if let Some(i) = reached.iter().position(|r| !r) {
             return Err(ModelError::Disconnected { link: urdf.links[i].name.clone() });
         }
+        tree.find_floating_base()?;
         Ok(tree)
+    }
+
+    /// Drop a root `world` link joined by a `floating` joint (module doc); refuse a root
+    /// `world` link with any other joint, a fixed base.
+    fn find_floating_base(&mut self) -> Result<(), ModelError> {
+        let link = &self.urdf.links[self.root];
+        let joints = &self.children[self.root];
+        let floating = joints
+            .iter()
+            .find(|&&j| self.urdf.joints[j].joint_type == urdf_rs::JointType::Floating);
+        if let Some(&j) = floating {
+            let joint = &self.urdf.joints[j];
+            let empty = link.inertial.mass.value == 0.0
+                && link.visual.is_empty()
+                && link.collision.is_empty();
+            if !empty || joints.len() != 1 {
+                return Err(ModelError::UnsupportedJoint {
+                    joint: joint.name.clone(),
+                    kind: "floating".into(),
+                    reason: format!(
+                        "a floating joint is the floating base only from a root link without \
+                         mass, geometry or other joints, and root link `{}` has {}",
+                        link.name,
+                        if empty { "other joints" } else { "mass or geometry" }
+                    ),
+                });
+            }
+            self.world = Some((link.name.clone(), joint.name.clone()));
+            self.root = self.child_of(j);
+        } else if link.name == "world" {
+            if let Some(&j) = joints.first() {
+                let joint = &self.urdf.joints[j];
+                return Err(ModelError::FixedBase {
+                    joint: joint.name.clone(),
+                    kind: format!("{:?}", joint.joint_type).to_lowercase(),
+                    link: link.name.clone(),
+                });
+            }
+        }
+        Ok(())
     }
 
     fn child_of(&self, joint: usize) -> usize {
@@ -459,6 +776,9 @@ impl<'a> Tree<'a> {
             upper: Vec::new(),
             velocity: Vec::new(),
             home: Vec::new(),
+            mimics: Vec::new(),
+            notices: Vec::new(),
+            world_link: None,
             task_frames: TaskFrames {
                 left_sole: FrameId(0),
                 right_sole: FrameId(0),
@@ -548,9 +868,24 @@ impl<'a> Tree<'a> {
                 }
                 urdf_rs::JointType::Prismatic => JointMotion::Prismatic(axis()?),
                 ref other => {
+                    let reason = match other {
+                        urdf_rs::JointType::Floating => {
+                            "a floating joint is supported only as the floating base, from a \
+                             root link without mass or geometry"
+                        }
+                        urdf_rs::JointType::Planar => {
+                            "a planar joint (3 DoF in a plane) is not supported: the walking \
+                             robot needs a free 6-D base and 1-DoF joints"
+                        }
+                        _ => {
+                            "only revolute, continuous, prismatic and fixed joints are supported \
+                             (model a multi-DoF joint as a chain of 1-DoF joints)"
+                        }
+                    };
                     return Err(ModelError::UnsupportedJoint {
                         joint: joint.name.clone(),
                         kind: format!("{other:?}").to_lowercase(),
+                        reason: reason.into(),
                     });
                 }
             };

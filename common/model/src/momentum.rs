@@ -1,6 +1,6 @@
 //! The centroidal angular-momentum matrix A_L (3 × (6 + n)): L_G = A_L·v, the angular momentum
 //! of the whole robot about its CoM for the generalised velocity v (convention of
-//! [`KinematicsData`]), at one configuration. The IK's yaw-momentum task uses its z row.
+//! [`KinematicsData`], mimic columns folded), at one configuration. The IK's yaw-momentum task uses its z row.
 //!
 //! Column of a revolute joint with world axis a at origin o, moving the subtree S of its body
 //! at unit rate (every body of S: ω = a, ċ_i = a × (c_i − o)), with c the whole-body CoM:
@@ -113,6 +113,7 @@ impl MomentumJacobian {
             };
             out.fixed_view_mut::<3, 1>(0, 6 + b - 1).copy_from(&col);
         }
+        model.fold_mimic_columns(out);
     }
 
     /// The whole robot's rotational inertia about the vertical through its CoM, at the
