@@ -26,6 +26,12 @@
 //!   the paper.
 //! - **Level 4**: every joint towards the posture target (`RobotConfig::home` unless set).
 //!
+//! Mimic joints ([`wpg_model::Mimic`]) are no DoF of the solve: the model's Jacobians carry
+//! their motion in their masters' columns, their box is [0, 0] and their posture row is zero,
+//! and after every integration they are set from their masters (the masters' limits already
+//! keep them within theirs). Continuous joints have an infinite position range: their box is
+//! the velocity limit alone.
+//!
 //! Gains λ are per tick: at the start of a tick each task's target is moved the fraction λ of
 //! its error (λ = 1: the whole error in this tick); the passes of the tick then all aim at that
 //! target, so λ does not depend on the number of passes. The constraints of the tick are the
@@ -64,6 +70,10 @@ pub const TASK_TOLERANCE: f64 = 1e-6;
 /// A joint within this distance of a position bound is reported at the limit [rad or m].
 pub const LIMIT_TOLERANCE: f64 = 1e-7;
 
+/// How far a given posture's mimic joint may be from its mimic value; the IK then sets it
+/// exactly [rad or m].
+pub const MIMIC_TOLERANCE: f64 = 1e-9;
+
 /// Extra passes run while levels 1-2 end further than this from what the last pass's
 /// linearisation predicted [m or rad].
 const CORRECTION_TOLERANCE: f64 = 1e-7;
@@ -89,6 +99,11 @@ pub enum IkError {
     PostureOutsideLimits { joint: String, value: f64, lower: f64, upper: f64 },
     #[error("the base pose to resume from is not finite with a unit quaternion: {0:?}")]
     BadBasePose(Pose),
+    #[error(
+        "the posture puts mimic joint `{joint}` at {value}, not at its mimic value {expected} \
+         (from `{master}`)"
+    )]
+    PostureBreaksMimic { joint: String, master: String, value: f64, expected: f64 },
 }
 
 /// The outcome of one tick: what the service publishes as a `JointState`, plus workings.
@@ -247,6 +262,8 @@ pub struct WholeBodyIk {
     result: IkResult,
     spare_reason: String,
     momentum: Option<YawMomentum>,
+    /// Per joint: a mimic joint (no DoF of the solve).
+    is_mimic: Vec<bool>,
 }
 
 impl WholeBodyIk {
@@ -295,7 +312,12 @@ impl WholeBodyIk {
                 Some(YawMomentum { centroidal, jacobian, a, inertia_home, target: 0.0 })
             }
         };
-        let stack = Stack::new(nq, 1 + usize::from(momentum.is_some()));
+        let mut stack = Stack::new(nq, 1 + usize::from(momentum.is_some()));
+        stack.drop_posture_rows(model.mimics().iter().map(|m| m.joint));
+        let mut is_mimic = vec![false; nq];
+        for m in model.mimics() {
+            is_mimic[m.joint] = true;
+        }
         let mut ik = WholeBodyIk {
             config: config.clone(),
             data,
@@ -327,6 +349,7 @@ impl WholeBodyIk {
             },
             spare_reason: String::with_capacity(256),
             momentum,
+            is_mimic,
             q,
             stack,
         };
@@ -389,13 +412,15 @@ impl WholeBodyIk {
             UnitQuaternion::new_unchecked(quat),
         );
         self.q.copy_from_slice(q);
+        model.apply_mimic(&mut self.q);
         self.data.update(model, &self.t_world_base, &self.q);
         self.result.base = *base;
-        self.result.q.copy_from_slice(q);
+        self.result.q.copy_from_slice(&self.q);
         Ok(())
     }
 
-    /// A joint vector of the model's length, finite and within the position limits.
+    /// A joint vector of the model's length, finite, within the position limits, and with its
+    /// mimic joints within [`MIMIC_TOLERANCE`] of their mimic values.
     fn check_joint_vector(&self, model: &RobotModel, q: &[f64]) -> Result<(), IkError> {
         if q.len() != model.nq() {
             return Err(IkError::PostureLength { expected: model.nq(), got: q.len() });
@@ -405,6 +430,17 @@ impl WholeBodyIk {
             if !(value.is_finite() && lower <= value && value <= upper) {
                 let joint = model.joint_names()[j].clone();
                 return Err(IkError::PostureOutsideLimits { joint, value, lower, upper });
+            }
+        }
+        for m in model.mimics() {
+            let (value, expected) = (q[m.joint], m.value(q[m.master]));
+            if (value - expected).abs() > MIMIC_TOLERANCE {
+                return Err(IkError::PostureBreaksMimic {
+                    joint: model.joint_names()[m.joint].clone(),
+                    master: model.joint_names()[m.master].clone(),
+                    value,
+                    expected,
+                });
             }
         }
         Ok(())
@@ -653,7 +689,11 @@ impl WholeBodyIk {
 
         let level = &mut self.stack.levels[3];
         for j in 0..self.q.len() {
-            level.b[j] = if correcting { 0.0 } else { self.targets.posture[j] - self.q[j] };
+            level.b[j] = if correcting || self.is_mimic[j] {
+                0.0
+            } else {
+                self.targets.posture[j] - self.q[j]
+            };
         }
 
         // A full pass solves for the tick's displacement Δ from the start configuration,
@@ -672,6 +712,12 @@ impl WholeBodyIk {
         let (lower, upper, vmax) =
             (model.position_lower(), model.position_upper(), model.velocity_limit());
         for j in 0..self.q.len() {
+            if self.is_mimic[j] {
+                // No DoF: set from its master after integration.
+                self.stack.lo[6 + j] = 0.0;
+                self.stack.hi[6 + j] = 0.0;
+                continue;
+            }
             let offset = if correcting { self.delta_prev[6 + j] } else { 0.0 };
             let lo = (lower[j] - self.q_start[j]).max(-vmax[j] * dt) - offset;
             let hi = (upper[j] - self.q_start[j]).min(vmax[j] * dt) - offset;
@@ -682,18 +728,24 @@ impl WholeBodyIk {
     }
 
     /// Keep q inside [max(q_min, q_start − q̇_max·dt), min(q_max, q_start + q̇_max·dt)] after
-    /// integration; returns the largest correction (rounding or solver tolerance).
+    /// integration (±∞ bounds of continuous joints leave the velocity box), then set the mimic
+    /// joints from their masters; returns the largest correction (rounding or solver
+    /// tolerance) of the independent joints.
     fn project_to_limits(&mut self, model: &RobotModel, dt: f64) -> f64 {
         let (lower, upper, vmax) =
             (model.position_lower(), model.position_upper(), model.velocity_limit());
         let mut worst: f64 = 0.0;
         for j in 0..self.q.len() {
+            if self.is_mimic[j] {
+                continue;
+            }
             let lo = lower[j].max(self.q_start[j] - vmax[j] * dt);
             let hi = upper[j].min(self.q_start[j] + vmax[j] * dt);
             let v = self.q[j].clamp(lo, hi);
             worst = worst.max((v - self.q[j]).abs());
             self.q[j] = v;
         }
+        model.apply_mimic(&mut self.q);
         worst
     }
 
@@ -713,7 +765,9 @@ impl WholeBodyIk {
             .q
             .iter()
             .zip(&self.posture_target)
-            .map(|(q, t)| (t - q) * (t - q))
+            .zip(&self.is_mimic)
+            .filter(|(_, mimic)| !**mimic)
+            .map(|((q, t), _)| (t - q) * (t - q))
             .sum::<f64>()
             .sqrt();
         TaskErrors {

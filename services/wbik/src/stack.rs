@@ -65,6 +65,16 @@ impl Stack {
         }
     }
 
+    /// Take joints `joints` (mimic joints, no DoF of their own) out of the posture level: their
+    /// rows become zero (their targets are kept at zero by the caller).
+    pub fn drop_posture_rows(&mut self, joints: impl IntoIterator<Item = usize>) {
+        let (nv, posture) = (self.nv, &mut self.levels[3]);
+        for j in joints {
+            posture.at[j * nv..(j + 1) * nv].fill(0.0);
+            posture.joint_selection = false;
+        }
+    }
+
     /// Largest number of rows of any level.
     pub fn max_rows(&self) -> usize {
         self.levels.iter().map(|l| l.m).max().unwrap_or(0)
