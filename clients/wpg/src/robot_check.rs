@@ -55,8 +55,12 @@ pub struct WalkCheck {
 /// What `check` measured.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CheckReport {
+    /// What the model loader did that is worth telling ([`RobotModel::notices`]).
+    pub notices: Vec<String>,
     pub mass: f64,
+    /// Joints in `q`, and how many of them are mimic joints.
     pub joint_count: usize,
+    pub mimic_count: usize,
     pub geometry: GaitGeometry,
     pub walk: WalkCheck,
 }
@@ -167,8 +171,10 @@ pub fn check(config_path: &Path, scenario_path: &Path, margin: f64) -> Result<Ch
         closest.into_iter().flatten().filter(|c| c.distance < margin).collect();
     near_limits.sort_by(|a, b| a.distance.total_cmp(&b.distance));
     Ok(CheckReport {
+        notices: model.notices().iter().map(|n| n.to_string()).collect(),
         mass: model.mass(),
         joint_count: model.nq(),
+        mimic_count: model.mimics().len(),
         geometry: model.gait_geometry(),
         walk: WalkCheck {
             ticks: run.joints.len(),
@@ -189,8 +195,9 @@ impl CheckReport {
         let g = &self.geometry;
         let mid = ankles_midpoint(g);
         let w = &self.walk;
-        let mut s = format!(
-            "mass {:.2} kg, {} joints\n\
+        let mut s: String = self.notices.iter().map(|n| format!("note: {n}\n")).collect();
+        s += &format!(
+            "mass {:.2} kg, {} joints ({} mimic)\n\
              CoM at home: {:.4} m above the soles, {:.4} m above the ankles, {:+.4} / {:+.4} m \
              from the ankles' midpoint (x / y)\n\
              feet {:.4} m apart; sole {:.4} x {:.4} m\n\
@@ -198,6 +205,7 @@ impl CheckReport {
              rad, CoM {:.1e} m; {} tick(s) not Ok\n",
             self.mass,
             self.joint_count,
+            self.mimic_count,
             g.h_com(),
             g.h_sag(),
             g.home_com[0] - mid[0],

@@ -621,11 +621,14 @@ pub fn propose(urdf_path: &Path, urdf_key: &Path, options: &InitOptions) -> Resu
     let model = model_at(&config)?;
     let (home, solve_ticks) = solve_home(&model, &config.ik, com_height)?;
     // 1e-10 rad keeps the soles level far within the model's 1e-6 check.
+    // Mimic joints are left out: the model derives them from their masters.
     config.home = model
         .joint_names()
         .iter()
         .zip(&home)
-        .map(|(n, v)| (n.clone(), (v * 1e10).round() / 1e10 + 0.0))
+        .enumerate()
+        .filter(|(j, _)| model.mimic_of(*j).is_none())
+        .map(|(_, (n, v))| (n.clone(), (v * 1e10).round() / 1e10 + 0.0))
         .filter(|(_, v)| *v != 0.0)
         .collect();
     let mut home_roles = BTreeMap::new();

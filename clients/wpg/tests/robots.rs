@@ -199,6 +199,23 @@ fn init_on_talos_box_measures_its_foot_box() {
 }
 
 #[test]
+fn init_on_talos_full_v2_with_mimic_grippers_walks() {
+    let uri = talos_uri("talos_full_v2.urdf");
+    if !installed(&uri) {
+        return;
+    }
+    let out = init_and_walk(&uri, "talos_full_v2");
+    let c: RobotConfig = load(&out).unwrap();
+    let model = RobotModel::load(&c, &out).unwrap();
+    // 44 revolute joints, 12 of them gripper joints that mimic another: none in [home].
+    assert_eq!((model.nq(), model.mimics().len()), (44, 12));
+    for m in model.mimics() {
+        let name = &model.joint_names()[m.joint];
+        assert!(name.starts_with("gripper_") && !c.home.contains_key(name), "{name}");
+    }
+}
+
+#[test]
 fn check_names_a_wrong_frame_and_close_link_names() {
     let path = root().join("config/robots/humanoid28.toml");
     let mut table: toml::Table = std::fs::read_to_string(&path).unwrap().parse().unwrap();
