@@ -901,3 +901,121 @@ impl Proposal {
         s
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 6-joint-per-leg biped whose left and right feet carry `foot` (URDF collision
+    /// geometry, the foot frame at the ankle, the sole 0.05 m below it), soles named `sole`.
+    fn biped(foot: &str, sole: &str) -> String {
+        let inertial = |m: f64| {
+            format!(
+                "<inertial><mass value=\"{m}\"/><inertia ixx=\"0.01\" ixy=\"0\" ixz=\"0\" \
+                 iyy=\"0.01\" iyz=\"0\" izz=\"0.01\"/></inertial>"
+            )
+        };
+        let mut s = format!(
+            "<robot name=\"test biped\"><link name=\"pelvis\">{}</link>",
+            inertial(20.0).replace("<mass", "<origin xyz=\"0 0 0.1\"/><mass")
+        );
+        for (side, y) in [("l", 0.1), ("r", -0.1)] {
+            let joints = [
+                ("hip_yaw", "0 0 1", format!("0 {y} -0.05")),
+                ("hip_roll", "1 0 0", "0 0 0".into()),
+                ("hip_pitch", "0 1 0", "0 0 0".into()),
+                ("knee", "0 1 0", "0 0 -0.4".into()),
+                ("ankle_pitch", "0 1 0", "0 0 -0.4".into()),
+                ("ankle_roll", "1 0 0", "0 0 0".into()),
+            ];
+            let mut parent = "pelvis".to_owned();
+            for (name, axis, xyz) in joints {
+                let child = format!("{side}_{name}_link");
+                let (lo, hi) = if name == "knee" { (0.0, 2.5) } else { (-1.5, 1.5) };
+                let geometry = if name == "ankle_roll" { foot } else { "" };
+                s += &format!(
+                    "<link name=\"{child}\">{}{geometry}</link><joint name=\"{side}_{name}\" \
+                     type=\"revolute\"><parent link=\"{parent}\"/><child link=\"{child}\"/>\
+                     <origin xyz=\"{xyz}\"/><axis xyz=\"{axis}\"/><limit lower=\"{lo}\" \
+                     upper=\"{hi}\" velocity=\"10\" effort=\"100\"/></joint>",
+                    inertial(1.0)
+                );
+                parent = child;
+            }
+            s += &format!(
+                "<link name=\"{side}_{sole}\"/><joint name=\"{side}_sole_joint\" type=\"fixed\">\
+                 <parent link=\"{parent}\"/><child link=\"{side}_{sole}\"/>\
+                 <origin xyz=\"0 0 -0.05\"/></joint>"
+            );
+        }
+        s + "</robot>"
+    }
+
+    fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+        std::fs::create_dir_all(dir).unwrap();
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    fn scratch(test: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("wpg-robot-init-{}-{test}", std::process::id()))
+    }
+
+    /// An ASCII STL mesh, relative to the URDF: a 0.2 x 0.1 m sole face below the ankle and a
+    /// wider face above it, which the sole ignores.
+    #[test]
+    fn sole_from_an_ascii_stl_below_the_ankle() {
+        let dir = scratch("ascii");
+        let facet = |v: [[f64; 3]; 3]| {
+            let mut f = String::from("facet normal 0 0 1\nouter loop\n");
+            for p in v {
+                f += &format!("vertex {} {} {}\n", p[0], p[1], p[2]);
+            }
+            f + "endloop\nendfacet\n"
+        };
+        let (x0, x1, y, z) = (-0.08, 0.12, 0.05, -0.05);
+        let stl = format!(
+            "solid foot\n{}{}{}endsolid foot\n",
+            facet([[x0, -y, z], [x1, -y, z], [x1, y, z]]),
+            facet([[x0, -y, z], [x1, y, z], [x0, y, z]]),
+            facet([[-0.3, -0.2, 0.02], [0.3, -0.2, 0.02], [0.3, 0.2, 0.02]]),
+        );
+        write(&dir, "foot.stl", &stl);
+        let foot = "<collision><geometry><mesh filename=\"foot.stl\"/></geometry></collision>";
+        let urdf = write(&dir, "biped.urdf", &biped(foot, "sole"));
+        let p = propose(&urdf, Path::new("biped.urdf"), &InitOptions::default()).unwrap();
+        let f = &p.config.frames;
+        assert_eq!([&f.left_sole, &f.right_sole], ["l_sole", "r_sole"]);
+        assert_eq!([&f.left_ankle, &f.waist, &f.torso], ["l_ankle_roll_link", "pelvis", "pelvis"]);
+        assert_eq!(p.footprint.x, [x0, x1].map(|v| v as f32 as f64));
+        // Centred on the sole frame: cut at the heel, 0.08 m behind it.
+        assert_eq!((p.config.sole.length_m, p.config.sole.width_m), (0.16, 0.1));
+        assert_eq!(p.config.name, "test_biped");
+        assert!(p.config.home["l_knee"] > 0.3, "{:?}", p.config.home);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn unmeasurable_feet_and_missing_soles_are_refused_by_name() {
+        let dir = scratch("refused");
+        let cylinder = "<collision><geometry><cylinder radius=\"0.05\" length=\"0.1\"/>\
+                        </geometry></collision>";
+        let urdf = write(&dir, "cylinder.urdf", &biped(cylinder, "sole"));
+        let e = propose(&urdf, &urdf, &InitOptions::default()).unwrap_err().to_string();
+        assert!(e.contains("link `l_ankle_roll_link`") && e.contains("Cylinder"), "{e}");
+        let dae = "<collision><geometry><mesh filename=\"foot.dae\"/></geometry></collision>";
+        let urdf = write(&dir, "dae.urdf", &biped(dae, "sole"));
+        let e = propose(&urdf, &urdf, &InitOptions::default()).unwrap_err().to_string();
+        assert!(e.contains("`foot.dae` is not an STL file"), "{e}");
+        let bx = "<collision><geometry><box size=\"0.2 0.1 0.02\"/></geometry></collision>";
+        let urdf = write(&dir, "nosole.urdf", &biped(bx, "contact"));
+        let e = propose(&urdf, &urdf, &InitOptions::default()).unwrap_err().to_string();
+        assert!(e.contains("no sole link") && e.contains("l_ankle_roll_link"), "{e}");
+        let options = InitOptions { com_height: Some(2.0), ..InitOptions::default() };
+        let urdf = write(&dir, "box.urdf", &biped(bx, "sole"));
+        let e = propose(&urdf, &urdf, &options).unwrap_err().to_string();
+        assert!(e.contains("CoM height 2 m"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
