@@ -127,23 +127,24 @@ impl std::fmt::Display for Notice {
     }
 }
 
-/// A mimic joint: q[joint] = multiplier·q[master] + offset, `master` not itself a mimic (chains
-/// are composed). Indices into `q`.
+/// A mimic joint (indices into `q`): its URDF tag q[joint] = tag_multiplier·q[tag_master] +
+/// tag_offset, and the same relation composed down a chain of mimics to `master`, the first
+/// joint that is no mimic: q[joint] = multiplier·q[master] + offset (equal up to rounding).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Mimic {
     pub joint: usize,
+    /// The first non-mimic joint up the chain: the DoF that moves this joint.
     pub master: usize,
-    /// [-] (rad/rad, m/m, or m/rad between a prismatic and a revolute joint).
+    /// Composed multiplier [-] (rad/rad, m/m, or m/rad between prismatic and revolute).
     pub multiplier: f64,
-    /// [rad or m].
+    /// Composed offset [rad or m].
     pub offset: f64,
-}
-
-impl Mimic {
-    /// The mimic joint's position for the master's `q_master`.
-    pub fn value(&self, q_master: f64) -> f64 {
-        self.multiplier * q_master + self.offset
-    }
+    /// The joint the URDF tag names (`master` unless it is a mimic itself).
+    pub tag_master: usize,
+    /// The tag's multiplier [-] (1 when absent).
+    pub tag_multiplier: f64,
+    /// The tag's offset [rad or m] (0 when absent).
+    pub tag_offset: f64,
 }
 
 /// Index of a frame (a URDF link) of a [`RobotModel`].
@@ -324,7 +325,8 @@ impl RobotModel {
         &self.notices
     }
 
-    /// The mimic joints, in joint order.
+    /// The mimic joints, in the order [`RobotModel::apply_mimic`] sets them: by depth in
+    /// their chain (a mimic's tag master before it), then joint order.
     pub fn mimics(&self) -> &[Mimic] {
         &self.mimics
     }
@@ -334,10 +336,11 @@ impl RobotModel {
         self.mimics.iter().find(|m| m.joint == j)
     }
 
-    /// Set every mimic joint of `q` from its master.
+    /// Set every mimic joint of `q` from its tag master by the URDF relation (exactly, tag by
+    /// tag; a chain in order).
     pub fn apply_mimic(&self, q: &mut [f64]) {
         for m in &self.mimics {
-            q[m.joint] = m.value(q[m.master]);
+            q[m.joint] = m.tag_multiplier * q[m.tag_master] + m.tag_offset;
         }
     }
 
@@ -439,8 +442,10 @@ impl RobotModel {
                 .ok_or_else(|| ModelError::UnknownJoint { section: "home", joint: name.clone() })?;
             self.home[i] = value;
         }
+        let mut derived = self.home.clone();
+        self.apply_mimic(&mut derived);
         for m in &self.mimics {
-            let value = m.value(self.home[m.master]);
+            let value = derived[m.joint];
             let name = &self.joint_names[m.joint];
             if let Some(&given) = config.home.get(name) {
                 if (given - value).abs() > MIMIC_HOME_TOLERANCE {
@@ -489,11 +494,15 @@ impl RobotModel {
             }
         }
         self.mimics.clear();
+        // Per mimic: the length of its chain to the master.
+        let mut depth = Vec::new();
         for (index, name) in self.joint_names.iter().enumerate() {
             let Some(tag) = joint(name).and_then(|j| j.mimic.as_ref()) else { continue };
             let (mut multiplier, mut offset) = (1.0, 0.0);
             let mut current = name.as_str();
             let mut tag = tag;
+            let direct =
+                (tag.joint.clone(), tag.multiplier.unwrap_or(1.0), tag.offset.unwrap_or(0.0));
             let mut steps = 0;
             // Walk the chain name → master → …; a chain longer than the joint count is a loop.
             let master = loop {
@@ -534,12 +543,36 @@ impl RobotModel {
                     }
                 }
             };
-            self.mimics.push(Mimic { joint: index, master, multiplier, offset });
+            let tag_master = self.joint_index(&direct.0).expect("checked in the walk");
+            let (tag_multiplier, tag_offset) = (direct.1, direct.2);
+            self.mimics.push(Mimic {
+                joint: index,
+                master,
+                multiplier,
+                offset,
+                tag_master,
+                tag_multiplier,
+                tag_offset,
+            });
+            depth.push(steps);
         }
+        let mut order: Vec<usize> = (0..self.mimics.len()).collect();
+        order.sort_by_key(|&i| (depth[i], self.mimics[i].joint));
+        self.mimics = order.iter().map(|&i| self.mimics[i]).collect();
         for m in self.mimics.clone() {
             self.narrow_master(&m)?;
         }
         Ok(())
+    }
+
+    /// Position of mimic `m` for its master at `q_master`, evaluated tag by tag as
+    /// [`RobotModel::apply_mimic`] does.
+    fn chain_value(&self, m: &Mimic, q_master: f64) -> f64 {
+        let parent = match self.mimic_of(m.tag_master) {
+            Some(up) => self.chain_value(up, q_master),
+            None => q_master,
+        };
+        m.tag_multiplier * parent + m.tag_offset
     }
 
     /// Intersect the master's position range and velocity limit with those of mimic `m`
@@ -564,7 +597,7 @@ impl RobotModel {
         }
         let (a, b) = ((lo_m - m.offset) / m.multiplier, (hi_m - m.offset) / m.multiplier);
         let (mapped_lo, mapped_hi) = if m.multiplier > 0.0 { (a, b) } else { (b, a) };
-        let inside = |q: f64| (lo_m..=hi_m).contains(&m.value(q));
+        let inside = |q: f64| (lo_m..=hi_m).contains(&self.chain_value(m, q));
         let mut lower = self.lower[k].max(mapped_lo);
         let mut upper = self.upper[k].min(mapped_hi);
         // Rounding of the division: step each bound inward (by about one rounding) until its

@@ -82,15 +82,21 @@ fn the_published_layout_loads_as_the_same_walking_robot() {
             )
         })
         .collect();
+    // In the order they are set: depth in the chain, then joint order.
     assert_eq!(m[0], ("LFinger1j", "LWrj2", -1.0, 0.2));
-    assert_eq!((m[1].0, m[1].1, m[1].2), ("LFinger2j", "LWrj2", -2.0));
-    assert!((m[1].3 - 0.3).abs() < 1e-15);
-    assert_eq!(m[2], ("RWrj1", "LWrj1", -1.0, 0.0));
+    assert_eq!(m[1], ("RWrj1", "LWrj1", -1.0, 0.0));
+    assert_eq!((m[2].0, m[2].1, m[2].2), ("LFinger2j", "LWrj2", -2.0));
+    assert!((m[2].3 - 0.3).abs() < 1e-15);
+    let tag = model.mimics()[2];
+    assert_eq!(
+        (tag.tag_master, tag.tag_multiplier, tag.tag_offset),
+        (index(&model, "LFinger1j"), 2.0, -0.1)
+    );
     // Home of a mimic joint is its mimic value; the rest is humanoid28's.
     for (j, name) in model.joint_names().iter().enumerate() {
         let want = match name.as_str() {
             "LFinger1j" => 0.2,
-            "LFinger2j" => m[1].3,
+            "LFinger2j" => 2.0 * 0.2 - 0.1,
             _ => original.home()[index(&original, name)],
         };
         assert_eq!(model.home()[j], want, "{name}");
@@ -104,7 +110,10 @@ fn the_published_layout_loads_as_the_same_walking_robot() {
     for mimic in model.mimics() {
         let (lo, hi) = (model.position_lower()[mimic.master], model.position_upper()[mimic.master]);
         for q in [lo, hi] {
-            let v = mimic.value(q);
+            let mut posture = model.home().to_vec();
+            posture[mimic.master] = q;
+            model.apply_mimic(&mut posture);
+            let v = posture[mimic.joint];
             let j = mimic.joint;
             assert!(model.position_lower()[j] <= v && v <= model.position_upper()[j], "{j}: {v}");
         }

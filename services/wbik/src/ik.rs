@@ -433,11 +433,11 @@ impl WholeBodyIk {
             }
         }
         for m in model.mimics() {
-            let (value, expected) = (q[m.joint], m.value(q[m.master]));
+            let (value, expected) = (q[m.joint], m.tag_multiplier * q[m.tag_master] + m.tag_offset);
             if (value - expected).abs() > MIMIC_TOLERANCE {
                 return Err(IkError::PostureBreaksMimic {
                     joint: model.joint_names()[m.joint].clone(),
-                    master: model.joint_names()[m.master].clone(),
+                    master: model.joint_names()[m.tag_master].clone(),
                     value,
                     expected,
                 });
