@@ -79,7 +79,8 @@ def test_talos_paper_walk_through_the_ik_matches_pinocchio(tmp_path: Path) -> No
         q[:7] = [float(row[k]) for k in ("x", "y", "z", "qx", "qy", "qz", "qw")]
         for n in names:
             q[model.joints[model.getJointId(n)].idx_q] = float(row[n])
-        assert np.all(q[7:] >= lower[7:] - 1e-12) and np.all(q[7:] <= upper[7:] + 1e-12), row["tick"]
+        inside = np.all(q[7:] >= lower[7:] - 1e-12) and np.all(q[7:] <= upper[7:] + 1e-12)
+        assert inside, row["tick"]
         if previous is not None:
             speed = np.abs(q[7:] - previous[7:]) / dt
             assert np.all(speed <= vmax[6:] * (1 + 1e-9)), row["tick"]
