@@ -23,6 +23,7 @@
 //!   fold its column into the master's, [`RobotModel::apply_mimic`] sets it from the master,
 //!   the master's position range and velocity limit are narrowed to what the mimic's limits
 //!   allow through the relation, and the home posture of a mimic joint is its mimic value.
+//!   The tag of a fixed joint is ignored (with a [`Notice`]): a fixed joint does not move.
 //! - Geometry (`<visual>`, `<collision>`) is not read: the model is kinematics and inertias
 //!   only; meshes left out are counted in a [`Notice`].
 //!
@@ -110,6 +111,9 @@ pub enum Notice {
     /// The root link `link`, without mass or geometry, was dropped with its `floating` joint
     /// `joint`: the floating base is `base`.
     WorldLinkDropped { link: String, joint: String, base: String },
+    /// `<mimic>` tags of fixed joints were ignored: a fixed joint does not move (reduced models
+    /// weld a gripper's fingers and keep their tags).
+    FixedMimicsIgnored { joints: Vec<String> },
 }
 
 impl std::fmt::Display for Notice {
@@ -122,6 +126,12 @@ impl std::fmt::Display for Notice {
                 f,
                 "root link `{link}` and its floating joint `{joint}` dropped: the floating base \
                  is `{base}`"
+            ),
+            Notice::FixedMimicsIgnored { joints } => write!(
+                f,
+                "<mimic> of {} fixed joints ignored (a fixed joint does not move): {}",
+                joints.len(),
+                joints.join(", ")
             ),
         }
     }
@@ -484,14 +494,14 @@ impl RobotModel {
             master: master.to_owned(),
             reason,
         };
-        for j in &urdf.joints {
-            if let (Some(m), urdf_rs::JointType::Fixed) = (&j.mimic, &j.joint_type) {
-                return Err(bad(
-                    &j.name,
-                    &m.joint,
-                    "a fixed joint has no position to mimic".into(),
-                ));
-            }
+        let fixed: Vec<String> = urdf
+            .joints
+            .iter()
+            .filter(|j| j.mimic.is_some() && j.joint_type == urdf_rs::JointType::Fixed)
+            .map(|j| j.name.clone())
+            .collect();
+        if !fixed.is_empty() {
+            self.notices.push(Notice::FixedMimicsIgnored { joints: fixed });
         }
         self.mimics.clear();
         // Per mimic: the length of its chain to the master.

@@ -351,15 +351,19 @@ fn bad_mimics_are_refused_naming_both_joints() {
         ),
         "{err}"
     );
-    let err = refused("mimic_fixed_joint", |t| {
+    // A fixed joint's tag is ignored, with a notice (reduced models weld a gripper and keep
+    // its fingers' tags).
+    let model = load_edited("mimic_fixed_joint", |t| {
         t.replace(
             r#"<joint name="l_sole_joint" type="fixed">"#,
             r#"<joint name="l_sole_joint" type="fixed"><mimic joint="LAnkLat"/>"#,
         )
-    });
+    })
+    .unwrap();
+    assert_eq!(model.mimics().len(), PUBLISHED_MIMICS.len());
     assert_eq!(
-        err,
-        "joint `l_sole_joint` mimics `LAnkLat`: a fixed joint has no position to mimic"
+        model.notices().last().unwrap().to_string(),
+        "<mimic> of 1 fixed joints ignored (a fixed joint does not move): l_sole_joint"
     );
 }
 
