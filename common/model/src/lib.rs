@@ -6,7 +6,10 @@
 //!
 //! - [`RobotModel`]: the URDF as a kinematic tree with a floating base, limits, home posture
 //!   and the gait's frames (read-only); [`RobotModel::gait_geometry`] measures
-//!   `wpg_common::robot::GaitGeometry` on it.
+//!   `wpg_common::robot::GaitGeometry` on it. URDFs load as description packages publish
+//!   them (a `world` link with a floating joint, continuous and [`Mimic`] joints, meshes
+//!   ignored); what the loader did beyond the plain tree is in [`RobotModel::notices`]
+//!   ([`Notice`], for binaries to print).
 //! - [`KinematicsData`]: forward kinematics, frame and CoM Jacobians (mutable workspace);
 //!   [`integrate`], the matching exponential map.
 //! - [`CentroidalModel`], [`CentroidalData`]: the bodies' rotational inertias and the

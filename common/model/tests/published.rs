@@ -395,3 +395,78 @@ fn every_urdf_joint_of_the_published_mimics_is_present() {
         assert_eq!((tag.joint.as_str(), tag.multiplier, tag.offset), (master, Some(k), Some(o)));
     }
 }
+
+/// A value that breaks things more often than a uniform draw does.
+fn nasty(rng: &mut Rng) -> f64 {
+    [0.0, -1.0, 1.0, 2.5, -0.2, 1e-300, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e9]
+        [rng.below(10)]
+}
+
+/// Thousands of random edits of the published layout (joint types, mimic tags, limits, axes,
+/// reparented joints, removed links): the loader answers every one with a model or an error,
+/// never a panic, and an accepted model keeps its mimics within their limits at home.
+#[test]
+fn no_urdf_edit_makes_the_loader_panic() {
+    let path = published_layout(&scratch("fuzz"));
+    let config: RobotConfig = load(&path).unwrap();
+    let original = urdf_rs::read_file(urdf_file(&config, &path).unwrap()).unwrap();
+    let types = [
+        urdf_rs::JointType::Revolute,
+        urdf_rs::JointType::Continuous,
+        urdf_rs::JointType::Prismatic,
+        urdf_rs::JointType::Fixed,
+        urdf_rs::JointType::Floating,
+        urdf_rs::JointType::Planar,
+        urdf_rs::JointType::Spherical,
+    ];
+    let mut rng = Rng::new(13);
+    let (mut loaded, mut refused) = (0, 0);
+    for _ in 0..2000 {
+        let mut urdf = original.clone();
+        for _ in 0..1 + rng.below(3) {
+            let nj = urdf.joints.len();
+            let j = rng.below(nj);
+            let other = urdf.joints[rng.below(nj)].name.clone();
+            let joint = &mut urdf.joints[j];
+            match rng.below(8) {
+                0 => joint.joint_type = types[rng.below(types.len())].clone(),
+                1 => {
+                    joint.mimic = Some(urdf_rs::Mimic {
+                        joint: if rng.below(4) == 0 { "nowhere".into() } else { other },
+                        multiplier: Some(nasty(&mut rng)),
+                        offset: Some(nasty(&mut rng)),
+                    })
+                }
+                2 => joint.limit.lower = nasty(&mut rng),
+                3 => joint.limit.upper = nasty(&mut rng),
+                4 => joint.limit.velocity = nasty(&mut rng),
+                5 => joint.axis.xyz.0 = [nasty(&mut rng), 0.0, 0.0],
+                6 => {
+                    let link = urdf.links[rng.below(urdf.links.len())].name.clone();
+                    joint.parent.link = link;
+                }
+                _ => {
+                    let l = rng.below(urdf.links.len());
+                    urdf.links.remove(l);
+                }
+            }
+        }
+        let result = std::panic::catch_unwind(|| RobotModel::from_urdf(&urdf, &config));
+        match result {
+            Err(_) => panic!("the loader panicked on {urdf:?}"),
+            Ok(Err(e)) => {
+                assert!(!e.to_string().is_empty());
+                refused += 1;
+            }
+            Ok(Ok(model)) => {
+                for m in model.mimics() {
+                    let (j, h) = (m.joint, model.home()[m.joint]);
+                    assert!(model.position_lower()[j] <= h && h <= model.position_upper()[j]);
+                }
+                loaded += 1;
+            }
+        }
+    }
+    println!("{loaded} edits loaded, {refused} refused");
+    assert!(loaded > 100 && refused > 100, "{loaded} loaded, {refused} refused");
+}
