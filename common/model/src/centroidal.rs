@@ -102,6 +102,12 @@ pub const STANDARD_GRAVITY: f64 = 9.81;
 /// triangle inequality, by this fraction of the trace [–] (URDFs carry ~10 significant digits).
 const INERTIA_TOLERANCE: f64 = 1e-9;
 
+/// A link whose principal moments break the triangle inequality by at most this fraction of
+/// the trace [–] is kept as given and reported ([`CentroidalModel::non_physical_links`]):
+/// URDFs exported from CAD ship such links (Talos's `gripper_*_motor_single_link`, by 1.3 %),
+/// and Pinocchio loads them. A larger break is refused: more likely a typo or a unit error.
+const NON_PHYSICAL_TOLERANCE: f64 = 0.05;
+
 /// Relative tolerance of the check that the URDF's masses and CoMs are the model's [–].
 const MATCH_TOLERANCE: f64 = 1e-9;
 
@@ -134,7 +140,9 @@ impl CentroidalModel {
     /// Merge the `<inertial>` of every link of `urdf` into the bodies of `model` (built from
     /// that URDF). Checks every inertia tensor: finite, symmetric by construction, principal
     /// moments ≥ 0 and satisfying the triangle inequality I_1 + I_2 ≥ I_3 (a physical rigid
-    /// body; MuJoCo refuses the others too), within 1e-9 of the trace; and that the merged
+    /// body; MuJoCo refuses the others too), within 1e-9 of the trace — a link breaking it by
+    /// at most [`NON_PHYSICAL_TOLERANCE`] of the trace is kept and listed in
+    /// [`CentroidalModel::non_physical_links`], a larger break refused; and that the merged
     /// masses and CoMs are the model's. A link without `<inertial>` has no mass and no
     /// inertia; a massless link's inertia, if any, is kept as given.
     pub fn new(
@@ -156,6 +164,7 @@ impl CentroidalModel {
         }
         // Each link's mass, CoM in its body frame and inertia in the body axes about that CoM.
         let mut links = Vec::with_capacity(urdf.links.len());
+        let mut non_physical = Vec::new();
         for link in model_links() {
             let id = model
                 .frame_id(&link.name)
@@ -168,7 +177,9 @@ impl CentroidalModel {
                 i.ixy, i.iyy, i.iyz, //
                 i.ixz, i.iyz, i.izz,
             );
-            check_inertia(&link.name, &inertia_inertial)?;
+            if !check_inertia(&link.name, &inertia_inertial)? {
+                non_physical.push(link.name.clone());
+            }
             let t_body_inertial = frame.t_body_frame * urdf_pose(&inertial.origin);
             let r = t_body_inertial.rotation.to_rotation_matrix();
             let inertia = r.matrix() * inertia_inertial * r.matrix().transpose();
@@ -222,7 +233,13 @@ impl CentroidalModel {
             body_frame.push(FrameId(f));
             t_frame_body.push(model.frames[f].t_body_frame.inverse());
         }
-        Ok(CentroidalModel { inertia_body, body_frame, t_frame_body })
+        Ok(CentroidalModel { inertia_body, body_frame, t_frame_body, non_physical })
+    }
+
+    /// The links whose inertia breaks the triangle inequality by less than
+    /// [`NON_PHYSICAL_TOLERANCE`] of its trace, kept as given (URDF order).
+    pub fn non_physical_links(&self) -> &[String] {
+        &self.non_physical
     }
 
     /// Rotational inertia of every body about its CoM, in the body frame [kg·m²], in model
@@ -234,7 +251,8 @@ impl CentroidalModel {
 
 /// An inertia tensor [kg·m²] is that of a physical rigid body: finite, principal moments
 /// non-negative and each at most the sum of the two others (within [`INERTIA_TOLERANCE`]).
-fn check_inertia(link: &str, inertia: &Matrix3<f64>) -> Result<(), CentroidalError> {
+/// `Ok(false)`: it breaks the triangle inequality by at most [`NON_PHYSICAL_TOLERANCE`].
+fn check_inertia(link: &str, inertia: &Matrix3<f64>) -> Result<bool, CentroidalError> {
     let bad = |reason: String| CentroidalError::BadInertia { link: link.to_owned(), reason };
     if !inertia.iter().all(|x| x.is_finite()) {
         return Err(bad("an entry is not finite".into()));
@@ -245,13 +263,16 @@ fn check_inertia(link: &str, inertia: &Matrix3<f64>) -> Result<(), CentroidalErr
     if lo < -tol {
         return Err(bad(format!("principal moments {moments:?} kg·m²: one is negative")));
     }
-    if hi > moments.sum() - hi + tol {
+    let excess = hi - (moments.sum() - hi);
+    if excess > NON_PHYSICAL_TOLERANCE * inertia.trace().abs() {
         return Err(bad(format!(
-            "principal moments {:?} kg·m² break the triangle inequality I1 + I2 ≥ I3",
-            moments.as_slice()
+            "principal moments {:?} kg·m² break the triangle inequality I1 + I2 ≥ I3 by \
+             {excess:.3e} kg·m², more than {} % of the trace",
+            moments.as_slice(),
+            100.0 * NON_PHYSICAL_TOLERANCE
         )));
     }
-    Ok(())
+    Ok(excess <= tol)
 }
 
 /// Mutable centroidal state of one configuration with velocity: forward kinematics, every

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use wpg_common::config::RobotConfig;
 
-use crate::model::{CentroidalModel, ModelError, RobotModel};
+use crate::model::{CentroidalModel, ModelError, Notice, RobotModel};
 
 impl RobotModel {
     /// Read the robot config's URDF (`config.urdf`, a path relative to `config_path` or a
@@ -29,9 +29,13 @@ impl RobotModel {
     ) -> Result<RobotModel, ModelError> {
         let mut model = RobotModel::build(urdf, config)?;
         model.t_world_base_home = model.place_base_at_home()?;
-        model.centroidal = Some(
-            CentroidalModel::new(&model, urdf).map_err(|e| ModelError::Inertias(e.to_string()))?,
-        );
+        let centroidal =
+            CentroidalModel::new(&model, urdf).map_err(|e| ModelError::Inertias(e.to_string()))?;
+        if !centroidal.non_physical_links().is_empty() {
+            let links = centroidal.non_physical_links().to_vec();
+            model.notices.push(Notice::NonPhysicalInertias { links });
+        }
+        model.centroidal = Some(centroidal);
         Ok(model)
     }
 }

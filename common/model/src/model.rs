@@ -114,6 +114,9 @@ pub enum Notice {
     /// `<mimic>` tags of fixed joints were ignored: a fixed joint does not move (reduced models
     /// weld a gripper's fingers and keep their tags).
     FixedMimicsIgnored { joints: Vec<String> },
+    /// The inertias of `links` break the triangle inequality slightly (module `centroidal`):
+    /// kept as given for the centroidal model; a physics engine may refuse them.
+    NonPhysicalInertias { links: Vec<String> },
 }
 
 impl std::fmt::Display for Notice {
@@ -132,6 +135,13 @@ impl std::fmt::Display for Notice {
                 "<mimic> of {} fixed joints ignored (a fixed joint does not move): {}",
                 joints.len(),
                 joints.join(", ")
+            ),
+            Notice::NonPhysicalInertias { links } => write!(
+                f,
+                "the inertia of {} links breaks the triangle inequality I1 + I2 ≥ I3 (kept as \
+                 given; a physics engine may refuse it): {}",
+                links.len(),
+                links.join(", ")
             ),
         }
     }
@@ -220,7 +230,7 @@ pub struct RobotModel {
     home: Vec<f64>,
     task_frames: TaskFrames,
     mimics: Vec<Mimic>,
-    notices: Vec<Notice>,
+    pub(crate) notices: Vec<Notice>,
     /// The dropped root link (`world`), if any: a URDF link that is no frame.
     pub(crate) world_link: Option<String>,
     pub(crate) sole_length: f64,
@@ -245,6 +255,8 @@ pub struct CentroidalModel {
     pub(crate) body_frame: Vec<FrameId>,
     /// Per body: the body frame in that frame (the identity for the body's own link).
     pub(crate) t_frame_body: Vec<Isometry3<f64>>,
+    /// Links whose inertia slightly breaks the triangle inequality, kept as given.
+    pub(crate) non_physical: Vec<String>,
 }
 
 /// How far `home.{joint}` of a mimic joint may be from its mimic value [rad or m].

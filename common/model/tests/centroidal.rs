@@ -589,6 +589,17 @@ fn bad_inertias_and_trajectories_are_refused() {
     ));
     let other = urdf_rs::read_file(fixture("biped.urdf")).unwrap();
     assert!(CentroidalModel::new(&model, &other).is_err());
+    // Slightly non-physical (as CAD exports ship): kept and listed. The fixture's moments
+    // are (ixx, iyy, izz) with iyy the largest after this edit: break by 1 % of the trace.
+    bad = urdf.clone();
+    let i = &mut bad.links[0].inertial.inertia;
+    let (ixx, izz) = (i.ixx, i.izz);
+    i.iyy = (ixx + izz) * 1.03;
+    let trace = ixx + izz + i.iyy;
+    assert!((i.iyy - (ixx + izz)) / trace < 0.05, "the edit breaks it by less than 5 %");
+    let kept = CentroidalModel::new(&model, &bad).unwrap();
+    assert_eq!(kept.non_physical_links(), ["body"]);
+    assert!(CentroidalModel::new(&model, &urdf).unwrap().non_physical_links().is_empty());
 
     let centroidal = CentroidalModel::new(&model, &urdf).unwrap();
     let base = model.t_world_base_home();
