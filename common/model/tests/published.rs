@@ -351,15 +351,19 @@ fn bad_mimics_are_refused_naming_both_joints() {
         ),
         "{err}"
     );
-    let err = refused("mimic_fixed_joint", |t| {
+    // A fixed joint's tag is ignored, with a notice (reduced models weld a gripper and keep
+    // its fingers' tags).
+    let model = load_edited("mimic_fixed_joint", |t| {
         t.replace(
             r#"<joint name="l_sole_joint" type="fixed">"#,
             r#"<joint name="l_sole_joint" type="fixed"><mimic joint="LAnkLat"/>"#,
         )
-    });
+    })
+    .unwrap();
+    assert_eq!(model.mimics().len(), PUBLISHED_MIMICS.len());
     assert_eq!(
-        err,
-        "joint `l_sole_joint` mimics `LAnkLat`: a fixed joint has no position to mimic"
+        model.notices().last().unwrap().to_string(),
+        "<mimic> of 1 fixed joints ignored (a fixed joint does not move): l_sole_joint"
     );
 }
 
@@ -390,4 +394,79 @@ fn every_urdf_joint_of_the_published_mimics_is_present() {
             urdf.joints.iter().find(|j| j.name == joint).and_then(|j| j.mimic.clone()).unwrap();
         assert_eq!((tag.joint.as_str(), tag.multiplier, tag.offset), (master, Some(k), Some(o)));
     }
+}
+
+/// A value that breaks things more often than a uniform draw does.
+fn nasty(rng: &mut Rng) -> f64 {
+    [0.0, -1.0, 1.0, 2.5, -0.2, 1e-300, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e9]
+        [rng.below(10)]
+}
+
+/// Thousands of random edits of the published layout (joint types, mimic tags, limits, axes,
+/// reparented joints, removed links): the loader answers every one with a model or an error,
+/// never a panic, and an accepted model keeps its mimics within their limits at home.
+#[test]
+fn no_urdf_edit_makes_the_loader_panic() {
+    let path = published_layout(&scratch("fuzz"));
+    let config: RobotConfig = load(&path).unwrap();
+    let original = urdf_rs::read_file(urdf_file(&config, &path).unwrap()).unwrap();
+    let types = [
+        urdf_rs::JointType::Revolute,
+        urdf_rs::JointType::Continuous,
+        urdf_rs::JointType::Prismatic,
+        urdf_rs::JointType::Fixed,
+        urdf_rs::JointType::Floating,
+        urdf_rs::JointType::Planar,
+        urdf_rs::JointType::Spherical,
+    ];
+    let mut rng = Rng::new(13);
+    let (mut loaded, mut refused) = (0, 0);
+    for _ in 0..2000 {
+        let mut urdf = original.clone();
+        for _ in 0..1 + rng.below(3) {
+            let nj = urdf.joints.len();
+            let j = rng.below(nj);
+            let other = urdf.joints[rng.below(nj)].name.clone();
+            let joint = &mut urdf.joints[j];
+            match rng.below(8) {
+                0 => joint.joint_type = types[rng.below(types.len())].clone(),
+                1 => {
+                    joint.mimic = Some(urdf_rs::Mimic {
+                        joint: if rng.below(4) == 0 { "nowhere".into() } else { other },
+                        multiplier: Some(nasty(&mut rng)),
+                        offset: Some(nasty(&mut rng)),
+                    })
+                }
+                2 => joint.limit.lower = nasty(&mut rng),
+                3 => joint.limit.upper = nasty(&mut rng),
+                4 => joint.limit.velocity = nasty(&mut rng),
+                5 => joint.axis.xyz.0 = [nasty(&mut rng), 0.0, 0.0],
+                6 => {
+                    let link = urdf.links[rng.below(urdf.links.len())].name.clone();
+                    joint.parent.link = link;
+                }
+                _ => {
+                    let l = rng.below(urdf.links.len());
+                    urdf.links.remove(l);
+                }
+            }
+        }
+        let result = std::panic::catch_unwind(|| RobotModel::from_urdf(&urdf, &config));
+        match result {
+            Err(_) => panic!("the loader panicked on {urdf:?}"),
+            Ok(Err(e)) => {
+                assert!(!e.to_string().is_empty());
+                refused += 1;
+            }
+            Ok(Ok(model)) => {
+                for m in model.mimics() {
+                    let (j, h) = (m.joint, model.home()[m.joint]);
+                    assert!(model.position_lower()[j] <= h && h <= model.position_upper()[j]);
+                }
+                loaded += 1;
+            }
+        }
+    }
+    println!("{loaded} edits loaded, {refused} refused");
+    assert!(loaded > 100 && refused > 100, "{loaded} loaded, {refused} refused");
 }
