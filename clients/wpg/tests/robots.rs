@@ -16,30 +16,8 @@ use wpg_common::config::{RobotConfig, Scenario, load};
 use wpg_model::RobotModel;
 use wpg_model::resources::{SearchPath, resolve};
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-/// `package://` URI of a Talos URDF of example-robot-data.
-fn talos_uri(file: &str) -> String {
-    format!("package://example-robot-data/robots/talos_data/robots/{file}")
-}
-
-/// Whether `uri` resolves; if not, fail under `WPG_REQUIRE_LIVE=1`, else say why and skip.
-fn installed(uri: &str) -> bool {
-    match resolve(uri, Path::new("."), &SearchPath::from_env(Vec::new())) {
-        Ok(_) => true,
-        Err(e) => {
-            let why =
-                format!("{e} (tests/run installs example-robot-data and sets WPG_PACKAGE_PATH)");
-            if std::env::var("WPG_REQUIRE_LIVE").as_deref() == Ok("1") {
-                panic!("{why}");
-            }
-            eprintln!("skipped: {why}");
-            false
-        }
-    }
-}
+mod common;
+use common::{installed, root, talos_uri};
 
 /// The paper walk with the robot config at `robot`, through the IK.
 fn paper_walk(robot: &Path) -> (Scenario, ScenarioRun) {
@@ -278,4 +256,13 @@ fn shipped_talos_config_walks_the_paper_walk_through_the_ik() {
         worst[2],
         degraded.count()
     );
+}
+
+/// The shipped Talos config's `[multibody]` section is a fresh identification on the URDF as
+/// it ships (its slightly non-physical gripper inertias kept as given).
+#[test]
+fn shipped_talos_multibody_section_is_a_fresh_calibration() {
+    if installed(&talos_uri("talos_reduced.urdf")) {
+        common::assert_fresh_calibration("talos");
+    }
 }
