@@ -51,6 +51,9 @@ pub async fn build(
     let dt = stack.gait.dt;
     let has = |s: StageName| stages.contains(&s);
     let model = RobotModel::load(&stack.robot, &stack.robot_path)?;
+    for notice in model.notices() {
+        eprintln!("[stages] {}: {notice}", stack.robot.name);
+    }
     let geometry = model.gait_geometry();
     let mut fed = Vec::new();
 
