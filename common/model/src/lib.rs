@@ -6,13 +6,18 @@
 //!
 //! - [`RobotModel`]: the URDF as a kinematic tree with a floating base, limits, home posture
 //!   and the gait's frames (read-only); [`RobotModel::gait_geometry`] measures
-//!   `wpg_common::robot::GaitGeometry` on it.
+//!   `wpg_common::robot::GaitGeometry` on it. URDFs load as description packages publish
+//!   them (a `world` link with a floating joint, continuous and [`Mimic`] joints, meshes
+//!   ignored); what the loader did beyond the plain tree is in [`RobotModel::notices`]
+//!   ([`Notice`], for binaries to print).
 //! - [`KinematicsData`]: forward kinematics, frame and CoM Jacobians (mutable workspace);
 //!   [`integrate`], the matching exponential map.
 //! - [`CentroidalModel`], [`CentroidalData`]: the bodies' rotational inertias and the
 //!   centroidal momentum of a configuration moving with a velocity; [`whole_body_zmp`], the
 //!   momentum rate and the whole-body ZMP along a trajectory (what the IK publishes per tick).
 //! - [`MomentumJacobian`]: the centroidal angular-momentum matrix A_L (L_G = A_L·v).
+//! - [`resources`]: `package://`, `file://` and relative resource URIs (the robot config's
+//!   `urdf`, mesh filenames) resolved through a package search path.
 //! - [`log_so3`] and the quaternion helpers: rotations on SO(3) and in the wire order.
 //!
 //! Module order (none uses a later one): `spatial` → `model` (the tree, read from the URDF
@@ -40,6 +45,7 @@ mod kinematics;
 mod loader;
 mod model;
 mod momentum;
+pub mod resources;
 mod spatial;
 #[doc(hidden)]
 pub mod test_support;
@@ -49,6 +55,6 @@ pub use centroidal::{
     ZmpSettings, whole_body_zmp, zmp_from_momentum_rate,
 };
 pub use kinematics::{KinematicsData, integrate};
-pub use model::{CentroidalModel, FrameId, ModelError, RobotModel, TaskFrames};
+pub use model::{CentroidalModel, FrameId, Mimic, ModelError, Notice, RobotModel, TaskFrames};
 pub use momentum::MomentumJacobian;
 pub use spatial::{log_so3, quat_from_xyzw, quat_to_xyzw, scale_rotation};
