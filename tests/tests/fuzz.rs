@@ -105,11 +105,10 @@ fn a_hundred_thousand_mutated_messages_on_live_inputs_change_nothing_of_the_walk
     let _acks = watcher
         .declare_subscriber(keys::ACK.key(ROBOT))
         .callback(move |sample| {
-            if let Ok(a) = wire::decode::<CommandAck>(&sample.payload().to_bytes()) {
-                if matches!(&a.outcome, AckOutcome::Refused { reason } if reason.contains("malformed")) {
+            if let Ok(a) = wire::decode::<CommandAck>(&sample.payload().to_bytes())
+                && matches!(&a.outcome, AckOutcome::Refused { reason } if reason.contains("malformed")) {
                     r2.lock().unwrap().insert(a.header.tick);
                 }
-            }
         })
         .wait()
         .unwrap();

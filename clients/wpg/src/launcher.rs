@@ -90,14 +90,14 @@ impl Up {
                 h.router = endpoint.clone();
             }
         }
-        if let Some(h) = &opts.host {
-            if !compose.file.hosts.contains_key(h) {
-                bail!(
-                    "{}: no host {h:?} (hosts: {})",
-                    opts.compose.display(),
-                    compose.file.hosts.keys().cloned().collect::<Vec<_>>().join(", ")
-                );
-            }
+        if let Some(h) = &opts.host
+            && !compose.file.hosts.contains_key(h)
+        {
+            bail!(
+                "{}: no host {h:?} (hosts: {})",
+                opts.compose.display(),
+                compose.file.hosts.keys().cloned().collect::<Vec<_>>().join(", ")
+            );
         }
         let here = |host: &str| opts.host.as_deref().is_none_or(|h| h == host);
         let stack_args: Vec<String> = match &opts.scenario {

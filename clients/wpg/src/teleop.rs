@@ -180,10 +180,10 @@ pub async fn interactive(session: &zenoh::Session, robot: &str, steps: Steps) ->
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<KeyEvent>();
     std::thread::spawn(move || {
         while let Ok(ev) = event::read() {
-            if let Event::Key(k) = ev {
-                if tx.send(k).is_err() {
-                    break;
-                }
+            if let Event::Key(k) = ev
+                && tx.send(k).is_err()
+            {
+                break;
             }
         }
     });

@@ -354,15 +354,15 @@ impl<S: Stage> Sink<S::Input> for Runner<S> {
     fn accept(&mut self, input: &S::Input) -> Result<Option<u64>> {
         let tick = input.header().tick;
         // The head's ticks come from this process's scheduler (it steps whatever their number).
-        if S::INPUT != keys::CLOCK {
-            if let Some(last) = self.last.filter(|&l| tick > l.saturating_add(self.max_jump)) {
-                self.health.set_degraded(Some(format!(
-                    "input tick {tick} is {} ticks ahead of the last one processed ({last}), \
+        if S::INPUT != keys::CLOCK
+            && let Some(last) = self.last.filter(|&l| tick > l.saturating_add(self.max_jump))
+        {
+            self.health.set_degraded(Some(format!(
+                "input tick {tick} is {} ticks ahead of the last one processed ({last}), \
                      more than {MAX_TICK_JUMP_S} s: refused, holding the last output",
-                    tick - last
-                )));
-                return Ok(None);
-            }
+                tick - last
+            )));
+            return Ok(None);
         }
         self.health.observe(input.header());
         let idx = match tick_action(self.last, tick) {

@@ -16,7 +16,7 @@ const PARAMS: LateralParams =
 fn zmp_at(k: usize) -> f64 {
     if k < 50 {
         0.0
-    } else if ((k - 50) / 40) % 2 == 0 {
+    } else if ((k - 50) / 40).is_multiple_of(2) {
         0.1
     } else {
         -0.1

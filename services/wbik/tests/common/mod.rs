@@ -79,7 +79,7 @@ impl Stepping {
             self.com_speed * (d / 2.0 + t - d)
         };
         let x_vel = if t < d { self.com_speed * t / d } else { self.com_speed };
-        let right_swings = k % 2 == 0;
+        let right_swings = k.is_multiple_of(2);
         let toward_stance = if right_swings { 1.0 } else { -1.0 };
         let phase = std::f64::consts::PI * tau;
         r.com = [
