@@ -4,75 +4,9 @@
 //! whole-body ZMP of the IK's joint motion, written to `zmp.csv` and summarised by step kind.
 
 use nalgebra::Vector2;
-use wpg_common::geometry::rotate;
+pub use wpg_common::geometry::{Polygon, sole_corners};
+use wpg_common::geometry::{rotate, support_polygon};
 use wpg_common::msgs::{CartesianRef, FootPose, Side, Support, WalkState};
-
-/// A convex polygon on the ground, vertices counter-clockwise, world xy [m].
-#[derive(Clone, Debug, PartialEq)]
-pub struct Polygon {
-    pub vertices: Vec<Vector2<f64>>,
-}
-
-impl Polygon {
-    /// Signed margin of `p` [m]: inside, its distance to the nearest edge (> 0); outside, minus
-    /// its largest distance beyond an edge's line (< 0; the Euclidean distance to the polygon
-    /// wherever the nearest boundary point is on an edge, less than it near a corner).
-    pub fn margin(&self, p: Vector2<f64>) -> f64 {
-        let n = self.vertices.len();
-        (0..n)
-            .map(|i| {
-                let (a, b) = (self.vertices[i], self.vertices[(i + 1) % n]);
-                let e = b - a;
-                // Left of a counter-clockwise edge is inside.
-                (e.x * (p.y - a.y) - e.y * (p.x - a.x)) / e.norm()
-            })
-            .fold(f64::INFINITY, f64::min)
-    }
-
-    /// The convex hull of `points` (Andrew's monotone chain), counter-clockwise.
-    pub fn hull(points: &[Vector2<f64>]) -> Polygon {
-        let mut pts = points.to_vec();
-        pts.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
-        pts.dedup();
-        if pts.len() < 3 {
-            return Polygon { vertices: pts };
-        }
-        let cross = |o: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>| {
-            (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x)
-        };
-        let mut lower: Vec<Vector2<f64>> = Vec::new();
-        for &p in &pts {
-            while lower.len() >= 2
-                && cross(lower[lower.len() - 2], lower[lower.len() - 1], p) <= 0.0
-            {
-                lower.pop();
-            }
-            lower.push(p);
-        }
-        let mut upper: Vec<Vector2<f64>> = Vec::new();
-        for &p in pts.iter().rev() {
-            while upper.len() >= 2
-                && cross(upper[upper.len() - 2], upper[upper.len() - 1], p) <= 0.0
-            {
-                upper.pop();
-            }
-            upper.push(p);
-        }
-        lower.pop();
-        upper.pop();
-        lower.extend(upper);
-        Polygon { vertices: lower }
-    }
-}
-
-/// The sole's contact rectangle of length `length` and width `width` [m] at `pose`, corners
-/// counter-clockwise from the rear right, world xy [m].
-pub fn sole_corners(pose: &FootPose, length: f64, width: f64) -> [Vector2<f64>; 4] {
-    let c = Vector2::new(pose.x, pose.y);
-    let (hl, hw) = (0.5 * length, 0.5 * width);
-    [(-hl, -hw), (hl, -hw), (hl, hw), (-hl, hw)]
-        .map(|(x, y)| c + rotate(Vector2::new(x, y), pose.yaw))
-}
 
 /// Margins of `p` [m] inside the sole at `pose`, in the sole's frame: (fore-aft, sideways), each
 /// half the extent minus |offset|, negative beyond that edge.
@@ -91,18 +25,7 @@ pub struct Sole {
 impl Sole {
     /// The support polygon of a tick's reference: the stance sole, or the hull of both.
     pub fn support_polygon(&self, r: &CartesianRef) -> Polygon {
-        let s = &r.sagittal;
-        match s.support {
-            Support::Single(side) => {
-                let pose = stance_pose(r, side);
-                Polygon { vertices: sole_corners(&pose, self.length, self.width).to_vec() }
-            }
-            Support::Double => {
-                let mut pts = sole_corners(&s.lfoot, self.length, self.width).to_vec();
-                pts.extend(sole_corners(&s.rfoot, self.length, self.width));
-                Polygon::hull(&pts)
-            }
-        }
+        support_polygon(&r.sagittal, self.length, self.width)
     }
 
     /// Where `p` is relative to the support of the tick `r`.
