@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 /// Stamp carried by every per-tick message. Its `clone_from` reuses the robot name's buffer
 /// (the per-tick path copies headers without allocating).
 #[derive(Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct Header {
     /// Robot name: the `{robot}` segment of every key expression.
     pub robot: String,
@@ -51,6 +52,7 @@ impl Header {
 
 /// The walking state machine (DESIGN §3): Idle → Starting → Walking → Stopping → LastStep → Idle.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub enum WalkState {
     /// Standing on both feet, the CoM at rest midway between them.
     Idle,
@@ -79,6 +81,7 @@ impl WalkState {
 
 /// A foot.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub enum Side {
     Left,
     Right,
@@ -115,6 +118,7 @@ impl Side {
 /// support while the other foot swings; the robot also stands on both feet while Idle and
 /// during the weight shift before the first step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub enum Support {
     Double,
     Single(Side),
@@ -132,6 +136,7 @@ impl Support {
 
 /// Pose of a sole frame on flat ground: position [m] and yaw [rad] (roll = pitch = 0).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct FootPose {
     pub x: f64,
     pub y: f64,
@@ -141,6 +146,7 @@ pub struct FootPose {
 
 /// A rigid transform: translation [m] and unit quaternion `[x, y, z, w]`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct Pose {
     pub position: [f64; 3],
     pub orientation: [f64; 4],
@@ -155,6 +161,7 @@ impl Default for Pose {
 
 /// What the sagittal plane (footstep service) decided for one tick.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct SagittalState {
     pub state: WalkState,
     /// Number of the step in progress, 1 for the first; 0 before the first step.
@@ -234,6 +241,7 @@ impl Default for SagittalState {
 /// piece begins (the previous piece's end, when they join). A constant piece has
 /// `start == end`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct ZmpSegment {
     /// ZMP reference where the piece begins, world xy [m].
     pub start: [f64; 2],
@@ -276,6 +284,7 @@ impl ZmpSegment {
 /// sagittal plane has planned and predicted, as consecutive pieces starting at the first tick
 /// of the current support phase. Beyond its last piece the reference holds that piece's end.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct ZmpPlan {
     pub segments: Vec<ZmpSegment>,
     /// The whole-body ZMP error the planned swing-leg motion will cause (whole-body ZMP minus
@@ -287,6 +296,7 @@ pub struct ZmpPlan {
 
 /// Footstep → sync, once per tick (`keys::gait_state`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct GaitState {
     pub header: Header,
     pub sagittal: SagittalState,
@@ -298,6 +308,7 @@ pub struct GaitState {
 /// A piecewise-linear preview window: `Y_ref` of eq. 12 on both world axes, sample 0
 /// aligned with this tick.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct PreviewWindow {
     /// Consecutive pieces; their lengths sum to exactly `horizon` samples.
     pub segments: Vec<ZmpSegment>,
@@ -317,6 +328,7 @@ impl PreviewWindow {
 
 /// Sync → lateral, once per tick (`keys::preview`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct LateralInput {
     pub header: Header,
     pub sagittal: SagittalState,
@@ -346,6 +358,7 @@ impl LateralInput {
 /// The cart-table (LIPM) state of the preview controller after this tick's update (eq. 8,
 /// 12), on each horizontal world axis: index 0 is x, 1 is y.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct CartTableState {
     /// CoM position [m].
     pub com: [f64; 2],
@@ -367,6 +380,7 @@ pub struct CartTableState {
 
 /// The whole-body Cartesian reference of one tick (lateral → wbik, `keys::reference`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct CartesianRef {
     pub header: Header,
     pub sagittal: SagittalState,
@@ -410,6 +424,7 @@ impl CartesianRef {
 
 /// Result of one whole-body IK tick (wbik → robot, `keys::joints`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct JointState {
     pub header: Header,
     /// Floating-base pose in world.
@@ -434,6 +449,7 @@ pub struct JointState {
 
 /// Norms of each stack level's error after a tick: position parts in m, orientation parts in rad.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct TaskErrors {
     /// Level 1: both soles, max of position error [m].
     pub feet_position: f64,
@@ -451,6 +467,7 @@ pub struct TaskErrors {
 
 /// Outcome of one IK tick.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub enum IkStatus {
     /// Every level solved to tolerance.
     Ok,
@@ -463,6 +480,7 @@ pub enum IkStatus {
 
 /// Static description of the robot behind `keys::joints` (`keys::robot_info`, latched).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct RobotInfo {
     pub robot: String,
     pub joint_names: Vec<String>,
@@ -472,6 +490,7 @@ pub struct RobotInfo {
 
 /// A teleop / script command (client → footstep, `keys::command`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct Command {
     /// Robot the command is meant for; another robot's footstep service refuses it.
     pub robot: String,
@@ -515,6 +534,7 @@ impl CommandIds {
 
 /// What a command asks for (sec. 6.1).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub enum CommandKind {
     Start,
     Stop,
@@ -551,6 +571,7 @@ impl CommandKind {
 
 /// Footstep → client: what was done with a command (`keys::ack`), sent within one tick.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct CommandAck {
     /// Stamp of the tick that took the command.
     pub header: Header,
@@ -565,6 +586,7 @@ pub struct CommandAck {
 
 /// Outcome of a command.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub enum AckOutcome {
     /// Taken as requested.
     Accepted { note: String },
@@ -576,6 +598,7 @@ pub enum AckOutcome {
 
 /// A tick of the external clock (simulator → footstep, `keys::clock`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct Tick {
     pub header: Header,
 }
@@ -584,6 +607,7 @@ pub struct Tick {
 /// tick were applied (simulator or robot driver → users and the gait, `keys::SIM_STATE`).
 /// World frame; joint arrays in the order of `RobotInfo::joint_names`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct SimState {
     /// Stamp of the tick whose joints were applied.
     pub header: Header,
@@ -610,6 +634,7 @@ pub struct SimState {
 
 /// One foot's contact with the floor, measured.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct FootContact {
     /// Pose of the sole frame.
     pub sole: Pose,
@@ -624,6 +649,7 @@ pub struct FootContact {
 
 /// Health of one service, published about once per second (`keys::status`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct ServiceStatus {
     pub header: Header,
     pub service: String,
@@ -648,6 +674,7 @@ pub struct ServiceStatus {
 /// resume exactly where the previous one stopped (`keys::SNAPSHOT`). The bytes are the
 /// service's own bincode encoding of its state, versioned by `format`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct Snapshot {
     pub header: Header,
     pub service: String,
