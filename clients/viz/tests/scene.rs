@@ -1,0 +1,188 @@
+//! The scene builder without a network: link frames against the model's own home geometry,
+//! the visuals against the URDF, footprints and the support polygon against the sole size,
+//! and the JSON channels' schemas against the messages.
+
+use foxglove::messages::{FrameTransform, SceneEntity, line_primitive};
+use wpg_common::config::{RobotConfig, load};
+use wpg_common::msgs::{
+    CartesianRef, FootPose, Header, IkStatus, JointState, Pose, SagittalState, Side, Support,
+    TaskErrors,
+};
+use wpg_common::wire::AnyMessage;
+use wpg_model::test_support::robot_config_path;
+use wpg_viz::{Body, GaitScene, LOG_TIME_BASE_NS, VizError, json_body, json_schema, log_time_ns};
+
+fn humanoid() -> Body {
+    let path = robot_config_path("humanoid28");
+    let config: RobotConfig = load(&path).unwrap();
+    Body::load(&config, &path).unwrap()
+}
+
+fn joints_at_home(body: &Body) -> JointState {
+    let m = body.model();
+    let base = m.t_world_base_home();
+    let q = base.rotation;
+    JointState {
+        header: Header::new("humanoid28", 7, 0.01, 0),
+        base: Pose { position: base.translation.vector.into(), orientation: [q.i, q.j, q.k, q.w] },
+        q: m.home().to_vec(),
+        q_vel: vec![0.0; m.nq()],
+        errors: TaskErrors::default(),
+        at_position_limit: Vec::new(),
+        at_velocity_limit: Vec::new(),
+        status: IkStatus::Ok,
+        solver_iterations: 0,
+        solve_time_us: 0.0,
+    }
+}
+
+fn find<'a>(t: &'a [FrameTransform], child: &str) -> &'a FrameTransform {
+    t.iter().find(|f| f.child_frame_id == child).unwrap_or_else(|| panic!("no frame {child}"))
+}
+
+#[test]
+fn every_link_has_a_frame_and_the_soles_sit_where_the_model_measured_them_at_home() {
+    let mut body = humanoid();
+    let urdf_links = 33; // <link> elements of models/humanoid28/humanoid28.urdf
+    assert_eq!(body.link_names().count(), urdf_links);
+    let joints = joints_at_home(&body);
+    let ns = log_time_ns(joints.header.t);
+    let tf = body.link_transforms("k", &joints, ns).unwrap().transforms;
+    assert_eq!(tf.len(), urdf_links);
+    assert!(tf.iter().all(|f| f.parent_frame_id == wpg_viz::WORLD_FRAME));
+    let stamp = tf[0].timestamp.unwrap();
+    assert_eq!(stamp.total_nanos(), LOG_TIME_BASE_NS + 70_000_000);
+    // The home sole poses of the gait geometry, measured when the model was loaded.
+    let g = body.model().gait_geometry();
+    for (frame, home) in [("l_sole", g.home_lsole), ("r_sole", g.home_rsole)] {
+        let f = find(&tf, frame);
+        let p = f.translation.unwrap();
+        let q = f.rotation.unwrap();
+        assert!((p.x - home.x).abs() < 1e-9, "{frame} x {} vs {}", p.x, home.x);
+        assert!((p.y - home.y).abs() < 1e-9, "{frame} y {} vs {}", p.y, home.y);
+        assert!((p.z - home.z).abs() < 1e-9, "{frame} z {} vs {}", p.z, home.z);
+        // Level, heading `home.yaw`.
+        let yaw = 2.0 * q.z.atan2(q.w);
+        assert!(q.x.abs() < 1e-9 && q.y.abs() < 1e-9, "{frame} tilted: {q:?}");
+        assert!((yaw - home.yaw).abs() < 1e-9);
+    }
+    // A wrong joint count names the key and both counts.
+    let mut bad = joints.clone();
+    bad.q.pop();
+    let e = body.link_transforms("wpg/humanoid28/wbik/joints", &bad, ns).unwrap_err();
+    assert!(matches!(e, VizError::JointCount { got: 27, expected: 28, .. }), "{e}");
+    assert!(e.to_string().contains("wpg/humanoid28/wbik/joints"), "{e}");
+    let mut bad = joints;
+    bad.base.orientation = [0.0, 0.0, 0.0, 2.0];
+    assert!(matches!(
+        body.link_transforms("k", &bad, ns),
+        Err(VizError::BadQuaternion { field: "base", .. })
+    ));
+}
+
+#[test]
+fn the_visuals_are_the_urdf_primitives_on_their_links() {
+    let body = humanoid();
+    assert!(body.skipped().is_empty(), "{:?}", body.skipped());
+    let update = body.entities(LOG_TIME_BASE_NS);
+    let count = |e: &SceneEntity| e.cubes.len() + e.cylinders.len() + e.spheres.len();
+    // 39 <visual> elements in the URDF, all primitives.
+    assert_eq!(update.entities.iter().map(count).sum::<usize>(), 39);
+    let links: Vec<&str> = body.link_names().collect();
+    for e in &update.entities {
+        assert!(links.contains(&e.frame_id.as_str()) && e.frame_locked, "{}", e.frame_id);
+    }
+    // The thigh: <cylinder radius="0.06" length="0.2"/> at z = -0.1.
+    let thigh = update.entities.iter().find(|e| e.frame_id == "LThigh").unwrap();
+    let c = &thigh.cylinders[0];
+    let size = c.size.unwrap();
+    assert_eq!((size.x, size.y, size.z), (0.12, 0.12, 0.2));
+    assert_eq!(c.pose.unwrap().position.unwrap().z, -0.1);
+}
+
+fn reference(support: Support, lfoot: FootPose, rfoot: FootPose) -> CartesianRef {
+    let sagittal = SagittalState { support, lfoot, rfoot, ..SagittalState::default() };
+    let mut r = CartesianRef::empty(Header::new("r", 3, 0.01, 0), sagittal);
+    r.com = [0.0, 0.0, 0.8];
+    r.t_world_lsole.position = [lfoot.x, lfoot.y, 0.0];
+    r.t_world_rsole.position = [rfoot.x, rfoot.y, 0.0];
+    r
+}
+
+fn foot(x: f64, y: f64, yaw: f64) -> FootPose {
+    FootPose { x, y, z: 0.0, yaw }
+}
+
+#[test]
+fn footprints_and_the_support_polygon_have_the_sole_size() {
+    let (length, width) = (0.2, 0.1);
+    let mut gait = GaitScene::new(length, width);
+    let (l, r) = (foot(0.0, 0.1, 0.0), foot(0.0, -0.1, 0.0));
+    let update = gait.reference(&reference(Support::Double, l, r), 0);
+    let entity = |u: &foxglove::messages::SceneUpdate, id: &str| {
+        u.entities.iter().find(|e| e.id == id).unwrap().clone()
+    };
+    let prints = entity(&update, "footprints/landed");
+    assert_eq!(prints.lines[0].r#type, line_primitive::Type::LineList as i32);
+    // Two soles, 4 edges each, 2 points per edge.
+    assert_eq!(prints.lines[0].points.len(), 16);
+    let xs: Vec<f64> = prints.lines[0].points.iter().map(|p| p.x).collect();
+    assert!(xs.iter().all(|x| (x.abs() - 0.5 * length).abs() < 1e-12), "{xs:?}");
+    // Double support: the hull of both soles, a 0.2 × 0.3 rectangle.
+    let polygon = entity(&update, "support_polygon");
+    let pts = &polygon.lines[0].points;
+    assert_eq!(pts.len(), 4);
+    let ys: Vec<f64> = pts.iter().map(|p| p.y).collect();
+    let y_max = ys.iter().cloned().fold(f64::MIN, f64::max);
+    let y_min = ys.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(
+        (y_max - (0.1 + 0.5 * width)).abs() < 1e-12 && (y_min + 0.1 + 0.5 * width).abs() < 1e-12
+    );
+
+    // The right foot swings (single support on the left): no new footprint, the polygon is the
+    // left sole. Then it lands turned by 90°, 0.3 m ahead: a third footprint, whose corners are
+    // the sole's rotated (length along y).
+    let swing = foot(0.15, -0.1, 0.5);
+    let update = gait.reference(&reference(Support::Single(Side::Left), l, swing), 1);
+    assert_eq!(gait.landed().count(), 2);
+    let polygon = entity(&update, "support_polygon");
+    assert!(polygon.lines[0].points.iter().all(|p| p.y > 0.0));
+    let landed = foot(0.3, -0.1, std::f64::consts::FRAC_PI_2);
+    gait.reference(&reference(Support::Double, l, landed), 2);
+    let prints: Vec<_> = gait.landed().collect();
+    assert_eq!(prints.len(), 3);
+    assert_eq!(*prints[2], (Side::Right, landed));
+    let corners = wpg_common::geometry::sole_corners(&landed, length, width);
+    // Rear right corner of a sole facing +y: behind (−y) and to its right (+x).
+    assert!((corners[0].x - (0.3 + 0.5 * width)).abs() < 1e-12);
+    assert!((corners[0].y - (-0.1 - 0.5 * length)).abs() < 1e-12);
+}
+
+#[test]
+fn reference_frames_carry_the_reference_com_and_soles() {
+    let mut r = reference(Support::Double, foot(0.01, 0.1, 0.0), foot(0.02, -0.1, 0.0));
+    r.com = [0.05, 0.01, 0.79];
+    let tf = GaitScene::reference_frames(&r, 5).unwrap().transforms;
+    let com = find(&tf, wpg_viz::REF_COM_FRAME).translation.unwrap();
+    assert_eq!((com.x, com.y, com.z), (0.05, 0.01, 0.79));
+    assert_eq!(find(&tf, wpg_viz::REF_RSOLE_FRAME).translation.unwrap().x, 0.02);
+    r.waist_orientation = [0.0; 4];
+    assert!(GaitScene::reference_frames(&r, 5).is_none());
+}
+
+#[test]
+fn json_channels_have_the_message_schema() {
+    let body = humanoid();
+    let msg = AnyMessage::JointState(Box::new(joints_at_home(&body)));
+    let (name, schema) = json_schema(&msg);
+    assert_eq!(name, "JointState");
+    let schema: serde_json::Value = serde_json::from_slice(&schema).unwrap();
+    let value: serde_json::Value = serde_json::from_slice(&json_body(&msg)).unwrap();
+    let required = schema["required"].as_array().unwrap();
+    assert!(required.len() >= 9, "{required:?}");
+    for field in required {
+        assert!(value.get(field.as_str().unwrap()).is_some(), "{field} missing");
+    }
+    assert_eq!(value["q"].as_array().unwrap().len(), 28);
+    assert_eq!(log_time_ns(1.5), LOG_TIME_BASE_NS + 1_500_000_000);
+}
