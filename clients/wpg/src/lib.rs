@@ -1,8 +1,8 @@
 //! The `wpg` command line's library: the offline pipeline ([`offline`]), scenario runs
 //! ([`sim`]) and their files ([`record`], [`plots`]), their feasibility ([`feasibility`]), the command script player
 //! ([`script`]), the robot body over the whole-body IK ([`robot`]), the launcher
-//! ([`compose`], [`launcher`]) and its networked walks ([`walk`]), teleop ([`teleop`]) and
-//! introspection ([`introspect`]).
+//! ([`compose`], [`launcher`]) and its networked walks ([`walk`]), teleop ([`teleop`]),
+//! introspection ([`introspect`]) and the 3D scene's recordings and live view ([`viz`]).
 
 pub mod acl;
 pub mod calibrate;
@@ -18,4 +18,5 @@ pub mod robot;
 pub mod script;
 pub mod sim;
 pub mod teleop;
+pub mod viz;
 pub mod walk;

@@ -33,6 +33,10 @@ enum Cmd {
         /// Skip the PNG plots.
         #[arg(long)]
         no_plots: bool,
+        /// Also write the run as an MCAP recording (the 3D scene and every message, for
+        /// Foxglove) to FILE; runs the whole-body IK (the links' frames need the joints).
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
     },
     /// Start the router and the services of a compose file; with --walk, play a scenario.
     Up(UpArgs),
@@ -83,6 +87,31 @@ enum Cmd {
         #[command(subcommand)]
         command: RobotCmd,
     },
+    /// Record every message of a running pipeline (wpg/{robot}/**) and its 3D scene to an
+    /// MCAP file, until the walk ends or Ctrl-C.
+    Record {
+        /// MCAP file to write (overwritten).
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Keep recording after the walk ends (until Ctrl-C).
+        #[arg(long)]
+        keep: bool,
+        #[command(flatten)]
+        node: NodeArgs,
+    },
+    /// Serve a running pipeline's 3D scene and messages (wpg/{robot}/**) live to the Foxglove
+    /// app over its WebSocket protocol, until Ctrl-C.
+    View {
+        /// Address the WebSocket server listens on.
+        #[arg(long, default_value = "127.0.0.1:8765")]
+        bind: std::net::SocketAddr,
+        #[command(flatten)]
+        scene: SceneArgs,
+        #[command(flatten)]
+        node: NodeArgs,
+    },
     /// Print the messages on a key expression as JSON lines (e.g. 'wpg/humanoid28/**').
     Echo {
         key_expr: String,
@@ -92,6 +121,71 @@ enum Cmd {
         #[command(flatten)]
         node: NodeArgs,
     },
+}
+
+/// Which robot `wpg record` and `wpg view` show.
+#[derive(clap::Args)]
+struct SceneArgs {
+    /// Robot to show (default: the only one alive).
+    #[arg(long)]
+    robot: Option<String>,
+    /// Its robot config, for its links and geometry (default: config/robots/ROBOT.toml).
+    #[arg(long, value_name = "FILE")]
+    robot_config: Option<PathBuf>,
+}
+
+impl SceneArgs {
+    /// The robot's name and body.
+    async fn resolve(self, session: &zenoh::Session) -> Result<(String, wpg_viz::Body)> {
+        let robot = wpg::teleop::pick_robot(session, self.robot.as_deref()).await?;
+        let body = wpg::viz::load_body(&wpg::viz::robot_config_path(&robot, self.robot_config))?;
+        for s in body.skipped() {
+            eprintln!("not shown: {s}");
+        }
+        Ok((robot, body))
+    }
+}
+
+/// `wpg record`.
+async fn record(out: PathBuf, scene: SceneArgs, keep: bool, node: NodeArgs) -> Result<()> {
+    let session = node.open(wpg_node::auth::OBSERVER).await?;
+    let (robot, body) = scene.resolve(&session).await?;
+    let bridge = wpg::viz::Bridge::subscribe(&session, &robot).await?;
+    let mut rec = wpg::viz::McapRecording::create(&out, body)?;
+    eprintln!("recording wpg/{robot}/** to {} (Ctrl-C stops)", out.display());
+    let until = if keep { wpg::viz::Until::Stopped } else { wpg::viz::Until::WalkEnd };
+    let summary = bridge.run(&mut rec.scene, until, std::future::pending()).await?;
+    let (path, size) = rec.close()?;
+    report_bridge(&summary);
+    eprintln!("wrote {} ({size} bytes)", path.display());
+    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// `wpg view`.
+async fn view(bind: std::net::SocketAddr, scene: SceneArgs, node: NodeArgs) -> Result<()> {
+    let session = node.open(wpg_node::auth::OBSERVER).await?;
+    let (robot, body) = scene.resolve(&session).await?;
+    let bridge = wpg::viz::Bridge::subscribe(&session, &robot).await?;
+    let mut live = wpg::viz::LiveView::start(bind, body).await?;
+    eprintln!(
+        "serving wpg/{robot}/** to Foxglove on ws://{}:{} (open connection → Foxglove WebSocket); Ctrl-C stops",
+        bind.ip(),
+        live.port()
+    );
+    let until = wpg::viz::Until::Stopped;
+    let summary = bridge.run(&mut live.scene, until, std::future::pending()).await?;
+    live.stop().await;
+    report_bridge(&summary);
+    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+fn report_bridge(s: &wpg::viz::BridgeSummary) {
+    eprintln!("{} messages, last joints tick {:?}", s.messages, s.last_tick);
+    if let Some(why) = &s.first_rejection {
+        eprintln!("{} messages not shown; the first: {why}", s.rejected);
+    }
 }
 
 #[derive(Subcommand)]
@@ -122,10 +216,26 @@ fn robot(command: RobotCmd) -> Result<()> {
     }
 }
 
-fn sim(scenario: PathBuf, out: PathBuf, ik: bool, no_plots: bool) -> Result<()> {
+fn sim(
+    scenario: PathBuf,
+    out: PathBuf,
+    ik: bool,
+    no_plots: bool,
+    mcap: Option<PathBuf>,
+) -> Result<()> {
     let s = Scenario::load(&scenario)?;
     let started = std::time::Instant::now();
-    let run = wpg::sim::simulate(&s, ik)?;
+    let (run, mcap) = match mcap {
+        None => (wpg::sim::simulate(&s, ik)?, None),
+        Some(path) => {
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let body = wpg_viz::Body::load(&s.stack.robot, &s.stack.robot_path)?;
+            let mut rec = wpg::viz::McapRecording::create(&path, body)?;
+            let robot = s.stack.robot.name.as_str();
+            let run = wpg::sim::simulate_with(&s, true, |p, j| rec.offline_tick(robot, p, j))?;
+            (run, Some(rec.close()?))
+        }
+    };
     let elapsed = started.elapsed();
     let files = wpg::sim::write_outputs(&s, &run, &out, !no_plots)
         .with_context(|| format!("writing {}", out.display()))?;
@@ -176,6 +286,9 @@ fn sim(scenario: PathBuf, out: PathBuf, ik: bool, no_plots: bool) -> Result<()> 
     for f in files.files {
         println!("  wrote {}", f.display());
     }
+    if let Some((path, size)) = mcap {
+        println!("  wrote {} ({size} bytes)", path.display());
+    }
     Ok(())
 }
 
@@ -210,7 +323,8 @@ struct UpArgs {
     #[arg(long, conflicts_with = "external_clock")]
     sim: bool,
     /// With --walk: write trajectory.csv, footsteps.csv and joints.csv of what the
-    /// pipeline published into this directory (and with --sim the simulator's sim.csv).
+    /// pipeline published into this directory (and with --sim the simulator's sim.csv), and
+    /// walk.mcap, the MCAP recording of every message and the 3D scene.
     #[arg(long, value_name = "DIR")]
     record: Option<PathBuf>,
     /// Use this router endpoint instead of the compose file's (e.g. tcp/127.0.0.1:7500).
@@ -292,7 +406,39 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
                 wpg_model::RobotModel::load(&scenario.stack.robot, &scenario.stack.robot_path)?
                     .joint_names()
                     .to_vec();
-            let r = wpg::walk::walk(&up.session, &scenario, clock, record.as_deref(), &names).await;
+            let mcap = match &record {
+                Some(dir) => {
+                    let body =
+                        wpg_viz::Body::load(&scenario.stack.robot, &scenario.stack.robot_path)?;
+                    let bridge = wpg::viz::Bridge::subscribe(&up.session, &up.robot).await?;
+                    std::fs::create_dir_all(dir)
+                        .with_context(|| format!("creating {}", dir.display()))?;
+                    let rec = wpg::viz::McapRecording::create(&dir.join("walk.mcap"), body)?;
+                    Some((bridge, rec))
+                }
+                None => None,
+            };
+            let (done, walked) = tokio::sync::oneshot::channel::<()>();
+            let walking = async {
+                let r =
+                    wpg::walk::walk(&up.session, &scenario, clock, record.as_deref(), &names).await;
+                let _ = done.send(());
+                r
+            };
+            let recording = async {
+                match mcap {
+                    Some((bridge, mut rec)) => {
+                        let until = wpg::viz::Until::Stopped;
+                        let stopped = async {
+                            let _ = walked.await;
+                        };
+                        bridge.run(&mut rec.scene, until, stopped).await?;
+                        rec.close().map(Some)
+                    }
+                    None => Ok(None),
+                }
+            };
+            let (r, mcap) = tokio::join!(walking, recording);
             if let Ok(s) = &r {
                 eprintln!(
                     "{} ticks, {} steps landed, {} references and {} joint messages lost",
@@ -307,6 +453,9 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
                 for f in &s.files {
                     eprintln!("wrote {}", f.display());
                 }
+            }
+            if let Some((path, size)) = mcap? {
+                eprintln!("wrote {} ({size} bytes)", path.display());
             }
             r
         }
@@ -372,8 +521,14 @@ async fn teleop(
 
 async fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
-        Cmd::Sim { scenario, out, ik, no_plots } => {
-            sim(scenario, out, ik, no_plots).map(|()| ExitCode::SUCCESS)
+        Cmd::Sim { scenario, out, ik, no_plots, mcap } => {
+            sim(scenario, out, ik, no_plots, mcap).map(|()| ExitCode::SUCCESS)
+        }
+        Cmd::Record { out, scene, keep, node } => {
+            record(out, scene, keep, node).await.map(|()| ExitCode::SUCCESS)
+        }
+        Cmd::View { bind, scene, node } => {
+            view(bind, scene, node).await.map(|()| ExitCode::SUCCESS)
         }
         Cmd::Up(a) => up(a).await,
         Cmd::Teleop {

@@ -41,6 +41,16 @@ impl ScenarioRun {
 /// Run `scenario` in-process until it ends (Idle for `end.idle_s` after its last command, or
 /// `end.max_s`). With `with_ik`, every tick's reference also goes through the whole-body IK.
 pub fn simulate(scenario: &Scenario, with_ik: bool) -> Result<ScenarioRun> {
+    simulate_with(scenario, with_ik, |_, _| Ok(()))
+}
+
+/// [`simulate`], calling `on_tick` after every tick with the pipeline (its messages of the
+/// tick) and the tick's IK output.
+pub fn simulate_with(
+    scenario: &Scenario,
+    with_ik: bool,
+    mut on_tick: impl FnMut(&Pipeline, Option<&JointState>) -> Result<()>,
+) -> Result<ScenarioRun> {
     let stack = &scenario.stack;
     let body = RobotBody::load(&stack.robot, &stack.robot_path)?;
     let geometry = body.gait_geometry()?;
@@ -80,6 +90,7 @@ pub fn simulate(scenario: &Scenario, with_ik: bool) -> Result<ScenarioRun> {
         if let Some(ik) = ik.as_mut() {
             run.joints.push(ik.solve(&body, &reference));
         }
+        on_tick(&pipeline, ik.as_ref().and(run.joints.last()))?;
         let idle = reference.sagittal.state == WalkState::Idle;
         run.references.push(reference);
         idle_ticks = if player.finished() && idle { idle_ticks + 1 } else { 0 };
