@@ -15,6 +15,7 @@ pub mod plots;
 pub mod python_env;
 pub mod record;
 pub mod robot;
+pub mod scene_png;
 pub mod script;
 pub mod sim;
 pub mod teleop;

@@ -288,6 +288,15 @@ fn sim(
     }
     if let Some((path, size)) = mcap {
         println!("  wrote {} ({size} bytes)", path.display());
+        if !no_plots {
+            // The scene at the middle of the walk.
+            let mid = run.references.len() / 2;
+            let mut body = wpg_viz::Body::load(&s.stack.robot, &s.stack.robot_path)?;
+            let png = out.join("scene.png");
+            let title = format!("{}: the 3D scene at t = {:.2} s", s.stack.robot.name, run.references[mid].header.t);
+            wpg::scene_png::write(&png, &title, &mut body, &run.references[..=mid], &run.joints[mid])?;
+            println!("  wrote {}", png.display());
+        }
     }
     Ok(())
 }

@@ -22,7 +22,8 @@ const COM: RGBColor = RGBColor(230, 170, 0);
 const INITIAL: RGBColor = RGBColor(40, 80, 200);
 const SIZE: (u32, u32) = (1400, 800);
 
-fn register_fonts() {
+/// Register the embedded font as `sans-serif` (once per process).
+pub(crate) fn register_fonts() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // The embedded DejaVu font always parses; if it ever did not, text would be missing

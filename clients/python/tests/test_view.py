@@ -1,0 +1,170 @@
+"""The 3D scene of a live walk, three ways at once on one `wpg up --walk --record` (its own router
+port, the wall clock at 100 Hz): `wpg view`'s Foxglove WebSocket server, spoken to with the
+Foxglove protocol (`foxglove.sdk.v1`) by a client subscribing to the frame transforms; `wpg
+record`, a separate observer that stops by itself when the walk ends; and the launcher's own
+walk.mcap beside its CSVs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import struct
+import subprocess
+import time
+from pathlib import Path
+from typing import Dict, List, Tuple
+
+import pytest
+
+from conftest import BIN_DIR, REPO, client_when_up, free_port, require_binaries
+from hybrid_wpg import keys
+
+try:
+    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+    from mcap.reader import make_reader
+    from websockets.sync.client import connect
+except ImportError as e:  # pragma: no cover - the test command installs them
+    if os.environ.get("WPG_REQUIRE_LIVE"):
+        raise
+    pytest.skip(f"the viz test packages are missing: {e} (pip install './clients/python[viz]')",
+                allow_module_level=True)
+
+pytestmark = pytest.mark.live
+
+ROBOT = "humanoid28"
+#: Generator time 0 in the scene: 2000-01-01T00:00:00Z [ns since the UNIX epoch].
+LOG_TIME_BASE_NS = 946_684_800_000_000_000
+#: The pipeline's tick rate [Hz] (config/gait.toml) and the tolerance on the measured one.
+TICK_RATE_HZ = 100.0
+RATE_TOLERANCE = 0.15
+#: <link> elements of models/humanoid28/humanoid28.urdf.
+LINKS = 33
+#: How long the WebSocket client measures [s].
+MEASURE_S = 2.0
+
+#: Standing for 3 s (time for the viewers to connect), then three steps.
+SCENARIO = f"""\
+description = "Live scene test: stand 3 s, walk, stop at step 3"
+robot = "{REPO / 'config/robots/humanoid28.toml'}"
+gait = "{REPO / 'config/gait.toml'}"
+lateral = "{REPO / 'config/lateral.toml'}"
+
+[end]
+idle_s = 1.0
+max_s = 30.0
+
+[[script]]
+at_s = 3.0
+start = true
+
+[[script]]
+at_step = 3
+stop = true
+"""
+
+
+def link_transforms(url: str, deadline: float) -> List[Tuple[float, int]]:
+    """(receipt wall time [s], tick) of every link transform message on /tf for MEASURE_S,
+    through the Foxglove WebSocket protocol."""
+    while True:
+        try:
+            ws = connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=2)
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+    received: List[Tuple[float, int]] = []
+    with ws:
+        assert ws.subprotocol == "foxglove.sdk.v1"
+        channels: Dict[str, dict] = {}
+        while "/tf" not in channels:
+            msg = json.loads(ws.recv(timeout=10))
+            if msg["op"] == "advertise":
+                channels.update({c["topic"]: c for c in msg["channels"]})
+        tf = channels["/tf"]
+        assert (tf["encoding"], tf["schemaName"]) == ("protobuf", "foxglove.FrameTransforms")
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": tf["id"]}]}))
+        end = None
+        while end is None or time.monotonic() < end:
+            data = ws.recv(timeout=10)
+            if isinstance(data, str):
+                continue
+            # Binary message data: opcode 1, subscription id u32, log time u64 [ns], payload.
+            opcode, sub, log_time = struct.unpack_from("<BIQ", data)
+            assert (opcode, sub) == (1, 7)
+            msg = FrameTransforms.FromString(data[13:])
+            if len(msg.transforms) != LINKS:
+                continue  # the reference frames, on the same channel
+            assert msg.transforms[0].timestamp.ToNanoseconds() == log_time
+            received.append((time.monotonic(), round((log_time - LOG_TIME_BASE_NS) / 1e7)))
+            end = end or time.monotonic() + MEASURE_S
+    return received
+
+
+def mcap_link_ticks(path: Path) -> List[int]:
+    ticks = []
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=["/tf"]):
+            if len(FrameTransforms.FromString(message.data).transforms) == LINKS:
+                ticks.append(round((message.log_time - LOG_TIME_BASE_NS) / 1e7))
+    return ticks
+
+
+def test_live_view_and_recordings_of_one_walk(tmp_path: Path) -> None:
+    require_binaries()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    ws_port = free_port()
+    scenario = tmp_path / "walk.toml"
+    scenario.write_text(SCENARIO)
+    log = open(tmp_path / "wpg-up.log", "wb")
+    up = subprocess.Popen([str(BIN_DIR / "wpg"), "up", "--walk", str(scenario), "--router",
+                           endpoint, "--record", str(tmp_path / "up")],
+                          cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+    viewers: List[subprocess.Popen] = []
+    try:
+        with client_when_up(up, robot=ROBOT, connect=[endpoint]) as c:
+            c.wait_alive(keys.PIPELINE, timeout=120.0)
+        node = ["--connect", endpoint, "--robot", ROBOT]
+        view = subprocess.Popen([str(BIN_DIR / "wpg"), "view", "--bind", f"127.0.0.1:{ws_port}",
+                                 *node], cwd=REPO, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        record = subprocess.Popen([str(BIN_DIR / "wpg"), "record", "--out",
+                                   str(tmp_path / "record.mcap"), *node], cwd=REPO,
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        viewers = [view, record]
+        received = link_transforms(f"ws://127.0.0.1:{ws_port}", time.monotonic() + 30)
+
+        # Decodable transforms at the tick rate, their ticks advancing.
+        (t0, k0), (t1, k1) = received[0], received[-1]
+        rate = (len(received) - 1) / (t1 - t0)
+        assert abs(rate - TICK_RATE_HZ) < RATE_TOLERANCE * TICK_RATE_HZ, (rate, len(received))
+        ticks = [k for _, k in received]
+        assert all(b > a for a, b in zip(ticks, ticks[1:])), ticks
+        assert k1 - k0 <= 1.1 * (len(received) - 1), "ticks missing in the stream"
+
+        view.send_signal(signal.SIGINT)
+        out, _ = view.communicate(timeout=30)
+        assert view.returncode == 0, out
+        # The recorder ends by itself with the walk.
+        out, _ = record.communicate(timeout=120)
+        assert record.returncode == 0, out
+        assert up.wait(timeout=120) == 0, (tmp_path / "wpg-up.log").read_text()
+    finally:
+        for p in [*viewers, up]:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        log.close()
+
+    # wpg up's walk.mcap: a link frame per tick of its trajectory.csv.
+    with open(tmp_path / "up" / "trajectory.csv") as f:
+        csv_ticks = [int(r["tick"]) for r in csv.DictReader(f)]
+    up_ticks = mcap_link_ticks(tmp_path / "up" / "walk.mcap")
+    assert set(csv_ticks) <= set(up_ticks), sorted(set(csv_ticks) - set(up_ticks))[:10]
+    # wpg record's file: consecutive ticks through the whole walk (it joined while standing).
+    rec_ticks = mcap_link_ticks(tmp_path / "record.mcap")
+    assert rec_ticks == list(range(rec_ticks[0], rec_ticks[0] + len(rec_ticks)))
+    assert rec_ticks[0] < csv_ticks[0] + 300 and rec_ticks[-1] >= csv_ticks[-1] - 100
