@@ -7,15 +7,16 @@ use std::path::Path;
 
 use wpg_common::config::RobotConfig;
 
-use crate::model::{CentroidalModel, ModelError, RobotModel};
+use crate::model::{CentroidalModel, ModelError, Notice, RobotModel};
 
 impl RobotModel {
-    /// Read the robot config's URDF (`config.urdf`, relative to `config_path`) and build the
-    /// model: tree, limits with the config's overrides, home posture, task frames, and the base
-    /// placement of [`RobotModel::gait_geometry`]. Validates the config first.
+    /// Read the robot config's URDF (`config.urdf`, a path relative to `config_path` or a
+    /// URI, [`crate::resources::urdf_file`]) and build the model: tree, limits with the
+    /// config's overrides, home posture, task frames, and the base placement of
+    /// [`RobotModel::gait_geometry`]. Validates the config first.
     pub fn load(config: &RobotConfig, config_path: &Path) -> Result<RobotModel, ModelError> {
         config.validate(config_path)?;
-        let path = config.urdf_path(config_path);
+        let path = crate::resources::urdf_file(config, config_path)?;
         let urdf = urdf_rs::read_file(&path)
             .map_err(|e| ModelError::Urdf { path: path.clone(), message: e.to_string() })?;
         Self::from_urdf(&urdf, config)
@@ -28,9 +29,13 @@ impl RobotModel {
     ) -> Result<RobotModel, ModelError> {
         let mut model = RobotModel::build(urdf, config)?;
         model.t_world_base_home = model.place_base_at_home()?;
-        model.centroidal = Some(
-            CentroidalModel::new(&model, urdf).map_err(|e| ModelError::Inertias(e.to_string()))?,
-        );
+        let centroidal =
+            CentroidalModel::new(&model, urdf).map_err(|e| ModelError::Inertias(e.to_string()))?;
+        if !centroidal.non_physical_links().is_empty() {
+            let links = centroidal.non_physical_links().to_vec();
+            model.notices.push(Notice::NonPhysicalInertias { links });
+        }
+        model.centroidal = Some(centroidal);
         Ok(model)
     }
 }
