@@ -1,6 +1,6 @@
 //! The robot's links as frames and its URDF visual geometry as scene entities.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use foxglove::messages::{
     Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, ModelPrimitive, Pose,
@@ -9,6 +9,7 @@ use foxglove::messages::{
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use wpg_common::config::RobotConfig;
 use wpg_common::msgs::{self, JointState};
+use wpg_model::resources::{self, SearchPath};
 use wpg_model::{FrameId, KinematicsData, RobotModel, quat_from_xyzw};
 
 use crate::{VizError, timestamp};
@@ -31,18 +32,25 @@ pub struct Body {
 }
 
 impl Body {
-    /// The robot of `config` (read from `config_path`): its model and its URDF's visuals.
+    /// The robot of `config` (read from `config_path`): its model and its URDF's visuals, the
+    /// meshes resolved through the robot's search path ([`SearchPath::for_robot`]).
     pub fn load(config: &RobotConfig, config_path: &Path) -> Result<Body, VizError> {
         let model = RobotModel::load(config, config_path)?;
-        let path = config.urdf_path(config_path);
+        let path =
+            resources::urdf_file(config, config_path).map_err(|e| VizError::Model(e.into()))?;
         let urdf = urdf_rs::read_file(&path)
             .map_err(|e| VizError::Urdf { path: path.clone(), message: e.to_string() })?;
-        Ok(Body::new(model, &urdf, &path))
+        Ok(Body::new(model, &urdf, &path, &SearchPath::for_robot(config, config_path)))
     }
 
-    /// The robot `model` built from `urdf`, read from `urdf_path` (mesh files are looked up
-    /// relative to its folder).
-    pub fn new(model: RobotModel, urdf: &urdf_rs::Robot, urdf_path: &Path) -> Body {
+    /// The robot `model` built from `urdf`, read from `urdf_path`; mesh URIs are resolved
+    /// relative to its folder and through `search` ([`resources::resolve`]).
+    pub fn new(
+        model: RobotModel,
+        urdf: &urdf_rs::Robot,
+        urdf_path: &Path,
+        search: &SearchPath,
+    ) -> Body {
         let dir = urdf_path.parent().unwrap_or(Path::new("."));
         let links = urdf
             .links
@@ -53,7 +61,7 @@ impl Body {
         let entities = urdf
             .links
             .iter()
-            .filter_map(|link| link_entity(urdf, link, dir, &mut skipped))
+            .filter_map(|link| link_entity(urdf, link, dir, search, &mut skipped))
             .collect();
         Body { kinematics: KinematicsData::new(&model), model, links, entities, skipped }
     }
@@ -180,6 +188,7 @@ fn link_entity(
     urdf: &urdf_rs::Robot,
     link: &urdf_rs::Link,
     dir: &Path,
+    search: &SearchPath,
     skipped: &mut Vec<String>,
 ) -> Option<SceneEntity> {
     let mut e = SceneEntity {
@@ -237,7 +246,7 @@ fn link_entity(
                     color: c,
                 });
             }
-            urdf_rs::Geometry::Mesh { filename, scale } => match mesh(filename, dir) {
+            urdf_rs::Geometry::Mesh { filename, scale } => match mesh(filename, dir, search) {
                 Ok((media_type, data)) => {
                     let [x, y, z] = scale.as_ref().map_or([1.0; 3], |s| s.0);
                     e.models.push(ModelPrimitive {
@@ -259,14 +268,14 @@ fn link_entity(
     (!empty).then_some(e)
 }
 
-/// The media type and bytes of mesh `filename` (absolute, or relative to the URDF's folder
-/// `dir`), or why it cannot be shown.
-fn mesh(filename: &str, dir: &Path) -> Result<(&'static str, Vec<u8>), String> {
-    if filename.contains("://") && !filename.starts_with("file://") {
-        return Err("only file paths resolve (absolute, relative to the URDF, or file://)".into());
-    }
-    let path = PathBuf::from(filename.trim_start_matches("file://"));
-    let path = if path.is_absolute() { path } else { dir.join(path) };
+/// The media type and bytes of mesh `filename` (a URI resolved from the URDF's folder `dir`
+/// and through `search`), or why it cannot be shown.
+fn mesh(
+    filename: &str,
+    dir: &Path,
+    search: &SearchPath,
+) -> Result<(&'static str, Vec<u8>), String> {
+    let path = resources::resolve(filename, dir, search).map_err(|e| e.to_string())?;
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
     let media_type = match ext.as_deref() {
         Some("stl") => "model/stl",

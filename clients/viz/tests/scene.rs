@@ -186,3 +186,29 @@ fn json_channels_have_the_message_schema() {
     assert_eq!(value["q"].as_array().unwrap().len(), 28);
     assert_eq!(log_time_ns(1.5), LOG_TIME_BASE_NS + 1_500_000_000);
 }
+
+#[test]
+fn meshes_resolve_through_the_search_path_or_are_reported() {
+    let dir = std::env::temp_dir().join(format!("wpg-viz-published-{}", std::process::id()));
+    let path = wpg_model::test_support::published_layout(&dir);
+    let config: RobotConfig = load(&path).unwrap();
+    let body = Body::load(&config, &path).unwrap();
+    assert!(body.skipped().is_empty(), "{:?}", body.skipped());
+    let update = body.entities(LOG_TIME_BASE_NS);
+    let models: Vec<_> = update.entities.iter().flat_map(|e| &e.models).collect();
+    // The pelvis's package:// mesh, the left hand's relative one and the two fingers'.
+    assert_eq!(models.len(), 4);
+    let pelvis = update.entities.iter().find(|e| e.frame_id == "pelvis").unwrap();
+    assert_eq!(pelvis.models[0].media_type, "model/stl");
+    assert_eq!(&pelvis.models[0].data[..], b"solid m\nendsolid m\n");
+    // A mesh that does not resolve is not shown, and said so with its link and URI.
+    std::fs::remove_file(dir.join("pkgs/humanoid28/meshes/pelvis.stl")).unwrap();
+    let body = Body::load(&config, &path).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(body.skipped().len(), 1, "{:?}", body.skipped());
+    let why = &body.skipped()[0];
+    assert!(
+        why.contains("pelvis") && why.contains("package://humanoid28/meshes/pelvis.stl"),
+        "{why}"
+    );
+}

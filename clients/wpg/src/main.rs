@@ -293,8 +293,17 @@ fn sim(
             let mid = run.references.len() / 2;
             let mut body = wpg_viz::Body::load(&s.stack.robot, &s.stack.robot_path)?;
             let png = out.join("scene.png");
-            let title = format!("{}: the 3D scene at t = {:.2} s", s.stack.robot.name, run.references[mid].header.t);
-            wpg::scene_png::write(&png, &title, &mut body, &run.references[..=mid], &run.joints[mid])?;
+            let title = format!(
+                "{}: the 3D scene at t = {:.2} s",
+                s.stack.robot.name, run.references[mid].header.t
+            );
+            wpg::scene_png::write(
+                &png,
+                &title,
+                &mut body,
+                &run.references[..=mid],
+                &run.joints[mid],
+            )?;
             println!("  wrote {}", png.display());
         }
     }

@@ -59,8 +59,7 @@ fn robot_lines(transforms: &FrameTransforms, robot: &SceneUpdate) -> Vec<Polylin
     let grey = RGBColor(90, 90, 100);
     let mut out = Vec::new();
     for e in &robot.entities {
-        let Some(tf) = transforms.transforms.iter().find(|t| t.child_frame_id == e.frame_id)
-        else {
+        let Some(tf) = transforms.transforms.iter().find(|t| t.child_frame_id == e.frame_id) else {
             continue;
         };
         let (t, q) = (tf.translation.unwrap_or_default(), tf.rotation.unwrap_or_default());
@@ -113,8 +112,9 @@ fn circle(
     z: f64,
     axis: nalgebra::Unit<Vector3<f64>>,
 ) -> Vec<Point3<f64>> {
-    let to_axis = UnitQuaternion::rotation_between(&Vector3::z(), &axis)
-        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    let to_axis = UnitQuaternion::rotation_between(&Vector3::z(), &axis).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    });
     (0..=CIRCLE)
         .map(|k| {
             let a = std::f64::consts::TAU * k as f64 / CIRCLE as f64;
@@ -141,7 +141,8 @@ fn draw(path: &Path, title: &str, lines: &[Polyline]) -> Result<()> {
     crate::plots::register_fonts();
     let err = |e: &dyn std::fmt::Display| anyhow!("{}: {e}", path.display());
     let all = lines.iter().flat_map(|(p, _)| p);
-    let (mut lo, mut hi) = (Point3::new(f64::MAX, f64::MAX, 0.0), Point3::new(f64::MIN, f64::MIN, 0.0));
+    let (mut lo, mut hi) =
+        (Point3::new(f64::MAX, f64::MAX, 0.0), Point3::new(f64::MIN, f64::MIN, 0.0));
     for p in all {
         lo = lo.inf(p);
         hi = hi.sup(p);
