@@ -140,6 +140,8 @@ def test_live_view_and_recordings_of_one_walk(tmp_path: Path) -> None:
         # Decodable transforms at the tick rate, their ticks advancing.
         (t0, k0), (t1, k1) = received[0], received[-1]
         rate = (len(received) - 1) / (t1 - t0)
+        print(f"{len(received)} link transform messages over {t1 - t0:.2f} s: {rate:.1f} Hz, "
+              f"ticks {k0}..{k1}")
         assert abs(rate - TICK_RATE_HZ) < RATE_TOLERANCE * TICK_RATE_HZ, (rate, len(received))
         ticks = [k for _, k in received]
         assert all(b > a for a, b in zip(ticks, ticks[1:])), ticks
