@@ -37,17 +37,26 @@ pub fn write(
     let mut lines = robot_lines(&transforms, &body.entities(ns));
     for e in ground.iter().flat_map(|u| &u.entities) {
         let color = if e.id == "support_polygon" { RGBColor(30, 160, 50) } else { BLUE };
-        lines.extend(e.lines.iter().flat_map(|l| polylines(l)).map(|p| (p, color)));
+        lines.extend(e.lines.iter().flat_map(polylines).map(|p| (p, color)));
     }
     let com: Vec<Point3<f64>> = references.iter().map(|r| Point3::from(r.com)).collect();
     lines.push((com, RED));
     draw(path, title, &lines)
 }
 
+/// The pose of a primitive (the identity if absent).
 fn isometry(p: &Option<foxglove::messages::Pose>) -> Isometry3<f64> {
-    let p = p.clone().unwrap_or_default();
-    let t = p.position.unwrap_or_default();
-    let q = p.orientation.unwrap_or_default();
+    let p = (*p).unwrap_or_default();
+    rigid(p.position, p.orientation)
+}
+
+/// A translation and rotation of a Foxglove message (zero, the identity if absent).
+fn rigid(
+    t: Option<foxglove::messages::Vector3>,
+    q: Option<foxglove::messages::Quaternion>,
+) -> Isometry3<f64> {
+    let t = t.unwrap_or_default();
+    let q = q.unwrap_or(foxglove::messages::Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 });
     Isometry3::from_parts(
         Translation3::new(t.x, t.y, t.z),
         UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z)),
@@ -62,11 +71,7 @@ fn robot_lines(transforms: &FrameTransforms, robot: &SceneUpdate) -> Vec<Polylin
         let Some(tf) = transforms.transforms.iter().find(|t| t.child_frame_id == e.frame_id) else {
             continue;
         };
-        let (t, q) = (tf.translation.unwrap_or_default(), tf.rotation.unwrap_or_default());
-        let link = Isometry3::from_parts(
-            Translation3::new(t.x, t.y, t.z),
-            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z)),
-        );
+        let link = rigid(tf.translation, tf.rotation);
         for c in &e.cubes {
             let s = c.size.unwrap_or_default();
             let at = link * isometry(&c.pose);

@@ -469,17 +469,17 @@ impl RobotModel {
         for m in &self.mimics {
             let value = derived[m.joint];
             let name = &self.joint_names[m.joint];
-            if let Some(&given) = config.home.get(name) {
-                if (given - value).abs() > MIMIC_HOME_TOLERANCE {
-                    return Err(ModelError::BadMimic {
-                        joint: name.clone(),
-                        master: self.joint_names[m.master].clone(),
-                        reason: format!(
-                            "`home.{name}` = {given} contradicts its mimic value {value} \
+            if let Some(&given) = config.home.get(name)
+                && (given - value).abs() > MIMIC_HOME_TOLERANCE
+            {
+                return Err(ModelError::BadMimic {
+                    joint: name.clone(),
+                    master: self.joint_names[m.master].clone(),
+                    reason: format!(
+                        "`home.{name}` = {given} contradicts its mimic value {value} \
                              (leave it out: it follows its master)"
-                        ),
-                    });
-                }
+                    ),
+                });
             }
             self.home[m.joint] = value;
         }
@@ -794,15 +794,15 @@ impl<'a> Tree<'a> {
             }
             self.world = Some((link.name.clone(), joint.name.clone()));
             self.root = self.child_of(j);
-        } else if link.name == "world" {
-            if let Some(&j) = joints.first() {
-                let joint = &self.urdf.joints[j];
-                return Err(ModelError::FixedBase {
-                    joint: joint.name.clone(),
-                    kind: format!("{:?}", joint.joint_type).to_lowercase(),
-                    link: link.name.clone(),
-                });
-            }
+        } else if link.name == "world"
+            && let Some(&j) = joints.first()
+        {
+            let joint = &self.urdf.joints[j];
+            return Err(ModelError::FixedBase {
+                joint: joint.name.clone(),
+                kind: format!("{:?}", joint.joint_type).to_lowercase(),
+                link: link.name.clone(),
+            });
         }
         Ok(())
     }
