@@ -212,3 +212,40 @@ fn meshes_resolve_through_the_search_path_or_are_reported() {
         "{why}"
     );
 }
+
+#[test]
+fn the_measured_cop_is_shown_on_the_ground_and_removed_when_unloaded() {
+    use wpg_common::msgs::{FootContact, SimState};
+    let gait = GaitScene::new(0.2, 0.1);
+    let contact = |z: f64| FootContact {
+        sole: Pose { position: [0.0, 0.0, z], orientation: [0.0, 0.0, 0.0, 1.0] },
+        force: [0.0; 3],
+        torque: [0.0; 3],
+        cop: None,
+    };
+    let mut m = SimState {
+        header: Header::new("r", 9, 0.01, 0),
+        base: Pose::default(),
+        base_twist: [0.0; 6],
+        q: Vec::new(),
+        q_vel: Vec::new(),
+        torque: Vec::new(),
+        com: [0.1, 0.0, 0.8],
+        com_vel: [0.0; 3],
+        feet: [contact(0.002), contact(0.001)],
+        cop: Some([0.12, -0.03]),
+        fall: None,
+    };
+    let update = gait.measured(&m, 5);
+    let cop = update.entities.iter().find(|e| e.id == "cop").unwrap();
+    let p = cop.spheres[0].pose.unwrap().position.unwrap();
+    // On the lower sole's ground height.
+    assert_eq!((p.x, p.y, p.z), (0.12, -0.03, 0.001));
+    let com = update.entities.iter().find(|e| e.id == "com_measured").unwrap();
+    assert_eq!(com.spheres[0].pose.unwrap().position.unwrap().z, 0.8);
+    m.cop = None;
+    let update = gait.measured(&m, 6);
+    assert!(update.entities.iter().all(|e| e.id != "cop"));
+    assert_eq!(update.deletions.len(), 1);
+    assert_eq!(update.deletions[0].id, "cop");
+}
