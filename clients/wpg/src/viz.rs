@@ -167,16 +167,9 @@ impl Bridge {
         let mut walked = false;
         let mut idle_since: Option<f64> = None;
         loop {
-            let silence = if walked && until == Until::WalkEnd {
-                END_SILENCE
-            } else {
-                Duration::from_secs(3600)
-            };
             let sample = tokio::select! {
-                s = tokio::time::timeout(silence, self.subscriber.recv_async()) => match s {
-                    Ok(s) => s.map_err(|e| anyhow!("{e}"))?,
-                    Err(_) => break,
-                },
+                s = self.subscriber.recv_async() => s.map_err(|e| anyhow!("{e}"))?,
+                _ = tokio::time::sleep(END_SILENCE), if walked && until == Until::WalkEnd => break,
                 _ = &mut shutdown => break,
                 _ = &mut stop => break,
             };
