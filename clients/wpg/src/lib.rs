@@ -2,7 +2,8 @@
 //! ([`sim`]) and their files ([`record`], [`plots`]), their feasibility ([`feasibility`]), the command script player
 //! ([`script`]), the robot body over the whole-body IK ([`robot`]), the launcher
 //! ([`compose`], [`launcher`]) and its networked walks ([`walk`]), teleop ([`teleop`]),
-//! introspection ([`introspect`]) and the 3D scene's recordings and live view ([`viz`]).
+//! introspection ([`introspect`]) and the 3D scene's recordings and live view ([`viz`]) and
+//! picture ([`scene_png`]).
 
 pub mod acl;
 pub mod calibrate;
