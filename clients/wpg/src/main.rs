@@ -436,27 +436,23 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
                 }
                 None => None,
             };
+            // The recorder runs as its own task: a flood of messages must not starve the walk.
             let (done, walked) = tokio::sync::oneshot::channel::<()>();
-            let walking = async {
-                let r =
-                    wpg::walk::walk(&up.session, &scenario, clock, record.as_deref(), &names).await;
-                let _ = done.send(());
-                r
+            let recorder = mcap.map(|(bridge, mut rec)| {
+                tokio::spawn(async move {
+                    let stopped = async {
+                        let _ = walked.await;
+                    };
+                    bridge.run(&mut rec.scene, wpg::viz::Until::Stopped, stopped).await?;
+                    rec.close()
+                })
+            });
+            let r = wpg::walk::walk(&up.session, &scenario, clock, record.as_deref(), &names).await;
+            let _ = done.send(());
+            let mcap = match recorder {
+                Some(task) => Some(task.await.context("the MCAP recorder task")?),
+                None => None,
             };
-            let recording = async {
-                match mcap {
-                    Some((bridge, mut rec)) => {
-                        let until = wpg::viz::Until::Stopped;
-                        let stopped = async {
-                            let _ = walked.await;
-                        };
-                        bridge.run(&mut rec.scene, until, stopped).await?;
-                        rec.close().map(Some)
-                    }
-                    None => Ok(None),
-                }
-            };
-            let (r, mcap) = tokio::join!(walking, recording);
             if let Ok(s) = &r {
                 eprintln!(
                     "{} ticks, {} steps landed, {} references and {} joint messages lost",
@@ -472,7 +468,7 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
                     eprintln!("wrote {}", f.display());
                 }
             }
-            if let Some((path, size)) = mcap? {
+            if let Some((path, size)) = mcap.transpose()? {
                 eprintln!("wrote {} ({size} bytes)", path.display());
             }
             r

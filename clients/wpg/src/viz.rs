@@ -173,6 +173,9 @@ impl Bridge {
                 _ = &mut shutdown => break,
                 _ = &mut stop => break,
             };
+            // Yield to the runtime now and then: a flood of samples never leaves the channel
+            // empty, so `recv_async` alone would never give the thread back.
+            tokio::task::consume_budget().await;
             let key = sample.key_expr().as_str().to_owned();
             let shown = wire::decode_any(&sample.payload().to_bytes())
                 .map_err(|e| e.to_string())
