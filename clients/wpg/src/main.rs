@@ -36,6 +36,10 @@ enum Cmd {
         /// Walk this robot config (config/robots/*.toml) instead of the scenario's robot.
         #[arg(long, value_name = "CONFIG")]
         robot: Option<PathBuf>,
+        /// Also write the run as an MCAP recording (the 3D scene and every message, for
+        /// Foxglove) to FILE; runs the whole-body IK (the links' frames need the joints).
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
     },
     /// Start the router and the services of a compose file; with --walk, play a scenario.
     Up(UpArgs),
@@ -86,6 +90,31 @@ enum Cmd {
         #[command(subcommand)]
         command: RobotCmd,
     },
+    /// Record every message of a running pipeline (wpg/{robot}/**) and its 3D scene to an
+    /// MCAP file, until the walk ends or Ctrl-C.
+    Record {
+        /// MCAP file to write (overwritten).
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Keep recording after the walk ends (until Ctrl-C).
+        #[arg(long)]
+        keep: bool,
+        #[command(flatten)]
+        node: NodeArgs,
+    },
+    /// Serve a running pipeline's 3D scene and messages (wpg/{robot}/**) live to the Foxglove
+    /// app over its WebSocket protocol, until Ctrl-C.
+    View {
+        /// Address the WebSocket server listens on.
+        #[arg(long, default_value = "127.0.0.1:8765")]
+        bind: std::net::SocketAddr,
+        #[command(flatten)]
+        scene: SceneArgs,
+        #[command(flatten)]
+        node: NodeArgs,
+    },
     /// Print the messages on a key expression as JSON lines (e.g. 'wpg/humanoid28/**').
     Echo {
         key_expr: String,
@@ -95,6 +124,71 @@ enum Cmd {
         #[command(flatten)]
         node: NodeArgs,
     },
+}
+
+/// Which robot `wpg record` and `wpg view` show.
+#[derive(clap::Args)]
+struct SceneArgs {
+    /// Robot to show (default: the only one alive).
+    #[arg(long)]
+    robot: Option<String>,
+    /// Its robot config, for its links and geometry (default: config/robots/ROBOT.toml).
+    #[arg(long, value_name = "FILE")]
+    robot_config: Option<PathBuf>,
+}
+
+impl SceneArgs {
+    /// The robot's name and body.
+    async fn resolve(self, session: &zenoh::Session) -> Result<(String, wpg_viz::Body)> {
+        let robot = wpg::teleop::pick_robot(session, self.robot.as_deref()).await?;
+        let body = wpg::viz::load_body(&wpg::viz::robot_config_path(&robot, self.robot_config))?;
+        for s in body.skipped() {
+            eprintln!("not shown: {s}");
+        }
+        Ok((robot, body))
+    }
+}
+
+/// `wpg record`.
+async fn record(out: PathBuf, scene: SceneArgs, keep: bool, node: NodeArgs) -> Result<()> {
+    let session = node.open(wpg_node::auth::OBSERVER).await?;
+    let (robot, body) = scene.resolve(&session).await?;
+    let bridge = wpg::viz::Bridge::subscribe(&session, &robot).await?;
+    let mut rec = wpg::viz::McapRecording::create(&out, body)?;
+    eprintln!("recording wpg/{robot}/** to {} (Ctrl-C stops)", out.display());
+    let until = if keep { wpg::viz::Until::Stopped } else { wpg::viz::Until::WalkEnd };
+    let summary = bridge.run(&mut rec.scene, until, std::future::pending()).await?;
+    let (path, size) = rec.close()?;
+    report_bridge(&summary);
+    eprintln!("wrote {} ({size} bytes)", path.display());
+    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// `wpg view`.
+async fn view(bind: std::net::SocketAddr, scene: SceneArgs, node: NodeArgs) -> Result<()> {
+    let session = node.open(wpg_node::auth::OBSERVER).await?;
+    let (robot, body) = scene.resolve(&session).await?;
+    let bridge = wpg::viz::Bridge::subscribe(&session, &robot).await?;
+    let mut live = wpg::viz::LiveView::start(bind, body).await?;
+    eprintln!(
+        "serving wpg/{robot}/** to Foxglove on ws://{}:{} (open connection → Foxglove WebSocket); Ctrl-C stops",
+        bind.ip(),
+        live.port()
+    );
+    let until = wpg::viz::Until::Stopped;
+    let summary = bridge.run(&mut live.scene, until, std::future::pending()).await?;
+    live.stop().await;
+    report_bridge(&summary);
+    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+fn report_bridge(s: &wpg::viz::BridgeSummary) {
+    eprintln!("{} messages, last joints tick {:?}", s.messages, s.last_tick);
+    if let Some(why) = &s.first_rejection {
+        eprintln!("{} messages not shown; the first: {why}", s.rejected);
+    }
 }
 
 #[derive(Subcommand)]
@@ -182,13 +276,24 @@ fn sim(
     ik: bool,
     no_plots: bool,
     robot: Option<PathBuf>,
+    mcap: Option<PathBuf>,
 ) -> Result<()> {
     let mut s = Scenario::load(&scenario)?;
     if let Some(robot) = &robot {
         wpg::robot::swap_robot(&mut s, robot)?;
     }
     let started = std::time::Instant::now();
-    let run = wpg::sim::simulate(&s, ik)?;
+    let (run, mcap) = match mcap {
+        None => (wpg::sim::simulate(&s, ik)?, None),
+        Some(path) => {
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let body = wpg_viz::Body::load(&s.stack.robot, &s.stack.robot_path)?;
+            let mut rec = wpg::viz::McapRecording::create(&path, body)?;
+            let robot = s.stack.robot.name.as_str();
+            let run = wpg::sim::simulate_with(&s, true, |p, j| rec.offline_tick(robot, p, j))?;
+            (run, Some(rec.close()?))
+        }
+    };
     let elapsed = started.elapsed();
     let files = wpg::sim::write_outputs(&s, &run, &out, !no_plots)
         .with_context(|| format!("writing {}", out.display()))?;
@@ -242,6 +347,27 @@ fn sim(
     for f in files.files {
         println!("  wrote {}", f.display());
     }
+    if let Some((path, size)) = mcap {
+        println!("  wrote {} ({size} bytes)", path.display());
+        if !no_plots {
+            // The scene at the middle of the walk.
+            let mid = run.references.len() / 2;
+            let mut body = wpg_viz::Body::load(&s.stack.robot, &s.stack.robot_path)?;
+            let png = out.join("scene.png");
+            let title = format!(
+                "{}: the 3D scene at t = {:.2} s",
+                s.stack.robot.name, run.references[mid].header.t
+            );
+            wpg::scene_png::write(
+                &png,
+                &title,
+                &mut body,
+                &run.references[..=mid],
+                &run.joints[mid],
+            )?;
+            println!("  wrote {}", png.display());
+        }
+    }
     Ok(())
 }
 
@@ -276,7 +402,8 @@ struct UpArgs {
     #[arg(long, conflicts_with = "external_clock")]
     sim: bool,
     /// With --walk: write trajectory.csv, footsteps.csv and joints.csv of what the
-    /// pipeline published into this directory (and with --sim the simulator's sim.csv).
+    /// pipeline published into this directory (and with --sim the simulator's sim.csv), and
+    /// walk.mcap, the MCAP recording of every message and the 3D scene.
     #[arg(long, value_name = "DIR")]
     record: Option<PathBuf>,
     /// Use this router endpoint instead of the compose file's (e.g. tcp/127.0.0.1:7500).
@@ -358,7 +485,35 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
                 wpg_model::RobotModel::load(&scenario.stack.robot, &scenario.stack.robot_path)?
                     .joint_names()
                     .to_vec();
+            let mcap = match &record {
+                Some(dir) => {
+                    let body =
+                        wpg_viz::Body::load(&scenario.stack.robot, &scenario.stack.robot_path)?;
+                    let bridge = wpg::viz::Bridge::subscribe(&up.session, &up.robot).await?;
+                    std::fs::create_dir_all(dir)
+                        .with_context(|| format!("creating {}", dir.display()))?;
+                    let rec = wpg::viz::McapRecording::create(&dir.join("walk.mcap"), body)?;
+                    Some((bridge, rec))
+                }
+                None => None,
+            };
+            // The recorder runs as its own task: a flood of messages must not starve the walk.
+            let (done, walked) = tokio::sync::oneshot::channel::<()>();
+            let recorder = mcap.map(|(bridge, mut rec)| {
+                tokio::spawn(async move {
+                    let stopped = async {
+                        let _ = walked.await;
+                    };
+                    bridge.run(&mut rec.scene, wpg::viz::Until::Stopped, stopped).await?;
+                    rec.close()
+                })
+            });
             let r = wpg::walk::walk(&up.session, &scenario, clock, record.as_deref(), &names).await;
+            let _ = done.send(());
+            let mcap = match recorder {
+                Some(task) => Some(task.await.context("the MCAP recorder task")?),
+                None => None,
+            };
             if let Ok(s) = &r {
                 eprintln!(
                     "{} ticks, {} steps landed, {} references and {} joint messages lost",
@@ -373,6 +528,9 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
                 for f in &s.files {
                     eprintln!("wrote {}", f.display());
                 }
+            }
+            if let Some((path, size)) = mcap.transpose()? {
+                eprintln!("wrote {} ({size} bytes)", path.display());
             }
             r
         }
@@ -438,8 +596,14 @@ async fn teleop(
 
 async fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
-        Cmd::Sim { scenario, out, ik, no_plots, robot } => {
-            sim(scenario, out, ik, no_plots, robot).map(|()| ExitCode::SUCCESS)
+        Cmd::Sim { scenario, out, ik, no_plots, robot, mcap } => {
+            sim(scenario, out, ik, no_plots, robot, mcap).map(|()| ExitCode::SUCCESS)
+        }
+        Cmd::Record { out, scene, keep, node } => {
+            record(out, scene, keep, node).await.map(|()| ExitCode::SUCCESS)
+        }
+        Cmd::View { bind, scene, node } => {
+            view(bind, scene, node).await.map(|()| ExitCode::SUCCESS)
         }
         Cmd::Up(a) => up(a).await,
         Cmd::Teleop {
