@@ -292,6 +292,18 @@ pub struct ZmpPlan {
     /// as pieces from the same first tick, 0 beyond; empty when the robot has no such model.
     /// The preview controller's second stage cancels it.
     pub compensation: Vec<ZmpSegment>,
+    /// Where the pieces put the feet: the landing of every step they cover, in order, the
+    /// current step's first (its planned swing goal), then the predicted ones; empty while
+    /// standing. World frame [m, rad].
+    pub footholds: Vec<Foothold>,
+}
+
+/// A planned landing: which foot, and the pose its sole frame will have.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
+pub struct Foothold {
+    pub side: Side,
+    pub pose: FootPose,
 }
 
 /// Footstep → sync, once per tick (`keys::gait_state`).

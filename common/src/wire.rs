@@ -22,7 +22,7 @@ use crate::msgs::{
 };
 
 /// Version of the message schemas. Bump on any change of any body layout.
-pub const SCHEMA_VERSION: u16 = 2;
+pub const SCHEMA_VERSION: u16 = 3;
 
 /// Largest payload `decode` accepts [bytes]: a length field beyond this is malformed input,
 /// not an allocation request.
@@ -108,7 +108,7 @@ fn options() -> impl Options {
     bincode::DefaultOptions::new().with_fixint_encoding().with_little_endian()
 }
 
-/// Zenoh encoding string of type `M`, e.g. `application/octet-stream;wpg.GaitState.v2`.
+/// Zenoh encoding string of type `M`, e.g. `application/octet-stream;wpg.GaitState.v3`.
 pub fn encoding<M: Message>() -> String {
     format!("application/octet-stream;wpg.{}.v{}", M::NAME, SCHEMA_VERSION)
 }
@@ -223,7 +223,7 @@ mod tests {
         let any = decode_any(&bytes).unwrap();
         let json = serde_json::to_string(&any).unwrap();
         assert!(json.starts_with(r#"{"type":"Command","value":{"robot":"r","id":7"#), "{json}");
-        assert_eq!(encoding::<Command>(), "application/octet-stream;wpg.Command.v2");
+        assert_eq!(encoding::<Command>(), "application/octet-stream;wpg.Command.v3");
     }
 
     proptest::proptest! {

@@ -95,7 +95,20 @@ fn golden_vectors_of_every_message() {
     check(GaitState {
         header: header(44),
         sagittal: sagittal(),
-        zmp_plan: ZmpPlan { segments: segs(), compensation: comp() },
+        zmp_plan: ZmpPlan {
+            segments: segs(),
+            compensation: comp(),
+            footholds: vec![
+                Foothold {
+                    side: Side::Left,
+                    pose: FootPose { x: 1.5, y: -0.2, z: 0.0, yaw: -0.5 },
+                },
+                Foothold {
+                    side: Side::Right,
+                    pose: FootPose { x: 1.7, y: -0.45, z: 0.0, yaw: -0.625 },
+                },
+            ],
+        },
         plan_version: 12,
     });
     check(LateralInput {

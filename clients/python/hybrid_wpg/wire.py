@@ -33,7 +33,7 @@ from typing import (
 )
 
 #: Version of the message schemas; a payload with another version is refused.
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 #: Length of the prefix before the body [bytes].
 PREFIX_LEN = 4
 #: Largest body a decoder accepts [bytes] (4 MiB, `MAX_PAYLOAD` of common/src/wire.rs).
@@ -336,6 +336,18 @@ class ZmpPlan:
     #: as pieces from the same first tick, 0 beyond; empty when the robot has no such model.
     #: The preview controller's second stage cancels it.
     compensation: Tuple[ZmpSegment, ...]
+    #: Where the pieces put the feet: the landing of every step they cover, in order, the
+    #: current step's first (its planned swing goal), then the predicted ones; empty while
+    #: standing. World frame [m, rad].
+    footholds: Tuple[Foothold, ...]
+
+
+@dataclass(frozen=True)
+class Foothold:
+    """A planned landing: which foot, and the pose its sole frame will have."""
+
+    side: Side
+    pose: FootPose
 
 
 @dataclass(frozen=True)
@@ -725,7 +737,7 @@ M = TypeVar("M", bound=Message)
 
 def encoding(message_type: Type[Message]) -> str:
     """Zenoh encoding string of a message type, e.g.
-    ``application/octet-stream;wpg.GaitState.v2``."""
+    ``application/octet-stream;wpg.GaitState.v3``."""
     return f"application/octet-stream;wpg.{message_type.__name__}.v{SCHEMA_VERSION}"
 
 
@@ -905,9 +917,18 @@ def _zmp_segment(r: _Reader) -> ZmpSegment:
 _ZMP_SEGMENT_SIZE = 36
 
 
+#: Bytes of one Foothold: side 4, pose 32.
+_FOOTHOLD_SIZE = 36
+
+
+def _foothold(r: _Reader) -> Foothold:
+    return Foothold(side=_side(r), pose=_foot_pose(r))
+
+
 def _zmp_plan(r: _Reader) -> ZmpPlan:
     return ZmpPlan(segments=r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE),
-                   compensation=r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE))
+                   compensation=r.vec(_zmp_segment, _ZMP_SEGMENT_SIZE),
+                   footholds=r.vec(_foothold, _FOOTHOLD_SIZE))
 
 
 def _preview_window(r: _Reader) -> PreviewWindow:

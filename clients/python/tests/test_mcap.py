@@ -136,7 +136,8 @@ def test_the_gait_scene_shows_the_walk(run: Path) -> None:
         if channel.topic == "/scene/gait":
             for e in SceneUpdate.FromString(message.data).entities:
                 last[e.id] = e
-    assert {"footprints/landed", "support_polygon", "com", "zmp_ref", "zmp", "zmp_plan"} <= set(last)
+    assert {"footprints/landed", "support_polygon", "com", "zmp_ref", "zmp", "zmp_plan",
+            "footprints/planned"} <= set(last)
     # Every landing leaves a footprint (4 edges, 2 points each), plus the two initial ones.
     points = last["footprints/landed"].lines[0].points
     assert len(points) == 8 * (len(footsteps) + 2), (len(points), len(footsteps))
@@ -145,3 +146,24 @@ def test_the_gait_scene_shows_the_walk(run: Path) -> None:
     cx = sum(p.x for p in corners) / 4
     cy = sum(p.y for p in corners) / 4
     assert abs(cx - float(footsteps[-1]["x"])) < 1e-9 and abs(cy - float(footsteps[-1]["y"])) < 1e-9
+
+
+def test_the_planned_footprints_are_where_the_feet_land(run: Path) -> None:
+    # At every tick of a step, the first planned footprint is that step's landing
+    # (footsteps.csv: the first landing at or after this tick, a step's last tick being its
+    # impact), centre within 1e-9 m.
+    landings = [(int(r["tick"]), float(r["x"]), float(r["y"])) for r in rows(run / "footsteps.csv")]
+    checked = 0
+    for _, channel, message in read_all(run / "paper_fig10.mcap"):
+        if channel.topic != "/scene/gait":
+            continue
+        for e in SceneUpdate.FromString(message.data).entities:
+            if e.id != "footprints/planned" or not e.lines[0].points:
+                continue
+            tick = tick_of(message.log_time)
+            ahead = [(k, x, y) for (k, x, y) in landings if k >= tick]
+            corners = [e.lines[0].points[i] for i in range(0, 8, 2)]
+            cx, cy = sum(p.x for p in corners) / 4, sum(p.y for p in corners) / 4
+            assert ahead and abs(cx - ahead[0][1]) < 1e-9 and abs(cy - ahead[0][2]) < 1e-9, (tick, ahead[0])
+            checked += 1
+    assert checked > 1000, checked

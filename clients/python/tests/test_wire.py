@@ -246,7 +246,7 @@ def test_header_new_computes_t_from_the_tick() -> None:
 
 def test_the_documented_example_layout() -> None:
     # common/wire.md: Command { robot: "r", id: 7, kind: Steer { phi: -0.5 } }
-    want = bytes.fromhex("02000200" "0100000000000000" "72" "0700000000000000" "02000000" "000000000000e0bf")
+    want = bytes.fromhex("03000200" "0100000000000000" "72" "0700000000000000" "02000000" "000000000000e0bf")
     assert wire.encode_command(Command(robot="r", id=7, kind=Steer(phi=-0.5))) == want
 
 
@@ -260,9 +260,9 @@ def test_encoder_refuses_values_outside_their_range() -> None:
 
 
 def test_encoding_names_type_and_version() -> None:
-    assert wire.encoding(wire.GaitState) == "application/octet-stream;wpg.GaitState.v2"
-    assert wire.encoding(wire.SimState) == "application/octet-stream;wpg.SimState.v2"
-    assert wire.SCHEMA_VERSION == 2
+    assert wire.encoding(wire.GaitState) == "application/octet-stream;wpg.GaitState.v3"
+    assert wire.encoding(wire.SimState) == "application/octet-stream;wpg.SimState.v3"
+    assert wire.SCHEMA_VERSION == 3
     assert {c.TYPE_ID: c.__name__ for c in wire.MESSAGE_TYPES.values()} == {
         1: "Tick", 2: "Command", 3: "CommandAck", 4: "GaitState", 5: "LateralInput",
         6: "CartesianRef", 7: "JointState", 8: "RobotInfo", 9: "ServiceStatus", 10: "Snapshot",
@@ -300,17 +300,17 @@ def test_wire_md_lists_every_message_type_with_its_key() -> None:
     assert f"wpg.GaitState.v{wire.SCHEMA_VERSION}`" in doc
 
 
-def test_the_documented_offsets_of_schema_2() -> None:
+def test_the_documented_offsets_of_schemas_2_and_3() -> None:
     # common/wire.md, "Shared pieces" and "Messages": payload offset = 4 + body offset; the
     # golden robot "humanoid28" gives H = 42, their support is Single (d = 4), k = 2 ZMP
-    # pieces and c = 3 compensation pieces, J = 3.
-    P, H, d, k, c, J = wire.PREFIX_LEN, 32 + len("humanoid28"), 4, 2, 3, 3
+    # pieces, c = 3 compensation pieces and f = 2 footholds, J = 3.
+    P, H, d, k, c, f, J = wire.PREFIX_LEN, 32 + len("humanoid28"), 4, 2, 3, 2, 3
 
     def at(name: str, fmt: str, offset: int) -> Any:
         return struct.unpack_from(fmt, golden(name), P + offset)[0]
 
     gait = wire.decode_gait_state(golden("GaitState"))
-    assert len(golden("GaitState")) == P + H + 236 + d + 36 * (k + c)
+    assert len(golden("GaitState")) == P + H + 244 + d + 36 * (k + c + f)
     assert at("GaitState", "<d", H + 60 + d) == gait.sagittal.waist_yaw
     assert at("GaitState", "<d", H + 68 + d) == gait.sagittal.waist_yaw_rate
     assert at("GaitState", "<d", H + 204 + d) == gait.sagittal.feet_distance_cmd
@@ -318,7 +318,10 @@ def test_the_documented_offsets_of_schema_2() -> None:
     assert at("GaitState", "<I", H + 212 + d + 8 + 32) == gait.zmp_plan.segments[0].ticks
     assert at("GaitState", "<Q", H + 220 + d + 36 * k) == c
     assert at("GaitState", "<d", H + 228 + d + 36 * k + 36 + 16) == gait.zmp_plan.compensation[1].end[0]
-    assert at("GaitState", "<Q", H + 228 + d + 36 * (k + c)) == gait.plan_version
+    assert at("GaitState", "<Q", H + 228 + d + 36 * (k + c)) == f
+    assert at("GaitState", "<I", H + 236 + d + 36 * (k + c) + 36) == 1  # footholds[1].side: Right
+    assert at("GaitState", "<d", H + 236 + d + 36 * (k + c) + 36 + 4 + 24) == gait.zmp_plan.footholds[1].pose.yaw
+    assert at("GaitState", "<Q", H + 236 + d + 36 * (k + c + f)) == gait.plan_version
     assert len(golden("LateralInput")) == P + H + 248 + d + 36 * (k + c)
     assert at("LateralInput", "<Q", H + 220 + d + 8 + 36 * k) == c
     assert at("LateralInput", "<I", H + 220 + d + 16 + 36 * (k + c)) == 69  # horizon
@@ -339,15 +342,16 @@ def test_the_documented_offsets_of_schema_2() -> None:
 
 
 #: The golden vectors' variable parts (common/wire.md, "Shared pieces"): H the Header's size
-#: (robot "humanoid28"), d the Single support's side tag, k ZMP pieces, c compensation pieces.
-GOLDEN_SIZES = {"H": 32 + len("humanoid28"), "d": 4, "k": 2, "c": 3}
+#: (robot "humanoid28"), d the Single support's side tag, k ZMP pieces, c compensation pieces,
+#: f footholds.
+GOLDEN_SIZES = {"H": 32 + len("humanoid28"), "d": 4, "k": 2, "c": 3, "f": 2}
 
 
 def md_size(expr: str) -> int:
     """A wire.md offset or size such as ``H + 16 + 36k + 36c``, with the golden values."""
     total = 0
     for term in expr.split("+"):
-        m = re.fullmatch(r"\s*(\d*)([Hdkc]?)\s*", term)
+        m = re.fullmatch(r"\s*(\d*)([Hdkcf]?)\s*", term)
         assert m is not None and term.strip(), f"cannot read {expr!r}"
         count, name = m.groups()
         total += (int(count) if count else 1) * (GOLDEN_SIZES[name] if name else 1)
@@ -460,7 +464,7 @@ def test_a_trailing_byte_is_refused(name: str) -> None:
 @pytest.mark.parametrize("name", MESSAGE_NAMES)
 def test_another_schema_version_is_refused(name: str) -> None:
     data = golden(name)
-    for version in (0, 1, 3, 0x0200, 0xFFFF):  # 1: the schema before this one
+    for version in (0, 1, 2, 4, 0x0300, 0xFFFF):  # 2: the schema before this one
         bad = struct.pack("<H", version) + data[2:]
         with pytest.raises(SchemaVersionError) as e:
             wire.decode_any(bad)
@@ -565,7 +569,7 @@ def test_json_view_writes_nan_as_null() -> None:
 
 def test_every_error_is_a_wire_error_and_a_value_error() -> None:
     errors: List[Exception] = []
-    for bad in (b"", b"\x01\x00\x01\x00", b"\x02\x00\x63\x00", golden("Tick") + b"\x01"):
+    for bad in (b"", b"\x01\x00\x01\x00", b"\x03\x00\x63\x00", golden("Tick") + b"\x01"):
         try:
             wire.decode_any(bad)
         except wire.WireError as e:

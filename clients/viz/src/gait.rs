@@ -34,6 +34,7 @@ const LINE: f64 = 0.005;
 const LANDED: [f64; 4] = [0.1, 0.4, 0.9, 1.0];
 const SUPPORT: [f64; 4] = [0.1, 0.7, 0.2, 1.0];
 const PLAN: [f64; 4] = [0.9, 0.6, 0.1, 1.0];
+const PLANNED: [f64; 4] = [0.9, 0.6, 0.1, 0.6];
 const COM: [f64; 4] = [0.1, 0.2, 0.9, 1.0];
 const ZMP_REF: [f64; 4] = [0.1, 0.7, 0.2, 1.0];
 const ZMP: [f64; 4] = [0.9, 0.1, 0.1, 1.0];
@@ -101,14 +102,7 @@ impl GaitScene {
             }
         }
         let ground = s.lfoot.z.min(s.rfoot.z);
-        let mut footprints = Vec::with_capacity(8 * self.landed.len());
-        for (_, p) in &self.landed {
-            let c = sole_corners(p, self.sole_length, self.sole_width);
-            for i in 0..4 {
-                footprints.push(point(c[i], p.z));
-                footprints.push(point(c[(i + 1) % 4], p.z));
-            }
-        }
+        let footprints = self.outlines(self.landed.iter().map(|(_, p)| p));
         let polygon = support_polygon(s, self.sole_length, self.sole_width);
         let polygon = polygon.vertices.iter().map(|v| point(*v, ground)).collect();
         let c = &r.cart_table;
@@ -128,8 +122,23 @@ impl GaitScene {
         SceneUpdate { deletions: Vec::new(), entities }
     }
 
-    /// The footstep plan of `g`, stamped `ns`: its ZMP reference ahead, a path over the planned
-    /// footholds (the pieces' ends, marked), from the first tick of the current phase.
+    /// The sole rectangles at `poses`, as the segment pairs of a line list, world frame [m].
+    fn outlines<'a>(&self, poses: impl Iterator<Item = &'a FootPose>) -> Vec<Point3> {
+        let mut points = Vec::new();
+        for p in poses {
+            let c = sole_corners(p, self.sole_length, self.sole_width);
+            for i in 0..4 {
+                points.push(point(c[i], p.z));
+                points.push(point(c[(i + 1) % 4], p.z));
+            }
+        }
+        points
+    }
+
+    /// The footstep plan of `g`, stamped `ns`: the planned footprints (the soles where the
+    /// current and the predicted steps land, `ZmpPlan::footholds`) and the ZMP reference
+    /// ahead, a path over them (the pieces' ends, marked), from the first tick of the current
+    /// phase.
     pub fn plan(&self, g: &GaitState, ns: u64) -> SceneUpdate {
         let s = &g.sagittal;
         let ground = s.lfoot.z.min(s.rfoot.z);
@@ -148,11 +157,17 @@ impl GaitScene {
                 ..sphere([p.end[0], p.end[1], ground], PLAN)
             })
             .collect();
-        let entity = world_entity("zmp_plan", ns, |e| {
-            e.lines.push(line(line_primitive::Type::LineStrip, path, PLAN));
-            e.spheres = ends;
-        });
-        SceneUpdate { deletions: Vec::new(), entities: vec![entity] }
+        let planned = self.outlines(g.zmp_plan.footholds.iter().map(|f| &f.pose));
+        let entities = vec![
+            world_entity("zmp_plan", ns, |e| {
+                e.lines.push(line(line_primitive::Type::LineStrip, path, PLAN));
+                e.spheres = ends;
+            }),
+            world_entity("footprints/planned", ns, |e| {
+                e.lines.push(line(line_primitive::Type::LineList, planned, PLANNED))
+            }),
+        ];
+        SceneUpdate { deletions: Vec::new(), entities }
     }
 
     /// The measured state `m` (the simulated robot's), stamped `ns`: its CoM and centre of

@@ -249,3 +249,33 @@ fn the_measured_cop_is_shown_on_the_ground_and_removed_when_unloaded() {
     assert_eq!(update.deletions.len(), 1);
     assert_eq!(update.deletions[0].id, "cop");
 }
+
+#[test]
+fn the_planned_footprints_are_the_plans_footholds_at_the_sole_size() {
+    use wpg_common::msgs::{Foothold, GaitState, ZmpPlan, ZmpSegment};
+    let (length, width) = (0.2, 0.1);
+    let gait = GaitScene::new(length, width);
+    let footholds = vec![
+        Foothold { side: Side::Right, pose: foot(0.3, -0.1, 0.0) },
+        Foothold { side: Side::Left, pose: foot(0.6, 0.1, std::f64::consts::FRAC_PI_2) },
+    ];
+    let g = GaitState {
+        header: Header::new("r", 3, 0.01, 0),
+        sagittal: SagittalState::default(),
+        zmp_plan: ZmpPlan {
+            segments: vec![ZmpSegment::hold([0.0, 0.1], 40)],
+            compensation: Vec::new(),
+            footholds,
+        },
+        plan_version: 1,
+    };
+    let update = gait.plan(&g, 0);
+    let planned = update.entities.iter().find(|e| e.id == "footprints/planned").unwrap();
+    let pts = &planned.lines[0].points;
+    // Two soles, 4 edges each, 2 points per edge.
+    assert_eq!(pts.len(), 16);
+    // The first: 0.2 long along x around x = 0.3; the second turned 90°: 0.1 wide along x.
+    assert!(pts[..8].iter().all(|p| ((p.x - 0.3).abs() - 0.5 * length).abs() < 1e-12));
+    assert!(pts[8..].iter().all(|p| ((p.x - 0.6).abs() - 0.5 * width).abs() < 1e-12));
+    assert!(pts[8..].iter().all(|p| ((p.y - 0.1).abs() - 0.5 * length).abs() < 1e-12));
+}

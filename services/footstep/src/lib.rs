@@ -30,8 +30,8 @@ pub mod trajectory;
 use nalgebra::Vector2;
 use wpg_common::geometry::rotate;
 use wpg_common::msgs::{
-    AckOutcome, Command, CommandAck, CommandKind, FootPose, GaitState, Header, SagittalState, Side,
-    Support, WalkState, ZmpPlan, ZmpSegment,
+    AckOutcome, Command, CommandAck, CommandKind, FootPose, Foothold, GaitState, Header,
+    SagittalState, Side, Support, WalkState, ZmpPlan, ZmpSegment,
 };
 
 use crate::plan::side_index;
@@ -337,6 +337,7 @@ impl Footstep {
             zmp_plan: ZmpPlan {
                 segments: Vec::with_capacity(32),
                 compensation: Vec::with_capacity(64),
+                footholds: Vec::with_capacity(MAX_LOOKAHEAD_STEPS),
             },
             plan_version: 0,
         }
@@ -583,6 +584,7 @@ impl Footstep {
                 || ZmpPlan {
                     segments: Vec::with_capacity(32),
                     compensation: Vec::with_capacity(64),
+                    footholds: Vec::with_capacity(MAX_LOOKAHEAD_STEPS),
                 },
                 |(_, p)| p,
             );
@@ -593,6 +595,7 @@ impl Footstep {
             // Field by field: `Vec::clone_from` reuses the buffers (the derived one would not).
             out.zmp_plan.segments.clone_from(&plan.segments);
             out.zmp_plan.compensation.clone_from(&plan.compensation);
+            out.zmp_plan.footholds.clone_from(&plan.footholds);
         }
     }
 
@@ -605,6 +608,7 @@ impl Footstep {
     fn fill_zmp_plan(&self, plan: &mut ZmpPlan) {
         plan.segments.clear();
         plan.compensation.clear();
+        plan.footholds.clear();
         let mid = self.standing_zmp(&self.feet, self.heading);
         let (first, start, shift) = match &self.phase {
             Phase::Standing => {
@@ -639,6 +643,7 @@ impl Footstep {
                 ticks: step.ticks - step.ds_ticks,
             });
             self.push_compensation(&step, &mut plan.compensation);
+            plan.footholds.push(Foothold { side: step.swing_side(), pose: step.swing.goal });
             covered += step.ticks;
             prev = impact;
             let Some(kind) = machine::next_step_kind(state, step.speed_end, &self.model) else {

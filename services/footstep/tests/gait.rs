@@ -150,6 +150,52 @@ fn paper_fig10_steering_returns_to_the_initial_heading() {
     }
 }
 
+/// The footholds of the published ZMP plan are where the feet land: at every tick of step k,
+/// the first is step k's landing (the same foot, the same pose), and the ones after it are
+/// the next steps' landings wherever no command comes in between; none while standing.
+#[test]
+fn the_planned_footholds_are_where_the_feet_land() {
+    let deg = |d: f64| CommandKind::Steer { phi: d.to_radians() };
+    let script = [(5, deg(-30.0)), (13, deg(-30.0)), (19, deg(30.0)), (27, deg(30.0))];
+    let r = run(&script, Some(31), 4000);
+    assert_eq!(r.landings.len(), 32);
+    let same = |a: &wpg_common::msgs::FootPose, b: &wpg_common::msgs::FootPose| {
+        (a.x - b.x).abs().max((a.y - b.y).abs()).max((a.z - b.z).abs()).max((a.yaw - b.yaw).abs())
+    };
+    let (mut checked, mut predicted) = (0, 0);
+    for g in &r.states {
+        let s = &g.sagittal;
+        let footholds = &g.zmp_plan.footholds;
+        if s.state == WalkState::Idle {
+            assert!(footholds.is_empty(), "tick {}: {footholds:?}", g.header.tick);
+            continue;
+        }
+        // Single support of step k ≥ 1: step k lands landings[k - 1].
+        if !matches!(s.support, Support::Single(_)) || s.step == 0 {
+            continue;
+        }
+        let k = s.step as usize;
+        let first = footholds.first().expect("a step in progress has a foothold");
+        let landing = &r.landings[k - 1];
+        assert_eq!(first.side, landing.side, "tick {}", g.header.tick);
+        assert!(same(&first.pose, &landing.pose) < 1e-12, "tick {}", g.header.tick);
+        checked += 1;
+        // Predicted footholds hold until the next command (the scripted steers and the stop).
+        let next_command = script.iter().map(|(s, _)| *s as usize).chain([31]).find(|&c| c >= k);
+        for (j, f) in footholds.iter().enumerate().skip(1) {
+            let step = k + j;
+            if next_command.is_some_and(|c| step > c) || step > r.landings.len() {
+                break;
+            }
+            let l = &r.landings[step - 1];
+            assert_eq!(f.side, l.side, "tick {}, step {step}", g.header.tick);
+            assert!(same(&f.pose, &l.pose) < 1e-9, "tick {}, step {step}", g.header.tick);
+            predicted += 1;
+        }
+    }
+    assert!(checked > 32 * 20 && predicted > checked, "{checked} current, {predicted} predicted");
+}
+
 #[test]
 fn a_command_given_during_step_k_changes_step_k_plus_1() {
     let r = run(&[(6, CommandKind::Stride { stride: 0.2 })], None, 900);

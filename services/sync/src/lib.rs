@@ -191,7 +191,7 @@ mod tests {
         GaitState {
             header: Header::new("r", 10, 0.01, 0),
             sagittal: sagittal(phase_tick, phase_ticks),
-            zmp_plan: ZmpPlan { segments, compensation: Vec::new() },
+            zmp_plan: ZmpPlan { segments, compensation: Vec::new(), footholds: Vec::new() },
             plan_version: 1,
         }
     }
