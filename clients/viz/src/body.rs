@@ -6,11 +6,11 @@ use foxglove::messages::{
     Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, ModelPrimitive, Pose,
     Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Vector3,
 };
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Translation3};
 use wpg_common::config::RobotConfig;
 use wpg_common::msgs::{self, JointState};
 use wpg_model::resources::{self, SearchPath};
-use wpg_model::{FrameId, KinematicsData, RobotModel, quat_from_xyzw};
+use wpg_model::{FrameId, KinematicsData, RobotModel, quat_from_xyzw, urdf_pose};
 
 use crate::{VizError, timestamp};
 
@@ -163,15 +163,6 @@ pub(crate) fn pose(t: &Isometry3<f64>) -> Pose {
 
 pub(crate) fn color([r, g, b, a]: [f64; 4]) -> Color {
     Color { r, g, b, a }
-}
-
-fn urdf_pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
-    let [x, y, z] = p.xyz.0;
-    let [roll, pitch, yaw] = p.rpy.0;
-    Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(roll, pitch, yaw),
-    )
 }
 
 /// The colour of a visual: its material's, else the robot-level material of that name.

@@ -22,12 +22,12 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
 use wpg_common::config::{FrameNames, IkConfig, IkSolver, RobotConfig, SoleConfig};
 use wpg_common::msgs::{CartesianRef, Header, Pose, SagittalState};
 use wpg_common::robot::GaitGeometry;
 use wpg_model::resources::{self, SearchPath};
-use wpg_model::{KinematicsData, RobotModel, quat_to_xyzw};
+use wpg_model::{KinematicsData, RobotModel, quat_to_xyzw, urdf_pose};
 use wpg_wbik::WholeBodyIk;
 
 /// Default CoM lowering from the straight-legged posture, as a fraction of the leg length
@@ -134,12 +134,6 @@ struct Tree<'a> {
     parent_joint: Vec<Option<usize>>,
     /// Link frames in the base frame at the zero posture.
     t_base_link: Vec<Isometry3<f64>>,
-}
-
-fn urdf_pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
-    let [x, y, z] = p.xyz.0;
-    let [r, pi, ya] = p.rpy.0;
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, pi, ya))
 }
 
 /// A joint that is a degree of freedom of the model (mimic joints follow another).

@@ -57,4 +57,4 @@ pub use centroidal::{
 pub use kinematics::{KinematicsData, integrate};
 pub use model::{CentroidalModel, FrameId, Mimic, ModelError, Notice, RobotModel, TaskFrames};
 pub use momentum::MomentumJacobian;
-pub use spatial::{log_so3, quat_from_xyzw, quat_to_xyzw, scale_rotation};
+pub use spatial::{log_so3, quat_from_xyzw, quat_to_xyzw, scale_rotation, urdf_pose};
