@@ -24,7 +24,7 @@ try:
 except ImportError as e:  # pragma: no cover - the test command installs them
     if os.environ.get("WPG_REQUIRE_LIVE"):
         raise
-    pytest.skip(f"the viz test packages are missing: {e} (pip install './clients/python[viz]')",
+    pytest.skip(f"the viz test packages are missing: {e} (pip install './clients/python[test]')",
                 allow_module_level=True)
 
 #: Generator time 0 in the recording: 2000-01-01T00:00:00Z [ns since the UNIX epoch].
