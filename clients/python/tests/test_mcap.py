@@ -7,33 +7,24 @@ them within the IK's tracking error, and every message of every channel decodabl
 from __future__ import annotations
 
 import csv
-import json
-import os
 import subprocess
 from pathlib import Path
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List
 
 import pytest
 
 from conftest import BIN_DIR, REPO, require_binaries
+from recordings import (
+    LINKS,
+    LOG_TIME_BASE_NS,
+    FrameTransforms,
+    SceneUpdate,
+    check_channels,
+    read_all,
+)
 
-try:
-    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-    from mcap.reader import make_reader
-except ImportError as e:  # pragma: no cover - the test command installs them
-    if os.environ.get("WPG_REQUIRE_LIVE"):
-        raise
-    pytest.skip(f"the viz test packages are missing: {e} (pip install './clients/python[test]')",
-                allow_module_level=True)
-
-#: Generator time 0 in the recording: 2000-01-01T00:00:00Z [ns since the UNIX epoch].
-LOG_TIME_BASE_NS = 946_684_800_000_000_000
 #: Tick period of paper_fig10 [s].
 DT = 0.01
-#: <link> elements of models/humanoid28/humanoid28.urdf.
-LINKS = 33
-PROTOBUF = {"foxglove.FrameTransforms": FrameTransforms, "foxglove.SceneUpdate": SceneUpdate}
 
 
 @pytest.fixture(scope="module")
@@ -52,11 +43,6 @@ def rows(path: Path) -> List[Dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def read_all(path: Path) -> List[Tuple[Any, Any, Any]]:
-    with open(path, "rb") as f:
-        return list(make_reader(f).iter_messages())
-
-
 def tick_of(log_time: int) -> int:
     ticks = (log_time - LOG_TIME_BASE_NS) / (DT * 1e9)
     assert abs(ticks - round(ticks)) < 1e-6, log_time
@@ -64,26 +50,13 @@ def tick_of(log_time: int) -> int:
 
 
 def test_every_channel_has_a_schema_and_every_message_decodes(run: Path) -> None:
-    messages = read_all(run / "paper_fig10.mcap")
-    topics = {c.topic for _, c, _ in messages}
+    counts = check_channels(run / "paper_fig10.mcap")
     assert {"/tf", "/scene/robot", "/scene/gait", "wpg/humanoid28/footstep/state",
             "wpg/humanoid28/sync/preview", "wpg/humanoid28/lateral/reference",
-            "wpg/humanoid28/wbik/joints", "wpg/humanoid28/footstep/ack"} <= topics, topics
-    required: Dict[int, List[str]] = {}
-    for schema, channel, message in messages:
-        assert schema is not None and schema.data, channel.topic
-        if channel.message_encoding == "protobuf":
-            assert schema.encoding == "protobuf"
-            decoded = PROTOBUF[schema.name].FromString(message.data)
-            assert decoded.ListFields(), channel.topic
-        else:
-            assert (channel.message_encoding, schema.encoding) == ("json", "jsonschema")
-            if channel.id not in required:
-                required[channel.id] = json.loads(schema.data)["required"]
-            value = json.loads(message.data)
-            missing = [k for k in required[channel.id] if k not in value]
-            assert not missing, f"{channel.topic}: {missing}"
-        assert message.log_time >= LOG_TIME_BASE_NS
+            "wpg/humanoid28/wbik/joints", "wpg/humanoid28/footstep/ack"} <= set(counts), counts
+    # The robot's geometry once (it would carry any mesh bytes), a link frame per tick.
+    ticks = len(rows(run / "trajectory.csv"))
+    assert counts["/scene/robot"] == 1 and counts["wpg/humanoid28/wbik/joints"] == ticks
 
 
 def test_frames_follow_the_reference_and_the_ik(run: Path) -> None:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import signal
 import struct
 import subprocess
@@ -20,29 +19,28 @@ import pytest
 
 from conftest import BIN_DIR, REPO, client_when_up, free_port, require_binaries
 from hybrid_wpg import keys
-
-try:
-    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-    from mcap.reader import make_reader
-    from websockets.sync.client import connect
-except ImportError as e:  # pragma: no cover - the test command installs them
-    if os.environ.get("WPG_REQUIRE_LIVE"):
-        raise
-    pytest.skip(f"the viz test packages are missing: {e} (pip install './clients/python[test]')",
-                allow_module_level=True)
+from recordings import (
+    LINKS,
+    LOG_TIME_BASE_NS,
+    VISUALS,
+    FrameTransforms,
+    SceneUpdate,
+    check_channels,
+    connect,
+    make_reader,
+)
 
 pytestmark = pytest.mark.live
 
 ROBOT = "humanoid28"
-#: Generator time 0 in the scene: 2000-01-01T00:00:00Z [ns since the UNIX epoch].
-LOG_TIME_BASE_NS = 946_684_800_000_000_000
 #: The pipeline's tick rate [Hz] (config/gait.toml) and the tolerance on the measured one.
 TICK_RATE_HZ = 100.0
 RATE_TOLERANCE = 0.15
-#: <link> elements of models/humanoid28/humanoid28.urdf.
-LINKS = 33
 #: How long the WebSocket client measures [s].
 MEASURE_S = 2.0
+#: The longest a viewer subscribing mid-walk waits for the robot's geometry: the next tick
+#: (0.01 s) plus scheduling [s].
+LATE_GEOMETRY_S = 1.0
 
 #: Standing for 3 s (time for the viewers to connect), then three steps.
 SCENARIO = f"""\
@@ -65,9 +63,10 @@ stop = true
 """
 
 
-def link_transforms(url: str, deadline: float) -> List[Tuple[float, int]]:
+def link_transforms(url: str, deadline: float) -> Tuple[List[Tuple[float, int]], float]:
     """(receipt wall time [s], tick) of every link transform message on /tf for MEASURE_S,
-    through the Foxglove WebSocket protocol."""
+    through the Foxglove WebSocket protocol; then, subscribing to the robot's geometry only
+    now (mid-walk, long after it was first logged), how long it took to arrive [s]."""
     while True:
         try:
             ws = connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=2)
@@ -84,8 +83,9 @@ def link_transforms(url: str, deadline: float) -> List[Tuple[float, int]]:
             msg = json.loads(ws.recv(timeout=10))
             if msg["op"] == "advertise":
                 channels.update({c["topic"]: c for c in msg["channels"]})
-        tf = channels["/tf"]
+        tf, robot = channels["/tf"], channels["/scene/robot"]
         assert (tf["encoding"], tf["schemaName"]) == ("protobuf", "foxglove.FrameTransforms")
+        assert robot["schemaName"] == "foxglove.SceneUpdate"
         ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": tf["id"]}]}))
         end = None
         while end is None or time.monotonic() < end:
@@ -101,10 +101,26 @@ def link_transforms(url: str, deadline: float) -> List[Tuple[float, int]]:
             assert msg.transforms[0].timestamp.ToNanoseconds() == log_time
             received.append((time.monotonic(), round((log_time - LOG_TIME_BASE_NS) / 1e7)))
             end = end or time.monotonic() + MEASURE_S
-    return received
+        asked = time.monotonic()
+        ws.send(json.dumps({"op": "subscribe",
+                            "subscriptions": [{"id": 8, "channelId": robot["id"]}]}))
+        while True:
+            data = ws.recv(timeout=10)
+            if isinstance(data, str) or struct.unpack_from("<BI", data) != (1, 8):
+                continue
+            waited = time.monotonic() - asked
+            update = SceneUpdate.FromString(data[13:])
+            shapes = sum(len(e.cubes) + len(e.cylinders) + len(e.spheres)
+                         for e in update.entities)
+            assert shapes == VISUALS and all(e.frame_locked for e in update.entities)
+            return received, waited
 
 
 def mcap_link_ticks(path: Path) -> List[int]:
+    """The ticks of the link frames in recording `path`, checking every channel's messages
+    against its schema and that the robot's geometry (with any mesh bytes) is in it exactly
+    once, however long the walk."""
+    assert check_channels(path)["/scene/robot"] == 1
     ticks = []
     with open(path, "rb") as f:
         for _, channel, message in make_reader(f).iter_messages(topics=["/tf"]):
@@ -135,7 +151,10 @@ def test_live_view_and_recordings_of_one_walk(tmp_path: Path) -> None:
                                    str(tmp_path / "record.mcap"), *node], cwd=REPO,
                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         viewers = [view, record]
-        received = link_transforms(f"ws://127.0.0.1:{ws_port}", time.monotonic() + 30)
+        received, geometry_wait = link_transforms(f"ws://127.0.0.1:{ws_port}",
+                                                  time.monotonic() + 30)
+        print(f"the robot's geometry reached a late subscriber after {geometry_wait:.3f} s")
+        assert geometry_wait < LATE_GEOMETRY_S
 
         # Decodable transforms at the tick rate, their ticks advancing.
         (t0, k0), (t1, k1) = received[0], received[-1]

@@ -5,7 +5,10 @@
 //!
 //! - [`Body`]: the robot's links as frames (the world → link transform of every URDF link at
 //!   every tick, from the `JointState`'s floating base and joints through `wpg_model`'s forward
-//!   kinematics) and its visual geometry as scene entities attached to those frames.
+//!   kinematics) and its visual geometry as scene entities attached to those frames, logged
+//!   once (with the mesh bytes) and sent again only to a viewer that subscribes later
+//!   ([`GeometryRequests`]); a Foxglove app seeking in a recording gets it as the latest
+//!   message on its topic.
 //! - [`GaitScene`]: footprints, the support polygon, the CoM, the ZMP reference and tracked ZMP,
 //!   the planned ZMP path, the measured CoP and CoM, and the reference frames of the CoM and the
 //!   soles (from the `CartesianRef`), all in the world frame.
@@ -23,7 +26,9 @@ mod schema;
 
 pub use body::{Body, WORLD_FRAME};
 pub use gait::{GaitScene, REF_COM_FRAME, REF_LSOLE_FRAME, REF_RSOLE_FRAME};
-pub use scene::{Scene, TOPIC_GAIT, TOPIC_ROBOT, TOPIC_TRANSFORMS};
+pub use scene::{
+    GeometryRequests, MAX_JSON_CHANNELS, Scene, TOPIC_GAIT, TOPIC_ROBOT, TOPIC_TRANSFORMS,
+};
 pub use schema::{json_body, json_schema};
 
 use foxglove::messages::Timestamp;
@@ -55,6 +60,11 @@ pub enum VizError {
     JointCount { key: String, tick: u64, got: usize, expected: usize, robot: String },
     #[error("{key}: tick {tick}: `{field}` is not a unit quaternion")]
     BadQuaternion { key: String, tick: u64, field: &'static str },
+    #[error(
+        "{key}: not shown: the scene already has {max} JSON channels (one per key expression; \
+         the pipeline publishes a few dozen)"
+    )]
+    TooManyKeys { key: String, max: usize },
     #[error("{topic}: cannot create the Foxglove channel: {message}")]
     Channel { topic: String, message: String },
 }

@@ -2,10 +2,10 @@
 //! context, whatever its sinks (an MCAP file, the WebSocket server, or both).
 
 use std::collections::HashMap;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use foxglove::messages::{FrameTransforms, SceneUpdate};
-use foxglove::{Channel, Context, PartialMetadata, RawChannel, Schema};
+use foxglove::{Channel, Context, PartialMetadata, RawChannel, Schema, SinkId};
 use wpg_common::wire::AnyMessage;
 
 use crate::schema::{header, json_body, json_schema};
@@ -19,9 +19,29 @@ pub const TOPIC_ROBOT: &str = "/scene/robot";
 /// Footprints, support polygon, CoM, ZMPs, CoP and the ZMP plan.
 pub const TOPIC_GAIT: &str = "/scene/gait";
 
-/// How often the robot's geometry is logged again (a viewer that connects late or seeks
-/// gets it within this) [ns].
-const ROBOT_PERIOD_NS: u64 = 1_000_000_000;
+/// The most JSON channels a scene opens, one per key expression seen: the pipeline
+/// publishes a few dozen keys, so more means a peer is inventing keys; their messages are
+/// refused ([`VizError::TooManyKeys`]) rather than growing the recording's channel table.
+pub const MAX_JSON_CHANNELS: usize = 256;
+
+/// Sinks that asked for the robot's geometry: a Foxglove app that subscribes to
+/// [`TOPIC_ROBOT`] after it was logged (the geometry is logged once, with the first
+/// `JointState`, since it holds the mesh bytes). A WebSocket server's listener files the
+/// subscribing client's sink here; the scene sends the geometry to it with the next
+/// `JointState`.
+#[derive(Clone, Debug, Default)]
+pub struct GeometryRequests(Arc<Mutex<Vec<SinkId>>>);
+
+impl GeometryRequests {
+    /// Send the robot's geometry to `sink` with the next `JointState`.
+    pub fn request(&self, sink: SinkId) {
+        self.0.lock().unwrap_or_else(|p| p.into_inner()).push(sink);
+    }
+
+    fn take(&self) -> Vec<SinkId> {
+        std::mem::take(&mut *self.0.lock().unwrap_or_else(|p| p.into_inner()))
+    }
+}
 
 /// One scene of one robot on the channels of a context.
 pub struct Scene {
@@ -32,8 +52,9 @@ pub struct Scene {
     robot: Channel<SceneUpdate>,
     gait_channel: Channel<SceneUpdate>,
     json: HashMap<String, Arc<RawChannel>>,
-    /// Log time of the last robot geometry sent [ns].
-    robot_sent: Option<u64>,
+    /// Log time of the latest `JointState` [ns].
+    last_joints: Option<u64>,
+    robot_requests: GeometryRequests,
     /// Log time of the latest stamped message, for the unstamped ones [ns].
     latest: u64,
 }
@@ -50,13 +71,19 @@ impl Scene {
             gait: GaitScene::new(g.sole_length, g.sole_width),
             body,
             json: HashMap::new(),
-            robot_sent: None,
+            last_joints: None,
+            robot_requests: GeometryRequests::default(),
             latest: log_time_ns(0.0),
         }
     }
 
     pub fn body(&self) -> &Body {
         &self.body
+    }
+
+    /// Where a sink asks for the robot's geometry (see [`GeometryRequests`]).
+    pub fn geometry_requests(&self) -> GeometryRequests {
+        self.robot_requests.clone()
     }
 
     /// Log `msg`, received on key expression `key`: on its JSON channel (topic `key`), and
@@ -68,6 +95,9 @@ impl Scene {
         let meta = PartialMetadata { log_time: Some(ns) };
         let channel = match self.json.get(key) {
             Some(c) => c,
+            None if self.json.len() >= MAX_JSON_CHANNELS => {
+                return Err(VizError::TooManyKeys { key: key.into(), max: MAX_JSON_CHANNELS });
+            }
             None => {
                 let (name, schema) = json_schema(msg);
                 let c = self
@@ -85,9 +115,18 @@ impl Scene {
             AnyMessage::JointState(j) => {
                 let t = self.body.link_transforms(key, j, ns)?;
                 self.transforms.log_with_meta(&t, meta);
-                if self.robot_sent.is_none_or(|sent| ns >= sent + ROBOT_PERIOD_NS || ns < sent) {
+                // Once per recording, and again when time goes back (a new run on the same
+                // bridge), so a recording holds the mesh bytes once; late viewers ask for it.
+                if self.last_joints.is_none_or(|last| ns < last) {
                     self.robot.log_with_meta(&self.body.entities(ns), meta);
-                    self.robot_sent = Some(ns);
+                }
+                self.last_joints = Some(ns);
+                let late = self.robot_requests.take();
+                if !late.is_empty() {
+                    let entities = self.body.entities(ns);
+                    for sink in late {
+                        self.robot.log_with_meta_to_sink(&entities, meta, Some(sink));
+                    }
                 }
             }
             AnyMessage::CartesianRef(r) => {

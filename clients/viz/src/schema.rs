@@ -1,6 +1,8 @@
 //! The JSON form of every message and its JSON schema, for the JSON channels (one per key
 //! expression, so a plot panel can plot any field against time).
 
+use schemars::Schema;
+use schemars::transform::{RecursiveTransform, Transform};
 use wpg_common::msgs::{
     CartesianRef, Command, CommandAck, GaitState, Header, JointState, LateralInput, RobotInfo,
     ServiceStatus, SimState, Snapshot, Tick,
@@ -58,13 +60,22 @@ macro_rules! for_each_message {
     };
 }
 
-/// The type name of `msg` (e.g. `JointState`) and the JSON schema of its type (the serde JSON
-/// form [`json_body`] writes: non-finite numbers are written as `null`).
+/// The type name of `msg` (e.g. `JointState`) and the JSON schema of its type: the serde JSON
+/// form [`json_body`] writes, where a non-finite number (a NaN latency not yet measured, say)
+/// is `null`, so every `number` of the schema also admits `null`.
 pub fn json_schema(msg: &AnyMessage) -> (&'static str, Vec<u8>) {
     for_each_message!(msg, _m, T => {
-        let schema = schemars::schema_for!(T);
+        let mut schema = schemars::schema_for!(T);
+        RecursiveTransform(number_or_null).transform(&mut schema);
         (T::NAME, serde_json::to_vec(&schema).expect("a JSON schema serializes"))
     })
+}
+
+/// `"type": "number"` → `"type": ["number", "null"]` (serde_json writes NaN and ±∞ as `null`).
+fn number_or_null(schema: &mut Schema) {
+    if schema.get("type").and_then(|t| t.as_str()) == Some("number") {
+        schema.insert("type".into(), serde_json::json!(["number", "null"]));
+    }
 }
 
 /// The message inside `msg` as JSON (its fields at the top level).

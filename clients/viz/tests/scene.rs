@@ -279,3 +279,109 @@ fn the_planned_footprints_are_the_plans_footholds_at_the_sole_size() {
     assert!(pts[8..].iter().all(|p| ((p.x - 0.6).abs() - 0.5 * width).abs() < 1e-12));
     assert!(pts[8..].iter().all(|p| ((p.y - 0.1).abs() - 0.5 * length).abs() < 1e-12));
 }
+
+/// A sink that counts the messages it receives per topic.
+struct Counter {
+    id: foxglove::SinkId,
+    counts: std::sync::Mutex<std::collections::BTreeMap<String, usize>>,
+}
+
+impl Counter {
+    fn new() -> std::sync::Arc<Self> {
+        std::sync::Arc::new(Counter { id: foxglove::SinkId::next(), counts: Default::default() })
+    }
+
+    fn count(&self, topic: &str) -> usize {
+        self.counts.lock().unwrap().get(topic).copied().unwrap_or(0)
+    }
+}
+
+impl foxglove::Sink for Counter {
+    fn id(&self) -> foxglove::SinkId {
+        self.id
+    }
+
+    fn log(
+        &self,
+        channel: &foxglove::RawChannel,
+        _msg: &[u8],
+        _metadata: &foxglove::Metadata,
+    ) -> Result<(), foxglove::FoxgloveError> {
+        *self.counts.lock().unwrap().entry(channel.topic().to_owned()).or_default() += 1;
+        Ok(())
+    }
+}
+
+#[test]
+fn the_geometry_is_logged_once_and_again_only_to_a_late_subscriber() {
+    let context = foxglove::Context::new();
+    let (early, late) = (Counter::new(), Counter::new());
+    context.add_sink(early.clone());
+    context.add_sink(late.clone());
+    let mut scene = wpg_viz::Scene::new(&context, humanoid());
+    let mut joints = joints_at_home(scene.body());
+    let key = "wpg/humanoid28/wbik/joints";
+    let mut log_tick = |scene: &mut wpg_viz::Scene, tick: u64| {
+        joints.header = Header::new("humanoid28", tick, 0.01, 0);
+        scene.log(key, &AnyMessage::JointState(Box::new(joints.clone()))).unwrap();
+    };
+    // 30 s of walk at 100 Hz: the mesh-carrying geometry once, a link frame per tick.
+    for tick in 0..3000 {
+        log_tick(&mut scene, tick);
+    }
+    assert_eq!(early.count(wpg_viz::TOPIC_ROBOT), 1);
+    assert_eq!(early.count(wpg_viz::TOPIC_TRANSFORMS), 3000);
+    // A viewer that subscribes late gets it with the next tick, and nobody else does.
+    scene.geometry_requests().request(foxglove::Sink::id(&*late));
+    log_tick(&mut scene, 3000);
+    log_tick(&mut scene, 3001);
+    assert_eq!((early.count(wpg_viz::TOPIC_ROBOT), late.count(wpg_viz::TOPIC_ROBOT)), (1, 2));
+    // Time going back (a new run seen by the same bridge): logged again, to everyone.
+    log_tick(&mut scene, 0);
+    assert_eq!((early.count(wpg_viz::TOPIC_ROBOT), late.count(wpg_viz::TOPIC_ROBOT)), (2, 3));
+    assert_eq!(early.count(key), 3003);
+}
+
+#[test]
+fn json_channels_are_capped_and_the_refusal_names_the_key() {
+    let context = foxglove::Context::new();
+    let mut scene = wpg_viz::Scene::new(&context, humanoid());
+    let msg = AnyMessage::JointState(Box::new(joints_at_home(scene.body())));
+    for i in 0..wpg_viz::MAX_JSON_CHANNELS {
+        scene.log(&format!("wpg/humanoid28/k{i}"), &msg).unwrap();
+    }
+    // Known keys still log; a new one is refused.
+    scene.log("wpg/humanoid28/k0", &msg).unwrap();
+    let e = scene.log("wpg/humanoid28/invented", &msg).unwrap_err();
+    assert!(matches!(e, VizError::TooManyKeys { max: 256, .. }), "{e}");
+    assert!(e.to_string().contains("wpg/humanoid28/invented"), "{e}");
+}
+
+#[test]
+fn a_nan_is_null_in_json_and_the_schema_admits_it() {
+    use wpg_common::msgs::ServiceStatus;
+    let status = ServiceStatus {
+        header: Header::new("humanoid28", 4, 0.01, 0),
+        service: "lateral".into(),
+        rate_hz: 100.0,
+        last_tick: 4,
+        lost: 0,
+        duplicated: 0,
+        reordered: 0,
+        late: 0,
+        latency_p50_us: f64::NAN,
+        latency_p99_us: f64::NAN,
+        degraded: None,
+    };
+    let msg = AnyMessage::ServiceStatus(Box::new(status));
+    let value: serde_json::Value = serde_json::from_slice(&json_body(&msg)).unwrap();
+    assert!(value["latency_p50_us"].is_null() && value["rate_hz"] == 100.0);
+    let (_, schema) = json_schema(&msg);
+    let schema: serde_json::Value = serde_json::from_slice(&schema).unwrap();
+    let number_or_null = serde_json::json!(["number", "null"]);
+    for field in ["latency_p50_us", "rate_hz"] {
+        assert_eq!(schema["properties"][field]["type"], number_or_null, "{field}");
+    }
+    // Integers stay integers.
+    assert_eq!(schema["properties"]["lost"]["type"], "integer");
+}

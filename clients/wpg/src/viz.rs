@@ -7,15 +7,17 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context as _, Result, anyhow};
+use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{Context, McapWriterHandle, WebSocketServer, WebSocketServerHandle};
 use wpg_common::config::RobotConfig;
 use wpg_common::keys;
 use wpg_common::msgs::{JointState, WalkState};
 use wpg_common::wire::{self, AnyMessage};
-use wpg_viz::{Body, Scene};
+use wpg_viz::{Body, GeometryRequests, Scene};
 
 use crate::offline::Pipeline;
 
@@ -88,14 +90,17 @@ impl LiveView {
     /// Serve the scene of `body` on `bind`.
     pub async fn start(bind: SocketAddr, body: Body) -> Result<Self> {
         let context = Context::new();
+        let scene = Scene::new(&context, body);
+        let late = Arc::new(LateViewers(scene.geometry_requests()));
         let server = WebSocketServer::new()
             .name("hybrid-wpg")
             .context(&context)
+            .listener(late)
             .bind(bind.ip().to_string(), bind.port())
             .start()
             .await
             .map_err(|e| anyhow!("starting the Foxglove WebSocket server on {bind}: {e}"))?;
-        Ok(LiveView { scene: Scene::new(&context, body), server })
+        Ok(LiveView { scene, server })
     }
 
     /// The port the server listens on.
@@ -105,6 +110,18 @@ impl LiveView {
 
     pub async fn stop(self) {
         self.server.stop().wait().await;
+    }
+}
+
+/// The server's listener: a client subscribing to the robot's geometry gets it sent (the
+/// scene logs it once, so an app connecting mid-walk would otherwise never see the robot).
+struct LateViewers(GeometryRequests);
+
+impl ServerListener for LateViewers {
+    fn on_subscribe(&self, client: Client, channel: ChannelView) {
+        if let (wpg_viz::TOPIC_ROBOT, Some(sink)) = (channel.topic(), client.sink_id()) {
+            self.0.request(sink);
+        }
     }
 }
 
