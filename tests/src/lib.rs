@@ -207,11 +207,23 @@ pub fn listening_ports(pid: i32) -> Vec<u16> {
     ports
 }
 
-/// `wpg sim --scenario SCENARIO --ik` into `out`: the offline run.
+/// `wpg sim --scenario SCENARIO --ik` into `out`: the offline run, with its recording
+/// `walk.mcap` (the name `wpg up --walk --record` gives its own).
 pub fn offline(scenario: &str, out: &Path) {
+    let mcap = out.join("walk.mcap");
     let mut p = Proc::spawn(
         &bin("wpg"),
-        &["sim", "--scenario", scenario, "--ik", "--no-plots", "--out", out.to_str().unwrap()],
+        &[
+            "sim",
+            "--scenario",
+            scenario,
+            "--ik",
+            "--no-plots",
+            "--out",
+            out.to_str().unwrap(),
+            "--mcap",
+            mcap.to_str().unwrap(),
+        ],
     );
     assert!(p.wait(Duration::from_secs(120)).success(), "{}", p.output());
 }
@@ -221,6 +233,56 @@ pub fn same_files(a: &Path, b: &Path) {
     for f in ["trajectory.csv", "footsteps.csv", "joints.csv"] {
         assert_same_file(&a.join(f), &b.join(f));
     }
+}
+
+/// The 3D scene of recording `path`: every message on the Foxglove topics (link and reference
+/// frames, the robot's geometry, the gait scene) as (topic, log time [ns], bytes), sorted.
+/// The JSON channels are left out: their headers carry each run's wall-clock origin.
+pub fn scene_messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut scene: Vec<_> = mcap::MessageStream::new(&bytes)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .map(|m| m.unwrap_or_else(|e| panic!("{}: {e}", path.display())))
+        .filter(|m| m.channel.topic.starts_with('/'))
+        .map(|m| (m.channel.topic.clone(), m.log_time, m.data.into_owned()))
+        .collect();
+    scene.sort_unstable();
+    scene
+}
+
+/// Recordings `a` and `b` show the same scene, message for message. With `resumed_once`, `b`
+/// is of a walk that resumed after a crash: it may also hold again, byte for byte, the messages
+/// of the one tick that was published both before the crash and at the resume, and nothing
+/// else.
+pub fn same_scene(a: &Path, b: &Path, resumed_once: bool) {
+    let (sa, mut sb) = (scene_messages(a), scene_messages(b));
+    if resumed_once {
+        let before = sb.clone();
+        sb.dedup();
+        let mut repeated: Vec<u64> =
+            before.windows(2).filter(|w| w[0] == w[1]).map(|w| w[0].1).collect();
+        repeated.dedup();
+        assert!(
+            repeated.len() <= 1,
+            "{}: messages repeated at log times {repeated:?}",
+            b.display()
+        );
+    }
+    if let Some(i) = (0..sa.len().max(sb.len())).find(|&i| sa.get(i) != sb.get(i)) {
+        let show = |m: Option<&(String, u64, Vec<u8>)>| {
+            m.map_or("<end>".into(), |(t, ns, d)| format!("{t} at {ns} ns, {} bytes", d.len()))
+        };
+        panic!(
+            "{} and {} differ ({} vs {} scene messages), first at {i}: {} vs {}",
+            a.display(),
+            b.display(),
+            sa.len(),
+            sb.len(),
+            show(sa.get(i)),
+            show(sb.get(i))
+        );
+    }
+    assert!(!sa.is_empty(), "{}: no scene", a.display());
 }
 
 /// `wpg up --compose COMPOSE --walk SCENARIO` on the external lockstep clock, recording into

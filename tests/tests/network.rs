@@ -8,7 +8,7 @@ use wpg_common::keys;
 use wpg_common::msgs::{AckOutcome, Command, CommandAck, CommandKind};
 use wpg_common::wire;
 use wpg_tests::{
-    Proc, bin, free_endpoint, offline, same_files, scratch, service_pid, walk_recorded,
+    Proc, bin, free_endpoint, offline, same_files, same_scene, scratch, service_pid, walk_recorded,
 };
 
 const STARTUP: Duration = Duration::from_secs(90);
@@ -20,7 +20,8 @@ const DEPLOYMENTS: [&str; 3] =
 
 /// paper_fig10 through the stages deployed by `compose` on an external lockstep clock, the
 /// commands sent as teleop commands by the launcher's driver, recorded from what the pipeline
-/// publishes: the files of the offline run, byte for byte.
+/// publishes: the files of the offline run, byte for byte, and its recording the same 3D
+/// scene, message for message.
 fn network_equals_offline(compose: &str) {
     let name = std::path::Path::new(compose).file_stem().unwrap().to_string_lossy().into_owned();
     let dir = scratch(&format!("equal-{name}"));
@@ -35,6 +36,7 @@ fn network_equals_offline(compose: &str) {
     let off = dir.join("off");
     offline(scenario, &off);
     same_files(&off, &net);
+    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"), false);
     // Every process stopped cleanly.
     let c = wpg::compose::Compose::load(&wpg_tests::root().join(compose)).unwrap();
     for p in c.processes.iter().filter(|p| p.enabled(&[])) {
@@ -63,7 +65,7 @@ fn networked_run_in_a_process_per_stage_equals_the_offline_run_bit_for_bit() {
 
 #[test]
 fn networked_run_at_1khz_equals_the_offline_run() {
-    // N = 2000 preview samples, 1 ms ticks, lockstep: the same files as `wpg sim`.
+    // N = 2000 preview samples, 1 ms ticks, lockstep: the same files and scene as `wpg sim`.
     let dir = scratch("1khz");
     let endpoint = free_endpoint();
     let scenario = "config/scenarios/walk_1khz.toml";
@@ -78,11 +80,12 @@ fn networked_run_at_1khz_equals_the_offline_run() {
     let off = dir.join("off");
     offline(scenario, &off);
     same_files(&off, &net);
+    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"), false);
 }
 
 /// Kill process `process` of deployment `compose` with SIGKILL once the walk is under way,
 /// and check that the walk holds, is reported, resumes when the launcher has restarted the
-/// process, and still equals the offline run.
+/// process, and still equals the offline run (files and recorded scene).
 fn kill_and_resume(compose: &str, process: &str) {
     let dir = scratch(&format!("kill-{process}-{}", compose.len()));
     let endpoint = free_endpoint();
@@ -160,6 +163,7 @@ fn kill_and_resume(compose: &str, process: &str) {
     let off = dir.join("off");
     offline(scenario, &off);
     same_files(&off, &net);
+    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"), true);
 }
 
 #[test]
@@ -250,6 +254,7 @@ fn two_hosts_joined_through_the_router() {
     let off = dir.join("off");
     offline(scenario, &off);
     same_files(&off, &net);
+    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"), false);
 }
 
 #[test]
