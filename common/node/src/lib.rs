@@ -410,7 +410,60 @@ pub struct Health {
     period_start: Instant,
     period_ticks: u64,
     degraded: Option<String>,
+    /// The log of input discontinuities and of degraded reasons, each held to a line a
+    /// second for a run of the same message.
+    input_log: LogLimit,
+    degraded_log: LogLimit,
     publisher: Pub<ServiceStatus>,
+}
+
+/// Holds repeating log messages to one line a second each: a stalled chain re-sends its
+/// ticks every few hundred milliseconds, and each re-send would otherwise log a line per
+/// stage, burying the first, telling one. Messages that differ other than in their numbers
+/// are apart: a new one is printed at once.
+#[derive(Default)]
+struct LogLimit {
+    /// The last few messages printed, without their digits: when, and how many like each
+    /// were held back since.
+    recent: Vec<(String, Instant, u64)>,
+}
+
+impl LogLimit {
+    /// Messages remembered.
+    const KINDS: usize = 8;
+
+    /// Print `line` on stderr unless one like it was printed less than a second ago.
+    fn print(&mut self, line: &str) {
+        if let Some(l) = self.admit(line, Instant::now()) {
+            eprintln!("{l}");
+        }
+    }
+
+    /// The line to print for `line` at `now`, if any (with the count of the ones like it
+    /// held back since the last one printed).
+    fn admit(&mut self, line: &str, now: Instant) -> Option<String> {
+        let shape: String = line.chars().filter(|c| !c.is_ascii_digit()).collect();
+        match self.recent.iter_mut().find(|(s, _, _)| *s == shape) {
+            Some((_, at, held)) if now.duration_since(*at) < Duration::from_secs(1) => {
+                *held += 1;
+                None
+            }
+            Some((_, at, held)) => {
+                *at = now;
+                Some(match std::mem::take(held) {
+                    0 => line.to_owned(),
+                    n => format!("{line} ({n} more like it held back)"),
+                })
+            }
+            None => {
+                if self.recent.len() == Self::KINDS {
+                    self.recent.remove(0);
+                }
+                self.recent.push((shape, now, 0));
+                Some(line.to_owned())
+            }
+        }
+    }
 }
 
 impl Health {
@@ -425,6 +478,8 @@ impl Health {
             period_start: Instant::now(),
             period_ticks: 0,
             degraded: None,
+            input_log: LogLimit::default(),
+            degraded_log: LogLimit::default(),
             publisher: Pub::declare(session, keys::status(robot, service)).await?,
         })
     }
@@ -434,7 +489,9 @@ impl Health {
         let c = self.seq.observe(header.tick);
         match c {
             Continuity::InOrder => {}
-            other => eprintln!("[{}] input tick {}: {other:?}", self.service, header.tick),
+            other => self
+                .input_log
+                .print(&format!("[{}] input tick {}: {other:?}", self.service, header.tick)),
         }
         self.period_ticks += 1;
         c
@@ -454,12 +511,16 @@ impl Health {
         }
     }
 
-    /// Set or clear the degraded reason (logged when it changes).
+    /// Set or clear the degraded reason (logged when it changes, a run of reasons that
+    /// differ only in their numbers at most once a second).
     pub fn set_degraded(&mut self, reason: Option<String>) {
         if reason != self.degraded {
             match &reason {
-                Some(r) => eprintln!("[{}] degraded: {r}", self.service),
-                None => eprintln!("[{}] healthy again", self.service),
+                Some(r) => self.degraded_log.print(&format!("[{}] degraded: {r}", self.service)),
+                None => {
+                    eprintln!("[{}] healthy again", self.service);
+                    self.degraded_log = LogLimit::default();
+                }
             }
             self.degraded = reason;
         }
@@ -554,5 +615,38 @@ impl StackArgs {
             Some(path) => Ok(wpg_common::config::Scenario::load(path)?.stack),
             None => Ok(wpg_common::config::Stack::load(&self.robot, &self.gait, &self.lateral)?),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_repeating_log_line_is_held_to_one_a_second_and_a_new_one_goes_at_once() {
+        let mut log = LogLimit::default();
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        // A stalled chain's re-sends: two kinds interleaved, other tick numbers each time.
+        let mut printed = Vec::new();
+        for (i, ms) in [0, 200, 400, 600, 800].into_iter().enumerate() {
+            for line in [
+                format!("[wbik] input tick {}: Reordered", 237 + i),
+                format!("[wbik] input tick {}: Duplicate", 239 + i),
+            ] {
+                printed.extend(log.admit(&line, at(ms)));
+            }
+        }
+        assert_eq!(
+            printed,
+            ["[wbik] input tick 237: Reordered", "[wbik] input tick 239: Duplicate"]
+        );
+        // A second on, each again, with the count held back.
+        assert_eq!(
+            log.admit("[wbik] input tick 250: Reordered", at(1000)).as_deref(),
+            Some("[wbik] input tick 250: Reordered (4 more like it held back)")
+        );
+        // Another message is printed at once.
+        assert!(log.admit("[wbik] degraded: a peer was lost", at(1001)).is_some());
     }
 }
