@@ -91,6 +91,11 @@ pub trait Stage: Send + 'static {
         snapshot: Option<&Snapshot>,
     ) -> Result<u64, StageError>;
 
+    /// After a refused [`Stage::resume`], for the stage that numbers the ticks (its input is
+    /// the clock): start afresh but number the next output `tick + 1`, after the ticks the
+    /// pipeline already published (the cached last output's). Other stages ignore it.
+    fn start_after(&mut self, _tick: u64) {}
+
     /// The stage's private state for a restart, when its output alone does not carry it:
     /// written to `buf` (cleared first), with its format version. `None`: nothing to add.
     fn snapshot(&self, _buf: &mut Vec<u8>) -> Option<u32> {

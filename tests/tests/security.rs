@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use wpg_common::keys;
 use wpg_common::msgs::{
-    AckOutcome, CartesianRef, Command, CommandAck, CommandKind, GaitState, JointState, Stamped,
-    Tick, WalkState,
+    AckOutcome, CartesianRef, Command, CommandAck, CommandKind, GaitState, JointState, Snapshot,
+    Stamped, Tick, WalkState,
 };
 use wpg_common::wire::{self, Message};
 use wpg_node::{NodeArgs, auth};
@@ -565,4 +565,57 @@ fn a_poisoned_cached_joint_state_makes_the_restarted_ik_hold_not_jump_nor_crash_
     let table = status_table(&endpoint);
     let wbik = table.lines().find(|l| l.trim_start().starts_with("wbik")).expect(&table);
     assert!(wbik.contains("yes"), "the IK is not alive:\n{table}");
+}
+
+#[test]
+fn a_corrupt_cached_snapshot_makes_the_restarted_generator_start_afresh_and_the_ik_hold() {
+    // Mid-walk, the cache's walking-state snapshot is replaced by a truncated one (what a bug
+    // or a compromised stage could leave), published under the pipeline's own user while the
+    // pipeline is stopped; then the pipeline dies and the launcher restarts it.
+    let endpoint = free_endpoint();
+    let up = up(&endpoint);
+    let _holder = hold_walk(&endpoint);
+    up.wait_for("step 2 landed", Duration::from_secs(30));
+    let watcher = session(&endpoint, auth::OBSERVER);
+    let mut poisoned: Snapshot = newest(&watcher, &keys::SNAPSHOT.key(ROBOT));
+    let pid = nix::unistd::Pid::from_raw(service_pid(&up, "pipeline").expect("pid"));
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
+    poisoned.header.tick += 1;
+    poisoned.state.truncate(poisoned.state.len() / 2);
+    let forger = impostor(&endpoint, &auth::service_user("pipeline"));
+    forger.put(keys::SNAPSHOT.key(ROBOT), wire::encode(&poisoned)).wait().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
+    up.wait_for("[footstep] degraded: not resuming from the cache", Duration::from_secs(30));
+    // The generator starts afresh, standing at its home pose, numbering its ticks after the
+    // cached ones; the IK, resumed mid-walk from its own cache, refuses a reference that
+    // jumps there and holds the joints.
+    let last = poisoned.header.tick - 1;
+    up.wait_for(&format!("started afresh after tick {last}"), Duration::from_secs(10));
+    up.wait_for(&format!("reference of tick {}", last + 1), Duration::from_secs(10));
+    up.wait_for("m/s): refused", Duration::from_secs(10));
+    let joints = watcher.declare_subscriber(keys::JOINTS.key(ROBOT)).wait().unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    let log = up.output();
+    assert_eq!(log.matches("pipeline │ restarting").count(), 1, "{log}");
+    let mut moved = Vec::new();
+    while let Ok(Some(s)) = joints.try_recv() {
+        let j: JointState = wire::decode(&s.payload().to_bytes()).unwrap();
+        moved.push(j.header.tick);
+    }
+    assert!(
+        moved.is_empty(),
+        "joints published after the refused snapshot: ticks {moved:?}\n{log}"
+    );
+    assert!(!log.contains("input tick 0:"), "the pipeline's ticks went back:\n{log}");
+    // The stalled chain's re-sends (every 200 ms) log a line a second, not one each.
+    let refusals = log.matches("m/s): refused").count();
+    assert!(refusals <= 6, "{refusals} refusals logged in about 4 s:\n{log}");
+    // Both say so for as long as it lasts.
+    let table = status_table(&endpoint);
+    for (service, why) in [("footstep", "started afresh"), ("wbik", "refused")] {
+        let row = table.lines().find(|l| l.trim_start().starts_with(service)).expect(&table);
+        assert!(row.contains("yes"), "{service} is not alive:\n{table}");
+        assert!(table.contains(why), "{service} does not say {why:?}:\n{table}");
+    }
 }

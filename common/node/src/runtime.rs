@@ -71,6 +71,12 @@ pub struct Runner<S: Stage> {
     /// The buffer the next output is written into.
     spare: S::Output,
     last: Option<u64>,
+    /// Whether `last` was resumed from the cache with the stage's state (not a fresh start).
+    resumed: bool,
+    /// Why this stage started afresh although the pipeline had run before it (its cached
+    /// state refused): reported as degraded for as long as it runs, since the walk it had is
+    /// lost, whatever its ticks say.
+    afresh: Option<String>,
     /// [`MAX_TICK_JUMP_S`] in ticks.
     max_jump: u64,
     output: Pub<S::Output>,
@@ -164,6 +170,7 @@ impl<S: Stage> Runner<S> {
         let mut spare = stage.empty_output();
         let mut ring = VecDeque::with_capacity(options.depth + 1);
         let mut last = None;
+        let mut afresh = None;
         // Resume: the last output from the cache (and the snapshot, if the stage keeps one).
         let snapshot_key = S::SNAPSHOT.map(|t| t.key(robot));
         if S::RESUMES {
@@ -184,8 +191,22 @@ impl<S: Stage> Runner<S> {
                         }
                     }
                     Err(e) => {
-                        health.set_degraded(Some(format!("not resuming from the cache: {e}")));
+                        let why = format!("not resuming from the cache: {e}");
+                        health.set_degraded(Some(why.clone()));
                         spare = stage.empty_output();
+                        // The head numbers the ticks: it goes on after the cached ones, so the
+                        // stages that did resume take its fresh output as the next tick (and
+                        // judge it: the IK refuses a reference that jumps) instead of seeing
+                        // the pipeline's ticks go back and freeze on them.
+                        if S::INPUT == keys::CLOCK {
+                            let n = out.header().tick;
+                            stage.start_after(n);
+                            last = Some(n);
+                            afresh = Some(format!(
+                                "started afresh after tick {n}, the walk it had is lost ({why}); \
+                                 restart the pipeline to walk again"
+                            ));
+                        }
                     }
                 },
                 (Ok(None), _) => {}
@@ -264,7 +285,9 @@ impl<S: Stage> Runner<S> {
             ring,
             depth: options.depth.max(1),
             spare,
+            resumed: last.is_some() && afresh.is_none(),
             last,
+            afresh,
             max_jump: (MAX_TICK_JUMP_S / dt).ceil() as u64,
             output,
             acks,
@@ -281,9 +304,16 @@ impl<S: Stage> Runner<S> {
         })
     }
 
-    /// The last tick this stage processed (resumed or run).
+    /// The last tick this stage processed (resumed or run), or, for a head that started
+    /// afresh after a refused resume, the last tick the pipeline had published.
     pub fn last_tick(&self) -> Option<u64> {
         self.last
+    }
+
+    /// Whether the stage took back its state from the cache: its last tick's output is
+    /// there to answer a re-sent tick.
+    pub fn resumed(&self) -> bool {
+        self.resumed
     }
 
     /// The stage.
@@ -326,7 +356,7 @@ impl<S: Stage> Runner<S> {
             self.health.set_degraded(Some(format!("tick {tick}: {e}; holding the last output")));
             return Ok(None);
         }
-        let degraded = self.io.degraded.take();
+        let degraded = self.io.degraded.take().or_else(|| self.afresh.clone());
         self.health.set_degraded(degraded);
         let fresh = if self.ring.len() >= self.depth {
             let oldest = self.ring.pop_front().expect("depth ≥ 1");

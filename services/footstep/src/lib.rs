@@ -312,6 +312,16 @@ impl Footstep {
         self.tick
     }
 
+    /// Number the ticks of a generator that has not run yet after `tick`: its first
+    /// [`Self::next_tick`] produces `tick + 1` (standing, as a fresh generator does). How a
+    /// restarted generator whose snapshot was refused goes on after the pipeline's ticks.
+    pub fn start_after(&mut self, tick: u64) {
+        if !self.started {
+            self.tick = tick;
+            self.started = true;
+        }
+    }
+
     pub fn state(&self) -> WalkState {
         self.phase.walk_state()
     }

@@ -118,6 +118,10 @@ impl Stage for FootstepStage {
         Ok(self.fs.tick())
     }
 
+    fn start_after(&mut self, tick: u64) {
+        self.fs.start_after(tick);
+    }
+
     fn snapshot(&self, buf: &mut Vec<u8>) -> Option<u32> {
         self.fs.snapshot(buf);
         Some(SNAPSHOT_FORMAT)

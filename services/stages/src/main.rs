@@ -108,7 +108,10 @@ async fn run(args: Args) -> Result<()> {
         "[clock] {robot}: {:?} clock, a tick closes on {:?}, at most {} in flight",
         args.clock, args.await_output, args.in_flight
     );
-    let resumed = footstep.last_tick();
+    let last = footstep.last_tick();
+    // A resumed head re-sends its last tick first (the chain answers it from its outputs);
+    // one that started afresh after the cached ticks goes on with the next.
+    let unanswered = last.filter(|_| footstep.resumed());
     // The chain answers in this process when every stage down to the answering one runs here.
     let (answer_stage, needed) = match args.await_output {
         AwaitOutput::Joints => {
@@ -147,7 +150,7 @@ async fn run(args: Args) -> Result<()> {
     };
     let head = Arc::new(Mutex::new(footstep));
     let driver = Driver {
-        scheduler: Scheduler::new(config, resumed.map_or(0, |t| t + 1), resumed),
+        scheduler: Scheduler::new(config, last.map_or(0, |t| t + 1), unanswered),
         robot: robot.clone(),
         dt,
         head: head.clone(),
