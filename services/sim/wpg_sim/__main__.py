@@ -1,16 +1,17 @@
 """``python -m wpg_sim play|render|serve``: the simulated robot from the command line.
 
     python -m wpg_sim play DIR_OR_JOINTS_CSV [--trajectory trajectory.csv]
-                           [--scenario S.toml | --robot R.toml [--sim sim.toml]] [--out sim.csv]
+                           [--scenario S.toml] [--robot R.toml] [--sim sim.toml] [--out sim.csv]
     python -m wpg_sim render DIR_OR_JOINTS_CSV --out walk.gif [--width W --height H --fps F
                            --start S --end E --colors N --no-dither --mp4 walk.mp4]
-                           [--scenario ... | --robot ...]
-    python -m wpg_sim serve [--scenario S.toml | --robot R.toml [--sim sim.toml]]
+                           [--scenario ...] [--robot ...]
+    python -m wpg_sim serve [--scenario S.toml] [--robot R.toml] [--sim sim.toml]
                            [--ticks issue|follow] [--realtime] [--record DIR]
                            [--connect ENDPOINT] [--mode peer|client] [--user NAME] [--zenoh-config FILE]
 
 ``DIR`` is the ``--out`` directory of ``wpg sim --ik``: its ``joints.csv`` is played and its
-``trajectory.csv``, when present, is the reference. Exit status: 0 upright at the end, 1 fell,
+``trajectory.csv``, when present, is the reference. ``--robot`` with ``--scenario`` replaces the
+scenario's robot (as ``wpg sim --scenario S --robot R``). Exit status: 0 upright at the end, 1 fell,
 2 usage or configuration error.
 """
 
@@ -43,7 +44,7 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--scenario", type=Path,
                         help="scenario file: robot config, sim file and disturbances")
         sp.add_argument("--robot", type=Path,
-                        help=f"robot config without a scenario (default {DEFAULT_ROBOT})")
+                        help=f"robot config (default: the scenario's, else {DEFAULT_ROBOT})")
         sp.add_argument("--sim", type=Path,
                         help="sim file (default: the scenario's, else sim.toml in the parent "
                              "of the robot config's directory)")
@@ -78,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
     serve.add_argument("--scenario", type=Path,
                        help="scenario file: robot config, sim file and disturbances")
     serve.add_argument("--robot", type=Path,
-                       help=f"robot config without a scenario (default {DEFAULT_ROBOT})")
+                       help=f"robot config (default: the scenario's, else {DEFAULT_ROBOT})")
     serve.add_argument("--sim", type=Path, help="sim file (default: as for play)")
     # The launcher passes every service the whole stack; the simulator needs only the robot.
     serve.add_argument("--gait", type=Path, help=argparse.SUPPRESS)
@@ -107,10 +108,8 @@ def _config(args: argparse.Namespace):
     """The SimConfig of --scenario, or of --robot and --sim."""
     from . import config
 
-    if args.scenario is not None and args.robot is not None:
-        raise UsageError("give --scenario or --robot, not both")
     if args.scenario is not None:
-        cfg = config.load_scenario(args.scenario)
+        cfg = config.load_scenario(args.scenario, args.robot)
         if args.sim is not None:
             cfg = config.SimConfig(robot=cfg.robot, sim=config.load_sim_settings(args.sim),
                                    disturbances=cfg.disturbances, scenario=cfg.scenario)
@@ -155,6 +154,8 @@ def _play(args: argparse.Namespace) -> int:
     pushes = f", {len(cfg.disturbances)} disturbance(s)" if cfg.disturbances else ""
     print(f"{joints_path}: {len(joints.tick)} ticks of {joints.period:g} s on {cfg.robot.name} "
           f"({cfg.sim.path}{pushes})" + (f", reference {trajectory}" if ref else ""))
+    for line in sim.notices():
+        print(f"  note: {line}")
     verdict = playback.play(sim, joints, ref, out=out, after_fall_s=args.after_fall)
     for line in verdict.lines():
         print(line)

@@ -2,11 +2,15 @@
 
 Three sources:
 
-- the robot config (``config/robots/<robot>.toml``): ``urdf``, ``[frames]``, ``[sole]``,
-  ``[home]`` (shared with the Rust services, which validate them too) and ``[servo]``, which
-  only this package reads: default ``kp`` [N·m/rad], ``kd`` [N·m·s/rad] and ``armature``
-  [kg·m²] of every joint's position servo, and ``[servo.joints.<URDF joint name>]`` overrides
-  with any of the same keys. Torque limits are the URDF ``effort`` of each joint.
+- the robot config (``config/robots/<robot>.toml``): ``urdf``, ``package_path``,
+  ``[frames]``, ``[sole]``, ``[home]`` (shared with the Rust services, which validate them
+  too) and ``[servo]``, which only this package reads: default ``kp`` [N·m/rad], ``kd``
+  [N·m·s/rad] and ``armature`` [kg·m²] of every joint's position servo, and
+  ``[servo.joints.<URDF joint name>]`` overrides with any of the same keys. Torque limits are
+  the URDF ``effort`` of each joint. The ``urdf`` key and the URDF's collision mesh filenames
+  are resource URIs (``package://PKG/...``, ``file://...`` or paths), resolved by
+  :func:`wpg_sim.resources.resolve` through ``package_path`` and the environment's package
+  search path exactly as the Rust side resolves them.
 - the simulation settings (``config/sim.toml``): timestep, integrator, floor, contacts, fall
   criteria, contact measurement threshold.
 - optionally a scenario (``config/scenarios/*.toml``): its ``robot`` path, an optional
@@ -17,6 +21,15 @@ Three sources:
 
 Where no sim file is named, the default is ``sim.toml`` in the parent of the robot config's
 directory (``config/robots/humanoid28.toml`` -> ``config/sim.toml``).
+
+The URDF as description packages ship it is taken as MuJoCo's importer reads it: a root link
+without mass or geometry joined by a ``floating`` joint (the ``world`` link) is no body, that
+joint is the free base; ``<mimic>`` tags of movable joints become MuJoCo equality constraints
+(q = multiplier·q_master + offset) and such joints have no servo of their own; the tag of a
+fixed joint is ignored (a fixed joint does not move). A root ``world`` link joined by any other
+joint (a fixed base) is refused. Link inertias that break the triangle inequality (A + B < C of
+the principal moments, which MuJoCo refuses) are balanced by MuJoCo's ``balanceinertia`` and
+named in :attr:`RobotInfo.unbalanced_inertia`.
 
 Every invalid value raises :class:`ConfigError`, whose message names the file and the dotted
 key, e.g. ``config/robots/humanoid28.toml: servo.joints.LKneeSag.kp: -5 is negative``. Unknown
@@ -33,6 +46,10 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+from .resources import ResourceError, resolve, search_path
 
 __all__ = [
     "ConfigError",
@@ -98,16 +115,23 @@ class RobotInfo:
 
     path: Path  # the robot config file
     name: str  # robot name
-    urdf: Path  # URDF file (resolved against the robot config's directory)
-    root_link: str  # the URDF's root link: the free-floating base
+    urdf: Path  # URDF file (the `urdf` URI resolved)
+    root_link: str  # the free-floating base: the URDF's root link or its floating joint's child
     links: tuple[str, ...]  # every URDF link name
     joints: tuple[str, ...]  # revolute/continuous joints, URDF element order
     left_sole: str  # sole frames (URDF links): centre of the sole's bottom face
     right_sole: str
     sole_length_m: float  # sole contact rectangle, heel to toe [m]
     sole_width_m: float  # sole contact rectangle width [m]
-    home: dict[str, float]  # home posture [rad]; joints not listed are at 0
-    servos: dict[str, JointServo]  # joint name -> servo, URDF joint order
+    home: dict[str, float]  # home posture [rad]; joints not listed are at 0; mimic joints at
+    # their mimic value
+    servos: dict[str, JointServo]  # joint name -> servo, URDF joint order; no mimic joints
+    search_path: tuple[Path, ...] = ()  # package search path (resources.search_path)
+    meshes: dict[str, Path] = field(default_factory=dict)  # collision mesh URI -> its file
+    floating_joint: str | None = None  # the URDF's floating joint (the free base), if any
+    # mimic joint -> (the joint it follows, multiplier, offset): q = multiplier q_master + offset
+    mimic: dict[str, tuple[str, float, float]] = field(default_factory=dict)
+    unbalanced_inertia: tuple[str, ...] = ()  # links whose inertia MuJoCo balances
 
 
 @dataclass(frozen=True)
@@ -298,15 +322,20 @@ def _read(path: Path) -> dict:
 
 @dataclass(frozen=True)
 class _Urdf:
-    root_link: str
+    root_link: str  # the free base (after dropping a `world` link)
     links: tuple[str, ...]
     joints: tuple[str, ...]  # hinge joints in element order
-    efforts: dict[str, float]
+    efforts: dict[str, float]  # servoed (non-mimic) hinges
+    meshes: dict[str, tuple[str, str]]  # collision mesh URI -> (link, its dotted key)
+    floating_joint: str | None
+    mimic: dict[str, tuple[str, float, float]]  # mimic hinge -> (master, multiplier, offset)
+    unbalanced_inertia: tuple[str, ...]
 
 
 def _read_urdf(urdf: Path, robot_path: Path) -> _Urdf:
-    """Joint names, efforts and links of the URDF; errors name the robot config's `urdf` key
-    (the file the user can fix) or the URDF element."""
+    """Joint names, efforts, links, collision meshes, free base and mimic joints of the URDF
+    (module doc); errors name the robot config's `urdf` key (the file the user can fix) or the
+    URDF element."""
     try:
         root = ET.parse(urdf).getroot()
     except OSError as e:
@@ -314,19 +343,35 @@ def _read_urdf(urdf: Path, robot_path: Path) -> _Urdf:
             from None
     except ET.ParseError as e:
         raise ConfigError(robot_path, "urdf", f"{_show(urdf)} is not valid XML: {e}") from None
-    links = tuple(link.get("name", "") for link in root.findall("link"))
-    children, joints, efforts = set(), [], {}
+    link_elems = {link.get("name", ""): link for link in root.findall("link")}
+    links = tuple(link_elems)
+    children, joints, efforts, mimic = set(), [], {}, {}
+    # parent link -> [(joint, type, child link)]
+    child_joints: dict[str, list[tuple[str, str, str | None]]] = {}
     for j in root.findall("joint"):
         name, kind = j.get("name", ""), j.get("type", "")
-        child = j.find("child")
+        child, parent = j.find("child"), j.find("parent")
         if child is not None:
             children.add(child.get("link"))
-        if kind in ("fixed",):
-            continue
+        if parent is not None:
+            child_joints.setdefault(parent.get("link", ""), []).append(
+                (name, kind, None if child is None else child.get("link")))
+        if kind in ("fixed", "floating"):
+            continue  # a fixed joint's <mimic> is ignored; floating: checked at the root below
         if kind not in HINGE_TYPES:
             raise ConfigError(urdf, f"joint.{name}",
                               f"type {kind!r} is not supported by the simulator "
-                              f"({', '.join(HINGE_TYPES)}, fixed)")
+                              f"({', '.join(HINGE_TYPES)}, fixed, floating at the root)")
+        joints.append(name)
+        tag = j.find("mimic")
+        if tag is not None:
+            try:
+                mimic[name] = (tag.get("joint", ""), float(tag.get("multiplier", "1")),
+                               float(tag.get("offset", "0")))
+            except ValueError:
+                raise ConfigError(urdf, f"joint.{name}.mimic",
+                                  "multiplier and offset must be numbers") from None
+            continue  # moved by its equality constraint, no servo: no torque limit needed
         limit = j.find("limit")
         effort = None if limit is None else limit.get("effort")
         try:
@@ -336,12 +381,77 @@ def _read_urdf(urdf: Path, robot_path: Path) -> _Urdf:
         if not (math.isfinite(e) and e > 0.0):
             raise ConfigError(urdf, f"joint.{name}.limit.effort",
                               f"{effort!r}: every servoed joint needs a positive torque limit")
-        joints.append(name)
         efforts[name] = e
+    for name, (master, _, _) in mimic.items():
+        if master not in joints:
+            raise ConfigError(urdf, f"joint.{name}.mimic.joint",
+                              f"{master!r} is not a revolute or continuous joint of the URDF")
     roots = [link for link in links if link not in children]
     if len(roots) != 1:
         raise ConfigError(urdf, "-", f"expected one root link, found {roots or 'none'}")
-    return _Urdf(roots[0], links, tuple(joints), efforts)
+    base, floating = roots[0], None
+    below = child_joints.get(base, [])
+    for parent, js in child_joints.items():
+        for name, kind, child in js:
+            if kind != "floating":
+                continue
+            if parent != roots[0]:
+                raise ConfigError(urdf, f"joint.{name}",
+                                  "a floating joint is the floating base only from the root "
+                                  f"link, and its parent `{parent}` is not the root link "
+                                  f"`{roots[0]}`")
+            if not _massless(link_elems[parent]) or len(below) != 1:
+                raise ConfigError(urdf, f"joint.{name}",
+                                  "a floating joint is the floating base only from a root "
+                                  "link without mass, geometry or other joints, and root link "
+                                  f"`{parent}` has " + ("other joints" if _massless(
+                                      link_elems[parent]) else "mass or geometry"))
+            base, floating = child, name
+    if floating is None and base == "world" and below:
+        name, kind, _ = below[0]
+        raise ConfigError(urdf, f"joint.{name}",
+                          f"joint `{name}` ({kind}) attaches the robot to the root link "
+                          f"`{base}`, a fixed base: the walking robot needs a free base (make "
+                          f"the joint `floating`, or remove `{base}` and the joint)")
+    meshes: dict[str, tuple[str, str]] = {}
+    unbalanced = []
+    for lname, elem in link_elems.items():
+        for i, col in enumerate(elem.findall("collision")):
+            m = col.find("geometry/mesh")
+            if m is not None:
+                meshes.setdefault(m.get("filename", ""),
+                                  (lname, f"link.{lname}.collision[{i}].geometry.mesh.filename"))
+        inertia = elem.find("inertial/inertia")
+        if inertia is not None and _breaks_triangle_inequality(inertia):
+            unbalanced.append(lname)
+    return _Urdf(base, links, tuple(joints), efforts, meshes, floating, mimic,
+                 tuple(unbalanced))
+
+
+def _massless(link: ET.Element) -> bool:
+    """A link without mass and geometry (the `world` link of description packages)."""
+    mass = link.find("inertial/mass")
+    try:
+        m = 0.0 if mass is None else float(mass.get("value", "0"))
+    except ValueError:
+        m = math.nan
+    return m == 0.0 and link.find("visual") is None and link.find("collision") is None
+
+
+def _breaks_triangle_inequality(inertia: ET.Element) -> bool:
+    """Whether the principal moments of a URDF ``<inertia>`` break A + B >= C (MuJoCo's check,
+    which refuses the model unless ``balanceinertia`` is set). Unreadable values are left to
+    MuJoCo's parser."""
+    try:
+        v = {k: float(inertia.get(k, "0")) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
+    except ValueError:
+        return False
+    m = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]],
+                  [v["ixz"], v["iyz"], v["izz"]]])
+    if not np.all(np.isfinite(m)):
+        return False
+    a, b, c = np.linalg.eigvalsh(m)  # ascending
+    return bool(a + b < c)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -349,12 +459,27 @@ def _read_urdf(urdf: Path, robot_path: Path) -> _Urdf:
 
 
 def load_robot(path: Path | str) -> RobotInfo:
-    """Read the robot config `path`, its URDF and its ``[servo]`` section."""
+    """Read the robot config `path`, its URDF and its ``[servo]`` section; resolve the URDF's
+    and its collision meshes' URIs (:mod:`wpg_sim.resources`)."""
     path = Path(path)
     top = _Table(path, _read(path))
     name = top.string("name")
-    urdf = Path(os.path.normpath(path.parent / top.string("urdf")))
+    package_path = top.raw("package_path", [])
+    if not isinstance(package_path, list) or not all(isinstance(d, str) for d in package_path):
+        raise top.error("package_path", f"expected an array of directories (strings), got "
+                                        f"{_kind(package_path)}")
+    search = tuple(search_path([path.parent / d for d in package_path]))
+    try:
+        urdf = Path(os.path.normpath(resolve(top.string("urdf"), path.parent, search)))
+    except ResourceError as e:
+        raise top.error("urdf", str(e)) from None
     info = _read_urdf(urdf, path)
+    meshes = {}
+    for uri, (_, key) in info.meshes.items():
+        try:
+            meshes[uri] = Path(os.path.normpath(resolve(uri, urdf.parent, search)))
+        except ResourceError as e:
+            raise ConfigError(urdf, key, str(e)) from None
     frames = top.sub("frames")
     sole_frames = {k: frames.string(k) for k in ("left_sole", "right_sole")}
     for k, link in sole_frames.items():
@@ -369,12 +494,41 @@ def load_robot(path: Path | str) -> RobotInfo:
         if joint not in info.joints:
             raise home_t.error(joint, f"unknown joint (not a revolute joint of {_show(urdf)})")
         home[joint] = home_t.number(joint, unit="rad")
+    home.update(_mimic_home(home_t, info.mimic, home))
     servos = _servos(top, info, urdf)
     return RobotInfo(
         path=path, name=name, urdf=urdf, root_link=info.root_link, links=info.links,
         joints=info.joints, left_sole=sole_frames["left_sole"],
         right_sole=sole_frames["right_sole"], sole_length_m=length,
-        sole_width_m=width, home=home, servos=servos)
+        sole_width_m=width, home=home, servos=servos, search_path=search, meshes=meshes,
+        floating_joint=info.floating_joint, mimic=info.mimic,
+        unbalanced_inertia=info.unbalanced_inertia)
+
+
+#: How far ``home.<joint>`` of a mimic joint may be from its mimic value [rad] (as in Rust).
+MIMIC_HOME_TOLERANCE = 1e-9
+
+
+def _mimic_home(home_t: _Table, mimic: dict[str, tuple[str, float, float]],
+                home: dict[str, float]) -> dict[str, float]:
+    """The home positions of the mimic joints, multiplier q_master + offset down the chains;
+    a mimic joint listed in ``[home]`` must be at that value."""
+    out: dict[str, float] = {}
+
+    def value(j: str, depth: int = 0) -> float:
+        if j not in mimic:
+            return home.get(j, 0.0)
+        if depth > len(mimic):
+            raise home_t.error(j, "the mimic joints form a cycle")
+        master, multiplier, offset = mimic[j]
+        return multiplier * value(master, depth + 1) + offset
+
+    for j in mimic:
+        out[j] = value(j)
+        if j in home and abs(home[j] - out[j]) > MIMIC_HOME_TOLERANCE:
+            raise home_t.error(j, f"{_fmt(home[j])} rad is not the mimic value {out[j]!r} rad "
+                                  f"of the joint it follows ({mimic[j][0]})")
+    return out
 
 
 _SERVO_KEYS = {
@@ -398,18 +552,21 @@ def _servos(top: _Table, info: _Urdf, urdf: Path) -> dict[str, JointServo]:
     overrides = servo.sub("joints", {})
     per_joint: dict[str, dict[str, float]] = {}
     for joint in overrides.table:
-        if joint not in info.joints:
+        if joint in info.mimic:
+            raise overrides.error(joint, f"a mimic joint of {info.mimic[joint][0]!r}: moved by "
+                                         "its equality constraint, it has no servo")
+        if joint not in info.efforts:
             raise overrides.error(
-                joint, f"unknown joint (the revolute joints of {_show(urdf)} are "
-                       f"{', '.join(info.joints)})")
+                joint, f"unknown joint (the servoed joints of {_show(urdf)} are "
+                       f"{', '.join(info.efforts)})")
         t = overrides.sub(joint)
         per_joint[joint] = {k: _servo_number(t, k, u) for k, u in _SERVO_KEYS.items() if t.has(k)}
         t.finish()
     overrides.finish()
     servo.finish()
     return {
-        j: JointServo(name=j, effort=info.efforts[j], **{**default, **per_joint.get(j, {})})
-        for j in info.joints
+        j: JointServo(name=j, effort=e, **{**default, **per_joint.get(j, {})})
+        for j, e in info.efforts.items()
     }
 
 
@@ -515,17 +672,20 @@ def load(robot: Path | str, sim: Path | str | None = None,
     return SimConfig(robot=info, sim=settings, disturbances=tuple(disturbances))
 
 
-def load_scenario(path: Path | str) -> SimConfig:
-    """The config of a scenario file: its ``robot``, its ``sim`` (relative to the scenario;
+def load_scenario(path: Path | str, robot: Path | str | None = None) -> SimConfig:
+    """The config of a scenario file: its ``robot`` (or `robot`, a robot config that replaces
+    it, as ``wpg sim --scenario S --robot R`` does), its ``sim`` (relative to the scenario;
     default :func:`default_sim_path` of the robot) and its ``[[disturbance]]`` entries. The
     scenario's other keys are the Rust pipeline's and are not checked here."""
     path = Path(path)
     top = _Table(path, _read(path))
     robot_path = Path(os.path.normpath(path.parent / top.string("robot")))
+    if robot is not None:
+        robot_path = Path(robot)
     sim_key = top.string("sim", None) if top.has("sim") else None
     sim_path = (Path(os.path.normpath(path.parent / sim_key)) if sim_key is not None
                 else default_sim_path(robot_path))
-    robot = load_robot(robot_path)
+    info = load_robot(robot_path)
     settings = load_sim_settings(sim_path)
-    pushes = _disturbances(path, top.raw("disturbance", []), robot)
-    return SimConfig(robot=robot, sim=settings, disturbances=pushes, scenario=path)
+    pushes = _disturbances(path, top.raw("disturbance", []), info)
+    return SimConfig(robot=info, sim=settings, disturbances=pushes, scenario=path)

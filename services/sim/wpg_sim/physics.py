@@ -1,9 +1,13 @@
 """The simulated robot: MuJoCo physics of a URDF humanoid with position servos on its joints.
 
 Model: the robot config's URDF loaded through ``mujoco.MjSpec`` (static links kept as bodies,
-so the sole frames can be read), a free joint on the root link, a floor plane at z = 0, the
-URDF's collision shapes (self collisions as configured; MuJoCo never collides a link with its
-parent), one servo per revolute joint with the configured rotor inertia (armature).
+so the sole frames can be read), its mesh URIs pointed at the files they resolve to
+(:mod:`wpg_sim.resources`), a free joint on the root link (or the URDF's own floating joint,
+which MuJoCo's importer makes free), a floor plane at z = 0, the URDF's collision shapes (self
+collisions as configured; MuJoCo never collides a link with its parent), one servo per revolute
+joint with the configured rotor inertia (armature), except mimic joints, which MuJoCo's
+importer ties to their master by an equality constraint. Inertias that MuJoCo would refuse are
+balanced (:attr:`wpg_sim.config.RobotInfo.unbalanced_inertia`).
 
 Servo: ``tau = clip(kp (q_ref(t) - q) + kd (qd_ref - qd), -effort, effort)`` with ``effort``
 the URDF limit. The generator's joints of tick k are the pose at time t_k with the velocity
@@ -34,6 +38,7 @@ import mujoco
 import numpy as np
 
 from .config import ConfigError, SimConfig
+from .resources import ResourceError, resolve
 
 __all__ = ["FootState", "MeasuredState", "Simulator"]
 
@@ -88,7 +93,7 @@ class MeasuredState:
     base_angular_velocity: np.ndarray  # (3,) angular velocity of the root link, world [rad/s]
     q: np.ndarray  # (n,) joint positions [rad]
     qd: np.ndarray  # (n,) joint velocities [rad/s]
-    tau: np.ndarray  # (n,) servo torques at this instant, after clipping [N·m]
+    tau: np.ndarray  # (n,) servo torques at this instant, after clipping [N·m]; 0: mimic joints
     com: np.ndarray  # (3,) whole-body centre of mass [m]
     com_velocity: np.ndarray  # (3,) its velocity [m/s]
     left: FootState  # left sole pose and the floor's wrench on the left foot
@@ -124,12 +129,19 @@ class Simulator:
         spec = mujoco.MjSpec.from_file(str(robot.urdf))
         spec.compiler.fusestatic = False  # keep the massless frames (soles, ankles) as bodies
         spec.compiler.discardvisual = False  # True would also drop the floor's material
+        # Inertias MuJoCo would refuse (A + B < C), listed in the config: balanced.
+        spec.compiler.balanceinertia = bool(robot.unbalanced_inertia)
         spec.modelname = robot.name
+        self._resolve_meshes(spec)
         root = spec.worldbody.first_body()
         if root is None or root.name != robot.root_link:
             raise ConfigError(robot.path, "urdf", f"MuJoCo did not load {robot.root_link!r} as "
                                                   "the root body")
-        root.add_freejoint(name="base")
+        if robot.floating_joint is None:
+            root.add_freejoint(name="base")
+        elif [j.type for j in root.joints] != [mujoco.mjtJoint.mjJNT_FREE]:
+            raise ConfigError(robot.urdf, f"joint.{robot.floating_joint}",
+                              "MuJoCo did not load the floating joint as the free base")
         opt = spec.option
         opt.timestep = settings.timestep_s
         opt.integrator = _INTEGRATORS[settings.integrator]
@@ -151,10 +163,18 @@ class Simulator:
         del floor
         _add_look(spec)
         self._add_servos(spec)
-        try:
-            self.model = spec.compile()
-        except ValueError as e:
-            raise ConfigError(robot.urdf, "-", f"MuJoCo cannot compile the model: {e}") from None
+        self.model = self._compile(spec)
+        if c.self_collision:
+            #: Link pairs whose collision shapes (MuJoCo collides a mesh's convex hull)
+            #: overlap in the home posture, their contacts excluded: a robot's own hulls that
+            #: interpenetrate where it stands are no collision. (name, name), in model order.
+            self.excluded_pairs = self._overlapping_at_home()
+            for a, b in self.excluded_pairs:
+                spec.add_exclude(bodyname1=a, bodyname2=b)
+            if self.excluded_pairs:
+                self.model = self._compile(spec)
+        else:
+            self.excluded_pairs = ()
         self.data = mujoco.MjData(self.model)
         self._index()
         self._pushes = [(d, self.model.body(d.body).id) for d in cfg.disturbances]
@@ -165,10 +185,49 @@ class Simulator:
 
     # -- model building ------------------------------------------------------------------------
 
+    def _compile(self, spec: mujoco.MjSpec) -> mujoco.MjModel:
+        try:
+            return spec.compile()
+        except ValueError as e:
+            raise ConfigError(self.cfg.robot.urdf, "-", f"MuJoCo cannot compile the model: "
+                                                        f"{e}") from None
+
+    def _overlapping_at_home(self) -> tuple[tuple[str, str], ...]:
+        """Pairs of robot bodies in contact with each other in the home posture (floor
+        contacts aside)."""
+        m = self.model
+        d = mujoco.MjData(m)
+        d.qpos[3] = 1.0  # free joint first: identity orientation
+        home = self.cfg.robot.home
+        for j in range(m.njnt):
+            if m.jnt_type[j] == _HINGE:
+                d.qpos[m.jnt_qposadr[j]] = home.get(m.joint(j).name, 0.0)
+        mujoco.mj_forward(m, d)
+        floor = m.geom("floor").id
+        pairs = set()
+        for i in range(d.ncon):
+            g1, g2 = int(d.contact.geom1[i]), int(d.contact.geom2[i])
+            if floor not in (g1, g2):
+                pairs.add(tuple(sorted((int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])))))
+        return tuple((m.body(a).name, m.body(b).name) for a, b in sorted(pairs))
+
+    def _resolve_meshes(self, spec: mujoco.MjSpec) -> None:
+        """Point MuJoCo's meshes at the files their URIs name (MuJoCo's importer reads
+        ``package://`` as a relative path): those the config resolved, any other (a visual
+        mesh a URDF's ``<mujoco>`` extension keeps) by the same rules here."""
+        robot = self.cfg.robot
+        for mesh in spec.meshes:
+            path = robot.meshes.get(mesh.file)
+            if path is None:
+                try:
+                    path = resolve(mesh.file, robot.urdf.parent, robot.search_path)
+                except ResourceError as e:
+                    raise ConfigError(robot.urdf, f"mesh.{mesh.name}", str(e)) from None
+            mesh.file = str(path)
+
     def _add_servos(self, spec: mujoco.MjSpec) -> None:
         by_name = {j.name: j for j in spec.joints}
-        for name in self.cfg.robot.joints:
-            s = self.cfg.robot.servos[name]
+        for name, s in self.cfg.robot.servos.items():
             joint = by_name[name]
             joint.armature = s.armature
             gain = np.zeros(10)
@@ -197,12 +256,18 @@ class Simulator:
         self._qadr = np.array([m.jnt_qposadr[j] for j in hinges])
         self._vadr = np.array([m.jnt_dofadr[j] for j in hinges])
         act_of = {m.actuator(a).name: a for a in range(m.nu)}
-        self._act = np.array([act_of[n] for n in self.joint_names])
-        self._actadr = np.array([m.actuator_actadr[a] for a in self._act])
-        servos = [robot.servos[n] for n in self.joint_names]
-        self.kp = np.array([s.kp for s in servos])
-        self.kd = np.array([s.kd for s in servos])
-        self.effort = np.array([s.effort for s in servos])
+        #: Indices into joint_names of the servoed joints (all but mimic joints, which their
+        #: equality constraints move).
+        self.servoed = np.array([i for i, n in enumerate(self.joint_names) if n in act_of],
+                                dtype=int)
+        self._act = np.array([act_of[self.joint_names[i]] for i in self.servoed], dtype=int)
+        self._actadr = np.array([m.actuator_actadr[a] for a in self._act], dtype=int)
+        # Servo gains [N·m/rad, N·m·s/rad] and torque limits [N·m] in joint_names order; 0 for
+        # the mimic joints.
+        servos = [robot.servos.get(n) for n in self.joint_names]
+        self.kp = np.array([s.kp if s else 0.0 for s in servos])
+        self.kd = np.array([s.kd if s else 0.0 for s in servos])
+        self.effort = np.array([s.effort if s else 0.0 for s in servos])
         self._root = m.body(robot.root_link).id
         self._soles = (m.body(robot.left_sole).id, m.body(robot.right_sole).id)
         self._floor = m.geom("floor").id
@@ -232,6 +297,22 @@ class Simulator:
                     group.add(b)
                     changed = True
         return frozenset(group)
+
+    def notices(self) -> list[str]:
+        """How the model departs from the URDF as written, one line each (for the user)."""
+        out = []
+        robot = self.cfg.robot
+        if robot.unbalanced_inertia:
+            out.append("inertia breaking A + B >= C balanced by MuJoCo (balanceinertia): "
+                       + ", ".join(robot.unbalanced_inertia))
+        if self.excluded_pairs:
+            out.append("no contact between link pairs whose collision shapes overlap at home: "
+                       + ", ".join(f"{a}/{b}" for a, b in self.excluded_pairs))
+        if robot.mimic:
+            out.append("mimic joints held by equality constraints, no servo: " + ", ".join(
+                f"{j} = {mul:g}·{master} + {off:g}" for j, (master, mul, off) in
+                robot.mimic.items()))
+        return out
 
     # -- state ---------------------------------------------------------------------------------
 
@@ -288,8 +369,9 @@ class Simulator:
         activation is set half a physics step ahead, so each step's force uses the target at
         the step's midpoint."""
         half = 0.5 * self.model.opt.timestep
-        self.data.act[self._actadr] = q_ref + (half + self.kd / self.kp) * qd_ref
-        self.data.ctrl[self._act] = qd_ref
+        i = self.servoed
+        self.data.act[self._actadr] = q_ref[i] + (half + self.kd[i] / self.kp[i]) * qd_ref[i]
+        self.data.ctrl[self._act] = qd_ref[i]
 
     def step(self, q_ref: np.ndarray, qd_ref: np.ndarray, duration_s: float) -> MeasuredState:
         """Servo the joints towards ``q_ref`` [rad] moving at ``qd_ref`` [rad/s] (in
@@ -346,7 +428,7 @@ class Simulator:
             base_angular_velocity=rot @ vel[3:6],
             q=d.qpos[self._qadr].copy(),
             qd=d.qvel[self._vadr].copy(),
-            tau=d.actuator_force[self._act].copy(),
+            tau=self._servo_torques(),
             com=d.subtree_com[root].copy(),
             com_velocity=d.subtree_linvel[root].copy(),
             left=left,
@@ -361,6 +443,11 @@ class Simulator:
         if self._fallen is not None:
             state = _replace_fall(state, self._fallen)
         return state
+
+    def _servo_torques(self) -> np.ndarray:
+        tau = np.zeros(len(self.joint_names))
+        tau[self.servoed] = self.data.actuator_force[self._act]
+        return tau
 
     def _contacts(self) -> tuple[FootState, FootState, np.ndarray, int, float]:
         """Per-foot floor wrenches, the overall CoP, and the first other link's geom touching
