@@ -428,6 +428,30 @@ def test_reference_comparison(tmp_path, humanoid):
     assert v.zmp_rms < 0.02 and v.zmp_max < 0.04
     assert any("CoP vs reference ZMP" in line for line in v.lines())
     assert v.edge_fraction == 0.0 and v.max_stance_tilt == 0.0  # never in single support
+    # Standing on both feet: the CoP well inside the polygon of both soles (its fore-aft
+    # margin the smaller: the CoM is 18 mm in front of the ankles).
+    assert v.support_outside == 0 and v.support_ticks == 101
+    assert 0.03 < v.support_margin <= humanoid.cfg.robot.sole_length_m / 2
+
+
+def test_support_polygon_and_margin():
+    """Two soles 0.2 x 0.1 m, the left one turned 90 deg: their hull and signed distances."""
+    from types import SimpleNamespace as Foot
+
+    c = math.sqrt(0.5)
+    left = Foot(position=np.array([0.0, 0.2, 0.0]), orientation=np.array([0.0, 0.0, c, c]))
+    right = Foot(position=np.array([0.0, -0.1, 0.01]), orientation=np.array([0.0, 0.0, 0.0, 1.0]))
+    square = playback.support_polygon([left], 0.2, 0.1)
+    assert sorted(map(tuple, np.round(square, 9))) == [(-0.05, 0.1), (-0.05, 0.3), (0.05, 0.1),
+                                                       (0.05, 0.3)]
+    assert playback.polygon_margin(np.array([0.0, 0.2]), square) == pytest.approx(0.05)
+    assert playback.polygon_margin(np.array([0.0, 0.35]), square) == pytest.approx(-0.05)
+    assert playback.polygon_margin(np.array([0.08, 0.34]), square) == pytest.approx(-0.05)  # corner
+    hull = playback.support_polygon([left, right], 0.2, 0.1)
+    assert len(hull) == 6  # the right sole's four corners, the left sole's two far ones
+    # Between the feet: inside the hull only.
+    assert playback.polygon_margin(np.array([0.0, 0.0]), hull) > 0.0
+    assert playback.polygon_margin(np.array([0.09, 0.08]), hull) < 0.0  # beyond the diagonal
 
 
 def test_joints_csv_with_wrong_joints(tmp_path, humanoid):

@@ -35,7 +35,10 @@ period (``t = t_k + period``), SI units, world frame:
 Verdict: upright to the end or fallen (when, tick, step of the reference, why); the CoM and
 heading errors against the reference at the end (or at the fall); the first time the CoM was
 more than ``DRIFT_M`` off the reference horizontally; the measured CoP against the reference ZMP;
-in single support (one foot carrying ``SINGLE_SUPPORT`` of the load), how often the stance
+the smallest margin of the measured CoP (the ZMP on flat ground) inside the support polygon,
+the convex hull of the sole rectangles of the feet in contact (those whose CoP is defined), and
+how many ticks it was outside; in single support (one foot carrying ``SINGLE_SUPPORT`` of the
+load), how often the stance
 foot's CoP is on its sole's edge and how far the sole tilts (the foot tipping over an edge:
 the reference asks for more ankle torque than the sole can take); the largest base tilt; the worst joint
 tracking error, |q - q_target| at the end of tick k's period, q_target = q_k + qd_ref·period the
@@ -57,7 +60,8 @@ if TYPE_CHECKING:  # no MuJoCo import here: the renderer's GL backend is chosen 
     from .physics import MeasuredState, Simulator
 
 __all__ = ["JointFollower", "JointsFile", "PlaybackError", "Reference", "SIM_CSV_HEADER",
-           "Verdict", "play", "read_joints", "read_trajectory", "row"]
+           "Verdict", "play", "polygon_margin", "read_joints", "read_trajectory", "row",
+           "support_polygon"]
 
 _FOOT = ("x", "y", "z", "yaw", "fx", "fy", "fz", "tx", "ty", "tz", "cop_x", "cop_y")
 #: Columns of sim.csv.
@@ -199,6 +203,10 @@ class Verdict:
     drift_step: int | None
     zmp_rms: float | None  # RMS distance of the measured CoP from the reference ZMP [m]
     zmp_max: float | None  # its largest value [m], both while upright with a defined CoP
+    support_margin: float | None  # smallest margin of the CoP inside the support polygon [m]
+    support_margin_tick: int | None  # where (tick)
+    support_outside: int  # ticks with the CoP outside the support polygon
+    support_ticks: int  # ticks with a CoP and a support polygon, while upright
     edge_fraction: float  # share of single-support ticks with the stance foot's CoP on its edge
     max_stance_tilt: float  # largest tilt of the stance foot's sole in single support [rad]
     heading_error: float | None  # base yaw minus reference heading, same instant [rad], wrapped
@@ -238,6 +246,11 @@ class Verdict:
         if self.zmp_rms is not None:
             out.append(f"  measured CoP vs reference ZMP: RMS {self.zmp_rms:.4f} m, max "
                        f"{self.zmp_max:.4f} m")
+        if self.support_margin is not None:
+            out.append(f"  measured CoP (ZMP) in the support polygon of the soles in contact: "
+                       f"min margin {1000 * self.support_margin:+.1f} mm (tick "
+                       f"{self.support_margin_tick}), outside {self.support_outside} of "
+                       f"{self.support_ticks} ticks")
         out.append(f"  single support: the stance foot's CoP on its sole's edge (within "
                    f"{EDGE_M * 1000:g} mm) {100 * self.edge_fraction:.0f} % of the time, the sole "
                    f"tilted up to {math.degrees(self.max_stance_tilt):.2f} deg")
@@ -291,14 +304,58 @@ EDGE_M = 0.005  # the stance foot's CoP this close to its sole's border: on the 
 SINGLE_SUPPORT = 0.9  # a foot carrying this share of the floor's normal force is the stance foot
 
 
-def _margin(foot, length: float, width: float) -> float:
-    """Distance of the foot's CoP inside its sole rectangle [m] (negative outside)."""
+def _sole_axes(foot) -> tuple[np.ndarray, np.ndarray]:
+    """The sole frame's x and y axes in world (rotation matrix columns of its quaternion)."""
     x, y, z, w = foot.orientation
-    # Sole x and y axes in world (rotation matrix columns of the quaternion).
     ax = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)])
     ay = np.array([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)])
+    return ax, ay
+
+
+def _margin(foot, length: float, width: float) -> float:
+    """Distance of the foot's CoP inside its sole rectangle [m] (negative outside)."""
+    ax, ay = _sole_axes(foot)
     d = np.array([foot.cop[0], foot.cop[1], 0.0]) - foot.position
     return min(length / 2 - abs(float(d @ ax)), width / 2 - abs(float(d @ ay)))
+
+
+def support_polygon(feet, length: float, width: float) -> np.ndarray:
+    """Convex hull, counter-clockwise (k, 2) [m], of the floor projections of the sole
+    rectangles (`length` x `width` [m], centred on the sole frames) of `feet`."""
+    corners = []
+    for foot in feet:
+        ax, ay = _sole_axes(foot)
+        for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
+            corners.append((foot.position + sx * length / 2 * ax + sy * width / 2 * ay)[:2])
+    pts = sorted(map(tuple, corners))
+    if len(pts) < 3:
+        return np.array(pts)
+
+    def half(points):
+        out: list[tuple[float, float]] = []
+        for p in points:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (p[1] - out[-2][1]) -
+                                     (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower, upper = half(pts), half(reversed(pts))  # Andrew's monotone chain
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def polygon_margin(point: np.ndarray, polygon: np.ndarray) -> float:
+    """Signed distance [m] of `point` (2,) inside the convex counter-clockwise `polygon`
+    (k, 2): the distance to its border, negative outside."""
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    edge = b - a
+    length = np.hypot(edge[:, 0], edge[:, 1])
+    rel = point - a
+    inward = (edge[:, 0] * rel[:, 1] - edge[:, 1] * rel[:, 0]) / length
+    if np.all(inward >= 0):
+        return float(inward.min())
+    t = np.clip(np.einsum("ij,ij->i", rel, edge) / length ** 2, 0.0, 1.0)
+    return -float(np.hypot(*(rel - t[:, None] * edge).T).min())
 
 
 def play(sim: Simulator, joints: JointsFile, reference: Reference | None = None,
@@ -345,6 +402,8 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
     zmp_err: list[float] = []
     single = on_edge = 0
     stance_tilt = 0.0
+    support_min = support_tick = None
+    outside = support_ticks = 0
     length, width = sim.cfg.robot.sole_length_m, sim.cfg.robot.sole_width_m
     for k in range(len(joints.tick)):
         tick, q_ref = int(joints.tick[k]), joints.q[k]
@@ -358,6 +417,13 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
                 worst, worst_joint, worst_time = float(err[j]), names[j], t0 + s.time
             max_tilt = max(max_tilt, s.tilt)
             total = s.left.normal_force + s.right.normal_force
+            loaded = [f for f in (s.left, s.right) if not math.isnan(f.cop[0])]
+            if loaded and not math.isnan(s.cop[0]):
+                m = polygon_margin(s.cop, support_polygon(loaded, length, width))
+                support_ticks += 1
+                outside += m < 0
+                if support_min is None or m < support_min:
+                    support_min, support_tick = m, tick
             for f in (s.left, s.right):
                 if total > 0 and f.normal_force >= SINGLE_SUPPORT * total:
                     single += 1
@@ -406,6 +472,8 @@ def _play(sim, joints, reference, writer, after_fall_s, start_s, end_s, on_state
         else None,
         zmp_rms=float(np.sqrt(np.mean(np.square(zmp_err)))) if zmp_err else None,
         zmp_max=max(zmp_err) if zmp_err else None,
+        support_margin=support_min, support_margin_tick=support_tick,
+        support_outside=outside, support_ticks=support_ticks,
         edge_fraction=on_edge / max(single, 1), max_stance_tilt=stance_tilt,
         max_tilt=max_tilt, worst_joint_error=worst, worst_joint=worst_joint,
         worst_joint_time=worst_time)
