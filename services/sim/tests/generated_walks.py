@@ -14,17 +14,24 @@ ROOT = Path(__file__).resolve().parents[3]
 WPG = ROOT / "target" / "debug" / "wpg"
 
 
-def generated(tmp_path_factory, scenario: str) -> Path:
-    """Run `wpg sim --scenario <scenario> --ik` into a temporary directory (skipped without the
-    binary, unless ``WPG_REQUIRE_LIVE=1``, which makes it a failure)."""
+def require_live(message: str) -> None:
+    """Skip with `message`, or fail with it when ``WPG_REQUIRE_LIVE=1``."""
+    if os.environ.get("WPG_REQUIRE_LIVE") == "1":
+        pytest.fail(message + " and WPG_REQUIRE_LIVE=1")
+    pytest.skip(message)
+
+
+def generated(tmp_path_factory, scenario: str, robot: str | None = None,
+              env: dict[str, str] | None = None) -> Path:
+    """Run `wpg sim --scenario <scenario> [--robot <robot>] --ik` (paths relative to the
+    repository root, `env` the process environment) into a temporary directory (skipped
+    without the binary, unless ``WPG_REQUIRE_LIVE=1``, which makes it a failure)."""
     if not WPG.exists():
-        message = f"{WPG} not built (cargo build --workspace --all-targets)"
-        if os.environ.get("WPG_REQUIRE_LIVE") == "1":
-            pytest.fail(message + " and WPG_REQUIRE_LIVE=1")
-        pytest.skip(message)
+        require_live(f"{WPG} not built (cargo build --workspace --all-targets)")
     out = tmp_path_factory.mktemp(scenario)
+    robot_args = ["--robot", robot] if robot is not None else []
     r = subprocess.run([str(WPG), "sim", "--scenario", f"config/scenarios/{scenario}.toml",
-                        "--ik", "--no-plots", "--out", str(out)], cwd=ROOT, capture_output=True,
-                       text=True, timeout=600)
+                        *robot_args, "--ik", "--no-plots", "--out", str(out)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
     return out
