@@ -238,6 +238,22 @@ def test_scenario_sim_path_is_relative_to_the_scenario(tmp_path):
     assert config.load_scenario(tmp_path / "scenario.toml").sim.floor_friction[0] == 0.7
 
 
+def test_robot_replaces_the_scenarios_robot(tmp_path, humanoid):
+    """`--scenario S --robot R`, as `wpg sim` takes them: R with S's sim file and pushes."""
+    other = robot_copy(tmp_path)
+    other.write_text(other.read_text().replace('name = "humanoid28"', 'name = "other28"'))
+    scenario = scenario_copy(tmp_path, "[[disturbance]]\nat_s = 0.5\nduration_s = 0.1\n"
+                                       "force_n = [0, 10, 0]\n")
+    cfg = config.load_scenario(scenario, other)
+    assert cfg.robot.name == "other28" and cfg.scenario == scenario
+    assert cfg.sim.path == SIM_TOML and len(cfg.disturbances) == 1
+    p = tmp_path / "j.csv"
+    write_joints_csv(p, humanoid, 0.2)
+    r = run_cli("play", str(p), "--scenario", str(scenario), "--robot", str(other))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert " on other28 (" in r.stdout and "1 disturbance(s)" in r.stdout
+
+
 # ---------------------------------------------------------------------------------------------
 # Physics
 
