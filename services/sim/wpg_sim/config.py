@@ -326,7 +326,7 @@ class _Urdf:
     links: tuple[str, ...]
     joints: tuple[str, ...]  # hinge joints in element order
     efforts: dict[str, float]  # servoed (non-mimic) hinges
-    meshes: dict[str, tuple[str, str]]  # collision mesh URI -> (link, its dotted key)
+    meshes: dict[str, str]  # collision mesh URI -> the dotted key of its first element
     floating_joint: str | None
     mimic: dict[str, tuple[str, float, float]]  # mimic hinge -> (master, multiplier, offset)
     unbalanced_inertia: tuple[str, ...]
@@ -413,14 +413,14 @@ def _read_urdf(urdf: Path, robot_path: Path) -> _Urdf:
                           f"joint `{name}` ({kind}) attaches the robot to the root link "
                           f"`{base}`, a fixed base: the walking robot needs a free base (make "
                           f"the joint `floating`, or remove `{base}` and the joint)")
-    meshes: dict[str, tuple[str, str]] = {}
+    meshes: dict[str, str] = {}
     unbalanced = []
     for lname, elem in link_elems.items():
         for i, col in enumerate(elem.findall("collision")):
             m = col.find("geometry/mesh")
             if m is not None:
                 meshes.setdefault(m.get("filename", ""),
-                                  (lname, f"link.{lname}.collision[{i}].geometry.mesh.filename"))
+                                  f"link.{lname}.collision[{i}].geometry.mesh.filename")
         inertia = elem.find("inertial/inertia")
         if inertia is not None and _breaks_triangle_inequality(inertia):
             unbalanced.append(lname)
@@ -475,7 +475,7 @@ def load_robot(path: Path | str) -> RobotInfo:
         raise top.error("urdf", str(e)) from None
     info = _read_urdf(urdf, path)
     meshes = {}
-    for uri, (_, key) in info.meshes.items():
+    for uri, key in info.meshes.items():
         try:
             meshes[uri] = Path(os.path.normpath(resolve(uri, urdf.parent, search)))
         except ResourceError as e:
