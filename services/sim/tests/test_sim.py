@@ -247,6 +247,16 @@ def test_robot_replaces_the_scenarios_robot(tmp_path, humanoid):
     cfg = config.load_scenario(scenario, other)
     assert cfg.robot.name == "other28" and cfg.scenario == scenario
     assert cfg.sim.path == SIM_TOML and len(cfg.disturbances) == 1
+    # --sim replaces the scenario's sim file, and the default one is not read then.
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    moved = other.rename(elsewhere / other.name)
+    scenario.write_text(scenario.read_text().replace(f'sim = "{SIM_TOML}"\n', ""))
+    with pytest.raises(ConfigError, match="sim.toml: -: cannot read"):
+        config.load_scenario(scenario, moved)
+    friction = sim_copy(tmp_path, "friction = 1.0", "friction = 0.7")
+    assert config.load_scenario(scenario, moved, friction).sim.floor_friction[0] == 0.7
+    other = moved
     p = tmp_path / "j.csv"
     write_joints_csv(p, humanoid, 0.2)
     r = run_cli("play", str(p), "--scenario", str(scenario), "--robot", str(other))

@@ -109,11 +109,7 @@ def _config(args: argparse.Namespace):
     from . import config
 
     if args.scenario is not None:
-        cfg = config.load_scenario(args.scenario, args.robot)
-        if args.sim is not None:
-            cfg = config.SimConfig(robot=cfg.robot, sim=config.load_sim_settings(args.sim),
-                                   disturbances=cfg.disturbances, scenario=cfg.scenario)
-        return cfg
+        return config.load_scenario(args.scenario, args.robot, args.sim)
     robot = args.robot if args.robot is not None else DEFAULT_ROBOT
     if args.robot is None and not robot.exists():
         raise UsageError(f"{DEFAULT_ROBOT} not found here: run from the repository root "

@@ -672,18 +672,21 @@ def load(robot: Path | str, sim: Path | str | None = None,
     return SimConfig(robot=info, sim=settings, disturbances=tuple(disturbances))
 
 
-def load_scenario(path: Path | str, robot: Path | str | None = None) -> SimConfig:
+def load_scenario(path: Path | str, robot: Path | str | None = None,
+                  sim: Path | str | None = None) -> SimConfig:
     """The config of a scenario file: its ``robot`` (or `robot`, a robot config that replaces
     it, as ``wpg sim --scenario S --robot R`` does), its ``sim`` (relative to the scenario;
-    default :func:`default_sim_path` of the robot) and its ``[[disturbance]]`` entries. The
-    scenario's other keys are the Rust pipeline's and are not checked here."""
+    default :func:`default_sim_path` of the robot; `sim` replaces both) and its
+    ``[[disturbance]]`` entries. The scenario's other keys are the Rust pipeline's and are not
+    checked here."""
     path = Path(path)
     top = _Table(path, _read(path))
     robot_path = Path(os.path.normpath(path.parent / top.string("robot")))
     if robot is not None:
         robot_path = Path(robot)
     sim_key = top.string("sim", None) if top.has("sim") else None
-    sim_path = (Path(os.path.normpath(path.parent / sim_key)) if sim_key is not None
+    sim_path = (Path(sim) if sim is not None else
+                Path(os.path.normpath(path.parent / sim_key)) if sim_key is not None
                 else default_sim_path(robot_path))
     info = load_robot(robot_path)
     settings = load_sim_settings(sim_path)
