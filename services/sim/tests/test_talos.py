@@ -4,7 +4,8 @@ from the ``example-robot-data`` package through ``package://`` URIs, and the pap
 
 Needs ``example-robot-data==4.3.0`` (its module locates the package's files) and, for the walk,
 the Rust binary: skipped without them, unless ``WPG_REQUIRE_LIVE=1``, which makes that a
-failure. The walk takes about 5-15 s (2 s to generate, the rest to simulate 14.6 s)."""
+failure. The walk takes about 2 s on an idle core (0.5 s to generate it, 1.5 s to simulate its
+14.6 s), a few times that on a loaded machine."""
 
 from __future__ import annotations
 
@@ -110,3 +111,7 @@ def test_talos_walks_the_paper_walk_in_physics(talos, package_env, tmp_path_fact
     assert np.linalg.norm(v.com_error[:2]) < 0.3 and abs(math.degrees(v.heading_error)) < 5.0, \
         v.lines()
     assert math.degrees(v.max_tilt) < 5.0, v.lines()
+    # The stance sole stays nearly flat (2.2 deg measured: MuJoCo touches the collision mesh's
+    # convex hull, whose bottom is not flat within 2 mm, at three vertices, and the foot rocks
+    # between them).
+    assert math.degrees(v.max_stance_tilt) < 3.0, v.lines()
