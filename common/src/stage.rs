@@ -92,9 +92,13 @@ pub trait Stage: Send + 'static {
     ) -> Result<u64, StageError>;
 
     /// After a refused [`Stage::resume`], for the stage that numbers the ticks (its input is
-    /// the clock): start afresh but number the next output `tick + 1`, after the ticks the
-    /// pipeline already published (the cached last output's). Other stages ignore it.
-    fn start_after(&mut self, _tick: u64) {}
+    /// the clock): start afresh but number the next output after `last`'s tick (the cached
+    /// last output), after the ticks the pipeline already published. Returns what was lost,
+    /// when `last` shows a state a fresh start does not give back (a walk under way): the
+    /// stage reports it as degraded for as long as it runs. Other stages ignore it.
+    fn start_after(&mut self, _last: &Self::Output) -> Option<String> {
+        None
+    }
 
     /// The stage's private state for a restart, when its output alone does not carry it:
     /// written to `buf` (cleared first), with its format version. `None`: nothing to add.

@@ -591,7 +591,10 @@ fn a_corrupt_cached_snapshot_makes_the_restarted_generator_start_afresh_and_the_
     // cached ones; the IK, resumed mid-walk from its own cache, refuses a reference that
     // jumps there and holds the joints.
     let last = poisoned.header.tick - 1;
-    up.wait_for(&format!("started afresh after tick {last}"), Duration::from_secs(10));
+    up.wait_for(
+        &format!("started afresh: the walk under way at tick {last}"),
+        Duration::from_secs(10),
+    );
     up.wait_for(&format!("reference of tick {}", last + 1), Duration::from_secs(10));
     up.wait_for("m/s): refused", Duration::from_secs(10));
     let joints = watcher.declare_subscriber(keys::JOINTS.key(ROBOT)).wait().unwrap();

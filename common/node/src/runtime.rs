@@ -199,13 +199,10 @@ impl<S: Stage> Runner<S> {
                         // judge it: the IK refuses a reference that jumps) instead of seeing
                         // the pipeline's ticks go back and freeze on them.
                         if S::INPUT == keys::CLOCK {
-                            let n = out.header().tick;
-                            stage.start_after(n);
-                            last = Some(n);
-                            afresh = Some(format!(
-                                "started afresh after tick {n}, the walk it had is lost ({why}); \
-                                 restart the pipeline to walk again"
-                            ));
+                            last = Some(out.header().tick);
+                            afresh = stage
+                                .start_after(&out)
+                                .map(|lost| format!("started afresh: {lost} ({why})"));
                         }
                     }
                 },

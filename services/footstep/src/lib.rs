@@ -733,6 +733,23 @@ mod tests {
     }
 
     #[test]
+    fn a_fresh_generator_started_after_a_tick_numbers_on_from_it_standing() {
+        let model = crate::machine::tests::model();
+        let dt = model.params.dt;
+        let mut fs = Footstep::new("r", model).unwrap();
+        fs.start_after(236);
+        let (mut out, mut ev) = (fs.empty_state(), TickEvents::default());
+        fs.next_tick(&[], &mut out, &mut ev);
+        assert_eq!((out.header.tick, fs.tick()), (237, 237));
+        assert_eq!(out.header.t, 237.0 * dt);
+        assert_eq!(out.sagittal.state, WalkState::Idle);
+        // Only before the first tick: a running generator keeps its numbering.
+        fs.start_after(5);
+        fs.next_tick(&[], &mut out, &mut ev);
+        assert_eq!(out.header.tick, 238);
+    }
+
+    #[test]
     fn a_forged_snapshot_outside_the_command_limits_is_refused_with_the_field() {
         assert!(restored_after(|_| {}).is_ok(), "the real snapshot resumes");
         let refused = |forge: fn(&mut Footstep), field: &str| match restored_after(forge) {

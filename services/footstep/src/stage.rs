@@ -118,8 +118,20 @@ impl Stage for FootstepStage {
         Ok(self.fs.tick())
     }
 
-    fn start_after(&mut self, tick: u64) {
+    /// A walk under way is lost with the snapshot: the generator stands at its home pose
+    /// while the robot is where the walk left it (the IK refuses the jump and holds).
+    fn start_after(&mut self, last: &GaitState) -> Option<String> {
+        let tick = last.header.tick;
         self.fs.start_after(tick);
+        let s = &last.sagittal;
+        (s.state != wpg_common::msgs::WalkState::Idle).then(|| {
+            format!(
+                "the walk under way at tick {tick} (step {}, {:?}) is lost, the robot holds \
+                 where it was; bring it to its home stance and restart the deployment, router \
+                 included (its cache holds that walk), to walk again",
+                s.step, s.state
+            )
+        })
     }
 
     fn snapshot(&self, buf: &mut Vec<u8>) -> Option<u32> {
