@@ -661,6 +661,16 @@ impl Scenario {
             max_ticks: (file.end.max_s / dt).round() as u64,
         })
     }
+
+    /// Walk the scenario with the robot config at `robot_path` instead of its own (the gait,
+    /// lateral and script stay): `wpg sim --robot`, `wpg up --walk S --robot`.
+    pub fn swap_robot(&mut self, robot_path: &Path) -> Result<(), ConfigError> {
+        let robot: RobotConfig = load(robot_path)?;
+        robot.validate(robot_path)?;
+        self.stack.robot = robot;
+        self.stack.robot_path = robot_path.to_owned();
+        Ok(())
+    }
 }
 
 impl ScriptEntry {

@@ -22,21 +22,18 @@ fn python() -> PathBuf {
     root().join("target/venv/bin/python")
 }
 
-/// `wpg up --walk SCENARIO --sim --record DIR` to its end.
-fn walk_in_physics(scenario: &str, dir: &Path) -> (std::process::ExitStatus, String) {
-    let mut up = Proc::spawn(
-        &bin("wpg"),
-        &[
-            "up",
-            "--walk",
-            scenario,
-            "--sim",
-            "--record",
-            dir.to_str().unwrap(),
-            "--router",
-            &free_endpoint(),
-        ],
-    );
+/// `wpg up --walk SCENARIO --sim --record DIR [--robot ROBOT]` to its end.
+fn walk_in_physics(
+    scenario: &str,
+    dir: &Path,
+    robot: Option<&str>,
+) -> (std::process::ExitStatus, String) {
+    let endpoint = free_endpoint();
+    let mut args =
+        vec!["up", "--walk", scenario, "--sim", "--record", dir.to_str().unwrap(), "--router"];
+    args.push(&endpoint);
+    args.extend(robot.map(|r| ["--robot", r]).iter().flatten());
+    let mut up = Proc::spawn(&bin("wpg"), &args);
     let status = up.wait(WALK_TIMEOUT);
     (status, up.output())
 }
@@ -73,17 +70,18 @@ fn never_fell(dir: &Path) -> bool {
     table(&dir.join("sim.csv")).column("fallen").iter().all(|f| *f == "0")
 }
 
-/// A scenario walks to its end in physics through the network, with the CoM and heading on
-/// the reference; returns the recording directory.
-fn walks_upright(name: &str) -> PathBuf {
-    let dir = scratch(&format!("sim-{name}"));
+/// A scenario walks to its end in physics through the network (with `robot` instead of its
+/// own, if given), with the CoM within `com_tolerance` [m] and the heading on the reference;
+/// returns the recording directory.
+fn walks_upright(name: &str, robot: Option<&str>, com_tolerance: f64) -> PathBuf {
+    let dir = scratch(&format!("sim-{name}{}", robot.map_or(String::new(), |_| "-robot".into())));
     let scenario = format!("config/scenarios/{name}.toml");
-    let (status, log) = walk_in_physics(&scenario, &dir);
+    let (status, log) = walk_in_physics(&scenario, &dir, robot);
     assert!(status.success(), "{name}: exit {status}:\n{log}");
     assert!(log.contains("UPRIGHT: walked to the end"), "{name}:\n{log}");
     assert!(never_fell(&dir), "{name}: a fallen state in sim.csv");
     let (com, heading) = final_errors(&dir);
-    assert!(com < COM_TOLERANCE_M, "{name}: CoM {com:.3} m off the reference at the end");
+    assert!(com < com_tolerance, "{name}: CoM {com:.3} m off the reference at the end");
     assert!(
         heading.abs() < HEADING_TOLERANCE_DEG,
         "{name}: heading {heading:+.2}° off the reference at the end"
@@ -99,21 +97,18 @@ fn walks_upright(name: &str) -> PathBuf {
     dir
 }
 
-/// `python -m wpg_sim play` of a joints.csv; its output and exit status.
-fn play(joints_dir: &Path, scenario: &str, out: &Path) -> (std::process::ExitStatus, String) {
-    let mut p = Proc::spawn(
-        &python(),
-        &[
-            "-m",
-            "wpg_sim",
-            "play",
-            joints_dir.to_str().unwrap(),
-            "--scenario",
-            scenario,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+/// `python -m wpg_sim play` of a joints.csv (with `robot` instead of the scenario's, if
+/// given); its output and exit status.
+fn play(
+    joints_dir: &Path,
+    scenario: &str,
+    robot: Option<&str>,
+    out: &Path,
+) -> (std::process::ExitStatus, String) {
+    let mut args = vec!["-m", "wpg_sim", "play", joints_dir.to_str().unwrap(), "--scenario"];
+    args.extend([scenario, "--out", out.to_str().unwrap()]);
+    args.extend(robot.map(|r| ["--robot", r]).iter().flatten());
+    let mut p = Proc::spawn(&python(), &args);
     let status = p.wait(Duration::from_secs(300));
     (status, p.output())
 }
@@ -121,16 +116,16 @@ fn play(joints_dir: &Path, scenario: &str, out: &Path) -> (std::process::ExitSta
 /// The networked physics walk and the offline `joints.csv` played in the same physics: the
 /// same verdict and the same measured state, bit for bit (the physics is deterministic and
 /// both feed it the same f64 joints: `wpg sim --ik` equals the network run byte for byte).
-fn network_equals_offline_replay(name: &str) {
-    let dir = walks_upright(name);
+fn network_equals_offline_replay(name: &str, robot: Option<&str>, com_tolerance: f64) {
+    let dir = walks_upright(name, robot, com_tolerance);
     let scenario = format!("config/scenarios/{name}.toml");
     let off = dir.join("offline");
-    let mut sim = Proc::spawn(
-        &bin("wpg"),
-        &["sim", "--scenario", &scenario, "--ik", "--no-plots", "--out", off.to_str().unwrap()],
-    );
+    let mut args = vec!["sim", "--scenario", &scenario, "--ik", "--no-plots", "--out"];
+    args.push(off.to_str().unwrap());
+    args.extend(robot.map(|r| ["--robot", r]).iter().flatten());
+    let mut sim = Proc::spawn(&bin("wpg"), &args);
     assert!(sim.wait(Duration::from_secs(300)).success(), "{}", sim.output());
-    let (status, out) = play(&off, &scenario, &off.join("sim.csv"));
+    let (status, out) = play(&off, &scenario, robot, &off.join("sim.csv"));
     assert!(status.success(), "{name}: offline replay fell:\n{out}");
     assert!(out.contains("UPRIGHT: walked to the end"), "{out}");
     assert_same_file(&dir.join("sim.csv"), &off.join("sim.csv"));
@@ -138,12 +133,27 @@ fn network_equals_offline_replay(name: &str) {
 
 #[test]
 fn hardware_steer10_in_physics_through_the_network_equals_the_offline_replay() {
-    network_equals_offline_replay("hardware_steer10");
+    network_equals_offline_replay("hardware_steer10", None, COM_TOLERANCE_M);
 }
 
 #[test]
 fn straight_32_steps_in_physics_through_the_network_equal_the_offline_replay() {
-    network_equals_offline_replay("straight32");
+    network_equals_offline_replay("straight32", None, COM_TOLERANCE_M);
+}
+
+/// Talos (config/robots/talos.toml: its URDF and meshes from the example-robot-data package,
+/// found through WPG_PACKAGE_PATH) swapped into the paper walk: every service and the
+/// simulator run it, it walks to the end upright, and the networked physics equals the
+/// offline replay bit for bit. Open loop it drifts more than humanoid28 (0.13 m at the end,
+/// measured, against 0.08 m), hence a 0.2 m bound.
+#[test]
+fn talos_walks_the_paper_walk_in_physics_through_the_network() {
+    if !wpg_tests::package_installed(
+        "package://example-robot-data/robots/talos_data/robots/talos_reduced.urdf",
+    ) {
+        return;
+    }
+    network_equals_offline_replay("paper_fig10", Some("config/robots/talos.toml"), 0.2);
 }
 
 /// The scenarios walked upright below; `push_fall` falls on purpose.
@@ -179,7 +189,7 @@ macro_rules! walks_upright {
         #[test]
         fn $test() {
             assert!(WALKING.contains(&$name));
-            walks_upright($name);
+            walks_upright($name, None, COM_TOLERANCE_M);
         }
     )*};
 }
@@ -196,7 +206,7 @@ walks_upright! {
 #[test]
 fn a_push_far_too_large_is_detected_as_a_fall_and_exits_non_zero() {
     let dir = scratch("sim-push");
-    let (status, log) = walk_in_physics("config/scenarios/push_fall.toml", &dir);
+    let (status, log) = walk_in_physics("config/scenarios/push_fall.toml", &dir, None);
     assert_eq!(status.code(), Some(2), "exit status 2 for a fall:\n{log}");
     let fell = log.lines().find(|l| l.starts_with("FELL at t = ")).unwrap_or_else(|| {
         panic!("no fall in the verdict:\n{log}");

@@ -32,6 +32,8 @@ pub struct UpOptions {
     pub host: Option<String>,
     /// Start every service with this scenario's stack instead of the compose file's.
     pub scenario: Option<PathBuf>,
+    /// With `scenario`: this robot config instead of the scenario's.
+    pub robot: Option<PathBuf>,
     /// Start the footstep service on the external clock.
     pub external_clock: bool,
     /// Replace the compose file's router endpoint (listen and every host's) with this one:
@@ -100,8 +102,17 @@ impl Up {
             );
         }
         let here = |host: &str| opts.host.as_deref().is_none_or(|h| h == host);
+        if opts.robot.is_some() && opts.scenario.is_none() {
+            bail!("a robot config replaces a scenario's robot: give the scenario too");
+        }
         let stack_args: Vec<String> = match &opts.scenario {
-            Some(s) => vec!["--scenario".into(), absolute(s).display().to_string()],
+            Some(s) => {
+                let mut args = vec!["--scenario".into(), absolute(s).display().to_string()];
+                if let Some(r) = &opts.robot {
+                    args.extend(["--robot".into(), absolute(r).display().to_string()]);
+                }
+                args
+            }
             None => {
                 let f = &compose.file.stack;
                 vec![
@@ -115,7 +126,13 @@ impl Up {
             }
         };
         let stack = match &opts.scenario {
-            Some(s) => wpg_common::config::Scenario::load(s)?.stack,
+            Some(s) => {
+                let mut scenario = wpg_common::config::Scenario::load(s)?;
+                if let Some(r) = &opts.robot {
+                    scenario.swap_robot(r)?;
+                }
+                scenario.stack
+            }
             None => {
                 let f = &compose.file.stack;
                 wpg_common::config::Stack::load(

@@ -391,6 +391,10 @@ struct UpArgs {
     /// playing its commands (e.g. the other hosts of a multi-host --walk).
     #[arg(long, value_name = "SCENARIO")]
     scenario: Option<PathBuf>,
+    /// With --walk or --scenario: walk it with this robot config instead of the scenario's
+    /// (e.g. config/robots/talos.toml), every service and the simulator.
+    #[arg(long, value_name = "CONFIG")]
+    robot: Option<PathBuf>,
     /// Drive the pipeline on an external lockstep clock (the launcher acts as the
     /// simulator) instead of the footstep service's wall clock.
     #[arg(long)]
@@ -426,6 +430,7 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
         host,
         walk,
         scenario,
+        robot,
         external_clock,
         sim,
         record,
@@ -435,6 +440,9 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
     } = a;
     if record.is_some() && walk.is_none() {
         bail!("--record needs --walk SCENARIO");
+    }
+    if robot.is_some() && walk.is_none() && scenario.is_none() {
+        bail!("--robot replaces a scenario's robot: give --walk SCENARIO or --scenario SCENARIO");
     }
     let clock = match (sim, external_clock) {
         (true, _) => wpg::walk::Clock::Sim,
@@ -467,6 +475,7 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
         compose,
         host,
         scenario: walk.clone().or(scenario),
+        robot: robot.clone(),
         external_clock: clock != wpg::walk::Clock::Internal,
         router,
         profiles: if sim { vec!["sim".into()] } else { Vec::new() },
@@ -479,7 +488,10 @@ async fn up(a: UpArgs) -> Result<ExitCode> {
     eprintln!("all services of robot {} are up", up.robot);
     let result = match &walk {
         Some(path) => {
-            let scenario = Scenario::load(path)?;
+            let mut scenario = Scenario::load(path)?;
+            if let Some(r) = &robot {
+                scenario.swap_robot(r)?;
+            }
             eprintln!("walking {}: {}", path.display(), scenario.description);
             let names =
                 wpg_model::RobotModel::load(&scenario.stack.robot, &scenario.stack.robot_path)?

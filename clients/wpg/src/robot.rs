@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use wpg_common::config::{RobotConfig, Scenario, load};
+use wpg_common::config::{RobotConfig, Scenario};
 use wpg_common::msgs::{CartesianRef, JointState};
 use wpg_common::robot::GaitGeometry;
 use wpg_model::RobotModel;
@@ -35,11 +35,7 @@ impl RobotBody {
 /// Walk `scenario` with the robot config at `robot_path` instead of its own: the gait and
 /// lateral settings, overrides and script stay the scenario's.
 pub fn swap_robot(scenario: &mut Scenario, robot_path: &Path) -> Result<()> {
-    let robot: RobotConfig = load(robot_path)?;
-    robot.validate(robot_path)?;
-    scenario.stack.robot = robot;
-    scenario.stack.robot_path = robot_path.to_owned();
-    Ok(())
+    Ok(scenario.swap_robot(robot_path)?)
 }
 
 /// The whole-body IK of an offline run.

@@ -13,7 +13,7 @@ pub mod scheduler;
 
 use std::collections::BTreeSet;
 use std::marker::PhantomData;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -591,16 +591,20 @@ pub async fn shutdown_signal() {
     }
 }
 
+/// The robot config a service runs with when given none.
+pub const DEFAULT_ROBOT: &str = "config/robots/humanoid28.toml";
+
 /// Which configuration a service runs with: a scenario (its robot, gait and lateral files and
 /// overrides), or the three files directly.
 #[derive(Clone, Debug, clap::Args)]
 pub struct StackArgs {
     /// Scenario file whose robot, gait and lateral settings to use.
-    #[arg(long, value_name = "FILE", conflicts_with_all = ["robot", "gait", "lateral"])]
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["gait", "lateral"])]
     pub scenario: Option<PathBuf>,
-    /// Robot config (config/robots/*.toml).
-    #[arg(long, value_name = "FILE", default_value = "config/robots/humanoid28.toml")]
-    pub robot: PathBuf,
+    /// Robot config (config/robots/*.toml; default config/robots/humanoid28.toml); with
+    /// --scenario, replaces the scenario's robot.
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
     /// Gait config.
     #[arg(long, value_name = "FILE", default_value = "config/gait.toml")]
     pub gait: PathBuf,
@@ -611,9 +615,19 @@ pub struct StackArgs {
 
 impl StackArgs {
     pub fn load(&self) -> Result<wpg_common::config::Stack> {
-        match &self.scenario {
-            Some(path) => Ok(wpg_common::config::Scenario::load(path)?.stack),
-            None => Ok(wpg_common::config::Stack::load(&self.robot, &self.gait, &self.lateral)?),
+        use wpg_common::config::{Scenario, Stack};
+        match (&self.scenario, &self.robot) {
+            (Some(path), robot) => {
+                let mut scenario = Scenario::load(path)?;
+                if let Some(robot) = robot {
+                    scenario.swap_robot(robot)?;
+                }
+                Ok(scenario.stack)
+            }
+            (None, robot) => {
+                let robot = robot.as_deref().unwrap_or(Path::new(DEFAULT_ROBOT));
+                Ok(Stack::load(robot, &self.gait, &self.lateral)?)
+            }
         }
     }
 }
