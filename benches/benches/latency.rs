@@ -259,7 +259,7 @@ async fn measure(
     Run { chain: stats(chain), lost, late, over_period, ping }
 }
 
-/// `ticks` round trips to the pong child paced at period `dt` [s]; their times [µs].
+/// `ticks` round trips to the pong child paced at period `dt` \[s\]; their times \[µs\].
 async fn ping_pong(session: &zenoh::Session, dt: f64, ticks: u64) -> Stats {
     let ping_pub = ping_publisher(session, PING).await;
     let pong_sub = session.declare_subscriber(PONG).await.unwrap();
@@ -287,7 +287,7 @@ async fn ping_pong(session: &zenoh::Session, dt: f64, ticks: u64) -> Stats {
 /// The chain's own work without transport: per tick, the library calls of the four stages
 /// (`wpg::offline::Pipeline`, then the IK), timed in this process while walking `scenario`
 /// as the deployments walk it (start, a steering command every 4000 ticks), on a thread under
-/// SCHED_FIFO at `rt_priority` where given, like the pipeline's processes in the FIFO rows [µs].
+/// SCHED_FIFO at `rt_priority` where given, like the pipeline's processes in the FIFO rows \[µs\].
 fn compute_floor(scenario: &'static str, ticks: u64, rt_priority: Option<u8>) -> Stats {
     std::thread::spawn(move || {
         set_fifo(rt_priority);
@@ -308,7 +308,7 @@ fn set_fifo(rt_priority: Option<u8>) -> bool {
     })
 }
 
-/// Per-tick times of [`compute_floor`] [µs].
+/// Per-tick times of [`compute_floor`] \[µs\].
 fn compute_times(scenario: &str, ticks: u64) -> Vec<f64> {
     const WARMUP: u64 = 500;
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -348,8 +348,8 @@ fn compute_times(scenario: &str, ticks: u64) -> Vec<f64> {
     times
 }
 
-/// How late a thread sleeping to absolute deadlines `dt` [s] apart wakes up, over `ticks`
-/// periods, under SCHED_FIFO at `rt_priority` where given (cyclictest's measure) [µs].
+/// How late a thread sleeping to absolute deadlines `dt` \[s\] apart wakes up, over `ticks`
+/// periods, under SCHED_FIFO at `rt_priority` where given (cyclictest's measure) \[µs\].
 fn timer_floor(dt: f64, ticks: u64, rt_priority: Option<u8>) -> Stats {
     std::thread::spawn(move || {
         set_fifo(rt_priority);

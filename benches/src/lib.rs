@@ -24,7 +24,7 @@ pub fn quantile(sorted: &[f64], p: f64) -> f64 {
 
 /// Time `batches` rounds in which every variant runs one batch of its own number of calls,
 /// interleaved (variant 0 batch 0, variant 1 batch 0, …), and return each variant's per-call
-/// median over its batches [ns].
+/// median over its batches \[ns\].
 pub fn interleaved_medians(variants: &mut [(&mut dyn FnMut(), usize)], batches: usize) -> Vec<f64> {
     let mut samples = vec![Vec::with_capacity(batches); variants.len()];
     for _ in 0..batches {

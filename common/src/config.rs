@@ -107,7 +107,7 @@ fn ticks_of(
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct GaitConfig {
-    /// Tick rate of the generator [Hz]; every duration below is a whole number of ticks.
+    /// Tick rate of the generator \[Hz\]; every duration below is a whole number of ticks.
     pub tick_rate_hz: f64,
     pub step: StepConfig,
     pub stride: RangeConfig,
@@ -120,12 +120,12 @@ pub struct GaitConfig {
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct StepConfig {
-    /// D, duration of one step, impact to impact [s].
+    /// D, duration of one step, impact to impact \[s\].
     pub duration_s: f64,
     /// Double support at the start of every step, part of D: both feet on the ground while
-    /// the ZMP moves to the new stance sole [s].
+    /// the ZMP moves to the new stance sole \[s\].
     pub double_support_s: f64,
-    /// Swing-foot apex height above the ground [m].
+    /// Swing-foot apex height above the ground \[m\].
     pub clearance_m: f64,
 }
 
@@ -141,14 +141,14 @@ pub struct RangeConfig {
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SteeringConfig {
-    /// Largest |φ| per step [deg] (the paper's stated 30°).
+    /// Largest |φ| per step \[deg\] (the paper's stated 30°).
     pub max_per_step_deg: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct StartConfig {
-    /// Double-support weight shift before the first lift-off [s].
+    /// Double-support weight shift before the first lift-off \[s\].
     pub weight_shift_s: f64,
     /// Foot that swings first.
     pub first_swing: Side,
@@ -157,47 +157,47 @@ pub struct StartConfig {
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct LimitsConfig {
-    /// Fraction of the eq. 19 bound g·l/(2h) used for sagittal CoM accelerations (0, 1].
+    /// Fraction of the eq. 19 bound g·l/(2h) used for sagittal CoM accelerations (0, 1\].
     pub accel_fraction: f64,
-    /// Smallest clearance kept between the two soles' edges [m]: with the sole width it
+    /// Smallest clearance kept between the two soles' edges \[m\]: with the sole width it
     /// bounds the feet distance from below.
     pub sole_gap_m: f64,
-    /// How far inside the heel and toe edges of the stance sole the ZMP reference stays [m].
+    /// How far inside the heel and toe edges of the stance sole the ZMP reference stays \[m\].
     pub zmp_sole_margin_m: f64,
 }
 
 /// Gait parameters in ticks and SI units, validated.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, Deserialize)]
 pub struct GaitParams {
-    /// Tick period [s].
+    /// Tick period \[s\].
     pub dt: f64,
-    /// Step duration [ticks].
+    /// Step duration \[ticks\].
     pub step_ticks: u32,
-    /// Double support at the start of every step [ticks], < `step_ticks`.
+    /// Double support at the start of every step \[ticks\], < `step_ticks`.
     pub ds_ticks: u32,
-    /// Weight-shift duration before the first step [ticks].
+    /// Weight-shift duration before the first step \[ticks\].
     pub shift_ticks: u32,
-    /// Swing apex height [m].
+    /// Swing apex height \[m\].
     pub clearance: f64,
-    /// Stride at start, and its range [m].
+    /// Stride at start, and its range \[m\].
     pub stride_initial: f64,
     pub stride_min: f64,
     pub stride_max: f64,
-    /// Feet distance at start, and its range [m] (lower bound raised by the soles later).
+    /// Feet distance at start, and its range \[m\] (lower bound raised by the soles later).
     pub feet_distance_initial: f64,
     pub feet_distance_min: f64,
     pub feet_distance_max: f64,
-    /// Largest |φ| per step [rad].
+    /// Largest |φ| per step \[rad\].
     pub steer_max: f64,
     pub first_swing: Side,
     pub accel_fraction: f64,
     pub sole_gap: f64,
-    /// Fore-aft margin of the ZMP reference inside the stance sole [m].
+    /// Fore-aft margin of the ZMP reference inside the stance sole \[m\].
     pub zmp_sole_margin: f64,
 }
 
 impl GaitParams {
-    /// Step duration D [s].
+    /// Step duration D \[s\].
     pub fn step_duration(&self) -> f64 {
         f64::from(self.step_ticks) * self.dt
     }
@@ -271,20 +271,20 @@ impl GaitConfig {
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct LateralConfig {
-    /// Preview horizon N·T [s]; N = horizon / tick period.
+    /// Preview horizon N·T \[s\]; N = horizon / tick period.
     pub horizon_s: f64,
-    /// Q, weight on the squared ZMP tracking error in eq. 11 [1/m²].
+    /// Q, weight on the squared ZMP tracking error in eq. 11 \[1/m²\].
     pub q_zmp: f64,
-    /// R, weight on the squared jerk in eq. 11 (r = R/Q) [s⁶/m²].
+    /// R, weight on the squared jerk in eq. 11 (r = R/Q) \[s⁶/m²\].
     pub r_jerk: f64,
-    /// Gravity g [m/s²].
+    /// Gravity g \[m/s²\].
     pub gravity: f64,
 }
 
 /// Lateral controller parameters, validated.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LateralParams {
-    /// Preview horizon N [samples].
+    /// Preview horizon N \[samples\].
     pub horizon: u32,
     pub q_zmp: f64,
     pub r_jerk: f64,
@@ -292,7 +292,7 @@ pub struct LateralParams {
 }
 
 impl LateralConfig {
-    /// Check the values; `dt` is the tick period [s].
+    /// Check the values; `dt` is the tick period \[s\].
     pub fn params(&self, path: &Path, dt: f64) -> Result<LateralParams, ConfigError> {
         let horizon = ticks_of(path, "horizon_s", self.horizon_s, 1.0 / dt, 2)?;
         finite_in(path, "q_zmp", self.q_zmp, 1e-12, 1e12, "")?;
@@ -323,7 +323,7 @@ pub struct RobotConfig {
     pub package_path: Vec<PathBuf>,
     pub frames: FrameNames,
     pub sole: SoleConfig,
-    /// Home (walking) posture: joint name → position [rad]; joints not listed are at 0.
+    /// Home (walking) posture: joint name → position \[rad\]; joints not listed are at 0.
     /// Both soles must be flat and level in it.
     #[serde(default)]
     pub home: BTreeMap<String, f64>,
@@ -350,9 +350,9 @@ pub struct RobotConfig {
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct MultibodyConfig {
-    /// Row of W giving e along the stance sole (x) [m per feature unit].
+    /// Row of W giving e along the stance sole (x) \[m per feature unit\].
     pub zmp_error_x: [f64; 8],
-    /// Row of W giving e across the stance sole (y, left) [m per feature unit].
+    /// Row of W giving e across the stance sole (y, left) \[m per feature unit\].
     pub zmp_error_y: [f64; 8],
 }
 
@@ -372,13 +372,13 @@ pub struct FrameNames {
     pub torso: String,
 }
 
-/// The sole's contact rectangle [m].
+/// The sole's contact rectangle \[m\].
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SoleConfig {
-    /// Heel-to-toe length l (eq. 19) [m].
+    /// Heel-to-toe length l (eq. 19) \[m\].
     pub length_m: f64,
-    /// Width [m].
+    /// Width \[m\].
     pub width_m: f64,
 }
 
@@ -397,7 +397,7 @@ pub struct IkConfig {
     /// momentum does not become a yaw moment on the stance foot (default false).
     #[serde(default)]
     pub yaw_momentum: bool,
-    /// Damping of the least-squares solves (singularity robustness) [–].
+    /// Damping of the least-squares solves (singularity robustness) \[–\].
     pub damping: f64,
     /// Solver passes per tick (re-linearised Gauss-Newton iterations).
     pub iterations: u32,
@@ -428,11 +428,11 @@ pub enum IkSolver {
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct JointOverride {
-    /// Lower position limit [rad].
+    /// Lower position limit \[rad\].
     pub lower: Option<f64>,
-    /// Upper position limit [rad].
+    /// Upper position limit \[rad\].
     pub upper: Option<f64>,
-    /// Velocity limit [rad/s].
+    /// Velocity limit \[rad/s\].
     pub velocity: Option<f64>,
 }
 
@@ -518,9 +518,9 @@ pub struct ScenarioFile {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EndConfig {
-    /// Keep running this long after the walk returns to Idle after its last command [s].
+    /// Keep running this long after the walk returns to Idle after its last command \[s\].
     pub idle_s: f64,
-    /// Hard limit on the run [s].
+    /// Hard limit on the run \[s\].
     pub max_s: f64,
 }
 
@@ -528,24 +528,24 @@ pub struct EndConfig {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ScriptEntry {
-    /// Send at this generator time [s] …
+    /// Send at this generator time \[s\] …
     pub at_s: Option<f64>,
     /// … or at the first tick of this step (1 = first step).
     pub at_step: Option<u32>,
     pub start: Option<bool>,
     pub stop: Option<bool>,
-    /// Heading change for the next step [deg], positive = left.
+    /// Heading change for the next step \[deg\], positive = left.
     pub steer_deg: Option<f64>,
-    /// Stride [m].
+    /// Stride \[m\].
     pub stride_m: Option<f64>,
-    /// Feet distance [m].
+    /// Feet distance \[m\].
     pub feet_distance_m: Option<f64>,
 }
 
 /// When a scripted command is sent.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Trigger {
-    /// At the first tick with t ≥ this time [s], as a tick number.
+    /// At the first tick with t ≥ this time \[s\], as a tick number.
     Tick(u64),
     /// At the first tick of this step.
     Step(u32),
@@ -624,9 +624,9 @@ pub struct Scenario {
     pub description: String,
     pub stack: Stack,
     pub script: Vec<ScriptCommand>,
-    /// Idle time after the last command before the run ends [ticks].
+    /// Idle time after the last command before the run ends \[ticks\].
     pub end_idle_ticks: u64,
-    /// Hard limit [ticks].
+    /// Hard limit \[ticks\].
     pub max_ticks: u64,
 }
 

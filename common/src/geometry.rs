@@ -4,17 +4,17 @@ use nalgebra::{UnitQuaternion, Vector2};
 
 use crate::msgs::{FootPose, SagittalState, Support};
 
-/// Unit vector along heading `psi` [rad]: the path frame's x axis.
+/// Unit vector along heading `psi` \[rad\]: the path frame's x axis.
 pub fn tangent(psi: f64) -> Vector2<f64> {
     Vector2::new(psi.cos(), psi.sin())
 }
 
-/// Left normal of heading `psi` [rad]: the path frame's y axis (the lateral direction).
+/// Left normal of heading `psi` \[rad\]: the path frame's y axis (the lateral direction).
 pub fn left_normal(psi: f64) -> Vector2<f64> {
     Vector2::new(-psi.sin(), psi.cos())
 }
 
-/// Rotate `v` by `angle` [rad] counter-clockwise.
+/// Rotate `v` by `angle` \[rad\] counter-clockwise.
 pub fn rotate(v: Vector2<f64>, angle: f64) -> Vector2<f64> {
     let (s, c) = angle.sin_cos();
     Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y)
@@ -25,13 +25,13 @@ pub fn to_heading_frame(v: Vector2<f64>, psi: f64) -> Vector2<f64> {
     rotate(v, -psi)
 }
 
-/// Wrap an angle to (−π, π] [rad].
+/// Wrap an angle to (−π, π\] \[rad\].
 pub fn wrap_angle(a: f64) -> f64 {
     let w = a.rem_euclid(std::f64::consts::TAU);
     if w > std::f64::consts::PI { w - std::f64::consts::TAU } else { w }
 }
 
-/// Quaternion `[x, y, z, w]` of a rotation by `yaw` [rad] about z.
+/// Quaternion `[x, y, z, w]` of a rotation by `yaw` \[rad\] about z.
 pub fn yaw_quaternion(yaw: f64) -> [f64; 4] {
     let (s, c) = (0.5 * yaw).sin_cos();
     [0.0, 0.0, s, c]
@@ -42,14 +42,14 @@ pub fn quat_xyzw(q: &UnitQuaternion<f64>) -> [f64; 4] {
     [q.i, q.j, q.k, q.w]
 }
 
-/// A convex polygon on the ground, vertices counter-clockwise, world xy [m].
+/// A convex polygon on the ground, vertices counter-clockwise, world xy \[m\].
 #[derive(Clone, Debug, PartialEq)]
 pub struct Polygon {
     pub vertices: Vec<Vector2<f64>>,
 }
 
 impl Polygon {
-    /// Signed margin of `p` [m]: inside, its distance to the nearest edge (> 0); outside, minus
+    /// Signed margin of `p` \[m\]: inside, its distance to the nearest edge (> 0); outside, minus
     /// its largest distance beyond an edge's line (< 0; the Euclidean distance to the polygon
     /// wherever the nearest boundary point is on an edge, less than it near a corner).
     pub fn margin(&self, p: Vector2<f64>) -> f64 {
@@ -100,8 +100,8 @@ impl Polygon {
     }
 }
 
-/// The sole's contact rectangle of length `length` and width `width` [m] at `pose`, corners
-/// counter-clockwise from the rear right, world xy [m].
+/// The sole's contact rectangle of length `length` and width `width` \[m\] at `pose`, corners
+/// counter-clockwise from the rear right, world xy \[m\].
 pub fn sole_corners(pose: &FootPose, length: f64, width: f64) -> [Vector2<f64>; 4] {
     let c = Vector2::new(pose.x, pose.y);
     let (hl, hw) = (0.5 * length, 0.5 * width);
@@ -109,8 +109,8 @@ pub fn sole_corners(pose: &FootPose, length: f64, width: f64) -> [Vector2<f64>; 
         .map(|(x, y)| c + rotate(Vector2::new(x, y), pose.yaw))
 }
 
-/// The support polygon of a tick with soles of `length` × `width` [m]: the stance sole in
-/// single support, the convex hull of both soles in double support, world xy [m].
+/// The support polygon of a tick with soles of `length` × `width` \[m\]: the stance sole in
+/// single support, the convex hull of both soles in double support, world xy \[m\].
 pub fn support_polygon(s: &SagittalState, length: f64, width: f64) -> Polygon {
     match s.support {
         Support::Single(side) => {
@@ -129,7 +129,7 @@ pub fn support_polygon(s: &SagittalState, length: f64, width: f64) -> Polygon {
 }
 
 /// Minimum-jerk blend s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ and its first two derivatives in τ; zero
-/// velocity and acceleration at τ = 0 and τ = 1. τ is clamped to [0, 1].
+/// velocity and acceleration at τ = 0 and τ = 1. τ is clamped to \[0, 1\].
 pub fn min_jerk(tau: f64) -> (f64, f64, f64) {
     let t = tau.clamp(0.0, 1.0);
     let t2 = t * t;

@@ -23,9 +23,9 @@ pub struct Header {
     pub robot: String,
     /// Generator tick number, 0 at start-up, +1 per tick.
     pub tick: u64,
-    /// Generator time t = tick · dt [s]: computed from the integer tick, never accumulated.
+    /// Generator time t = tick · dt \[s\]: computed from the integer tick, never accumulated.
     pub t: f64,
-    /// Wall-clock time the tick was issued by its clock [ns since the UNIX epoch], carried
+    /// Wall-clock time the tick was issued by its clock \[ns since the UNIX epoch\], carried
     /// unchanged down the chain so each hop can measure its latency; 0 in offline runs.
     pub origin_ns: u64,
 }
@@ -44,7 +44,7 @@ impl Clone for Header {
 }
 
 impl Header {
-    /// The stamp of tick `tick` of `robot` at period `dt` [s], issued at `origin_ns`.
+    /// The stamp of tick `tick` of `robot` at period `dt` \[s\], issued at `origin_ns`.
     pub fn new(robot: &str, tick: u64, dt: f64, origin_ns: u64) -> Self {
         Self { robot: robot.to_owned(), tick, t: tick as f64 * dt, origin_ns }
     }
@@ -134,7 +134,7 @@ impl Support {
     }
 }
 
-/// Pose of a sole frame on flat ground: position [m] and yaw [rad] (roll = pitch = 0).
+/// Pose of a sole frame on flat ground: position \[m\] and yaw \[rad\] (roll = pitch = 0).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct FootPose {
@@ -144,7 +144,7 @@ pub struct FootPose {
     pub yaw: f64,
 }
 
-/// A rigid transform: translation [m] and unit quaternion `[x, y, z, w]`.
+/// A rigid transform: translation \[m\] and unit quaternion `[x, y, z, w]`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct Pose {
@@ -167,41 +167,41 @@ pub struct SagittalState {
     /// Number of the step in progress, 1 for the first; 0 before the first step.
     pub step: u32,
     pub support: Support,
-    /// Phase variable α_sag: tilt of the virtual leg, stance ankle → CoM (eq. 15) [rad].
+    /// Phase variable α_sag: tilt of the virtual leg, stance ankle → CoM (eq. 15) \[rad\].
     pub alpha_sag: f64,
-    /// α_sag at the start of the current step (the sensed tilt, §6.1) [rad].
+    /// α_sag at the start of the current step (the sensed tilt, §6.1) \[rad\].
     pub alpha_sag_min: f64,
-    /// α_sag at the planned impact ending the current step [rad].
+    /// α_sag at the planned impact ending the current step \[rad\].
     pub alpha_sag_max: f64,
     /// Ticks elapsed in the current support phase, 1 ..= `phase_ticks` (0 while idle).
     pub phase_tick: u32,
-    /// Length of the current support phase [ticks].
+    /// Length of the current support phase \[ticks\].
     pub phase_ticks: u32,
-    /// Heading ψ of the path frame (x axis along the direction of walking) [rad].
+    /// Heading ψ of the path frame (x axis along the direction of walking) \[rad\].
     pub heading: f64,
-    /// dψ/dt [rad/s].
+    /// dψ/dt \[rad/s\].
     pub heading_rate: f64,
-    /// Yaw of the waist reference [rad]: the heading, with each steering step's turn spread
+    /// Yaw of the waist reference \[rad\]: the heading, with each steering step's turn spread
     /// over that step and the next, so that the upper body's yaw acceleration (which the
     /// stance foot's friction must react) stays low; it ends on the heading.
     pub waist_yaw: f64,
-    /// Its rate [rad/s].
+    /// Its rate \[rad/s\].
     pub waist_yaw_rate: f64,
     /// CoM of the sagittal template (the compass walker, sec. 3): on the path midway between
     /// the feet, moving at the commanded speed; α_sag is its tilt over the stance ankle, and
     /// its progress along the stance sole is the sagittal part of the ZMP reference. World
-    /// xy [m]. The CoM of the reference is the preview controller's, which equals this one
+    /// xy \[m\]. The CoM of the reference is the preview controller's, which equals this one
     /// along the path in steady straight walking.
     pub com_sag: [f64; 2],
-    /// Its velocity, world xy [m/s].
+    /// Its velocity, world xy \[m/s\].
     pub com_sag_vel: [f64; 2],
-    /// Its acceleration, world xy [m/s²]; its component along the heading obeys eq. 19.
+    /// Its acceleration, world xy \[m/s²\]; its component along the heading obeys eq. 19.
     pub com_sag_acc: [f64; 2],
-    /// CoM height above the world ground plane, held constant (DESIGN §3) [m].
+    /// CoM height above the world ground plane, held constant (DESIGN §3) \[m\].
     pub com_z: f64,
     pub lfoot: FootPose,
     pub rfoot: FootPose,
-    /// Commanded stride [m] and feet distance [m] (what the next steps aim for).
+    /// Commanded stride \[m\] and feet distance \[m\] (what the next steps aim for).
     pub stride_cmd: f64,
     pub feet_distance_cmd: f64,
 }
@@ -236,28 +236,28 @@ impl Default for SagittalState {
 }
 
 /// One piece of the ZMP reference: it moves linearly, in the world's ground plane, from
-/// `start` to `end` over `ticks` samples — sample j ∈ [0, ticks) is
+/// `start` to `end` over `ticks` samples — sample j ∈ \[0, ticks) is
 /// `start + (end − start)·(j + 1)/ticks`, so the last one is `end` and `start` is where the
 /// piece begins (the previous piece's end, when they join). A constant piece has
 /// `start == end`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct ZmpSegment {
-    /// ZMP reference where the piece begins, world xy [m].
+    /// ZMP reference where the piece begins, world xy \[m\].
     pub start: [f64; 2],
-    /// ZMP reference of its last sample, world xy [m].
+    /// ZMP reference of its last sample, world xy \[m\].
     pub end: [f64; 2],
-    /// Duration [ticks], ≥ 1.
+    /// Duration \[ticks\], ≥ 1.
     pub ticks: u32,
 }
 
 impl ZmpSegment {
-    /// A piece holding `p` [m] for `ticks` samples.
+    /// A piece holding `p` \[m\] for `ticks` samples.
     pub fn hold(p: [f64; 2], ticks: u32) -> Self {
         ZmpSegment { start: p, end: p, ticks }
     }
 
-    /// Sample `j` ∈ [0, ticks) of the piece [m].
+    /// Sample `j` ∈ \[0, ticks) of the piece \[m\].
     pub fn sample(&self, j: u32) -> [f64; 2] {
         let s = f64::from(j + 1) / f64::from(self.ticks);
         [
@@ -294,7 +294,7 @@ pub struct ZmpPlan {
     pub compensation: Vec<ZmpSegment>,
     /// Where the pieces put the feet: the landing of every step they cover, in order, the
     /// current step's first (its planned swing goal), then the predicted ones; empty while
-    /// standing. World frame [m, rad].
+    /// standing. World frame \[m, rad\].
     pub footholds: Vec<Foothold>,
 }
 
@@ -327,12 +327,12 @@ pub struct PreviewWindow {
     /// The predicted whole-body ZMP error over the same samples (`ZmpPlan::compensation`):
     /// pieces summing to `horizon` samples, or empty (no compensation).
     pub compensation: Vec<ZmpSegment>,
-    /// N, the preview horizon [samples].
+    /// N, the preview horizon \[samples\].
     pub horizon: u32,
 }
 
 impl PreviewWindow {
-    /// The window as N samples, world xy [m].
+    /// The window as N samples, world xy \[m\].
     pub fn samples(&self) -> Vec<[f64; 2]> {
         self.segments.iter().flat_map(|s| (0..s.ticks).map(|j| s.sample(j))).collect()
     }
@@ -344,7 +344,7 @@ impl PreviewWindow {
 pub struct LateralInput {
     pub header: Header,
     pub sagittal: SagittalState,
-    /// Lateral phase α_lat ∈ (0, 1]: progress of the support phase, driven by α_sag (sec. 5).
+    /// Lateral phase α_lat ∈ (0, 1\]: progress of the support phase, driven by α_sag (sec. 5).
     pub alpha_lat: f64,
     pub window: PreviewWindow,
     pub plan_version: u64,
@@ -372,21 +372,21 @@ impl LateralInput {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct CartTableState {
-    /// CoM position [m].
+    /// CoM position \[m\].
     pub com: [f64; 2],
-    /// CoM velocity [m/s].
+    /// CoM velocity \[m/s\].
     pub com_vel: [f64; 2],
-    /// CoM acceleration [m/s²].
+    /// CoM acceleration \[m/s²\].
     pub com_acc: [f64; 2],
-    /// ZMP of the cart-table model, C·x (eq. 10) [m].
+    /// ZMP of the cart-table model, C·x (eq. 10) \[m\].
     pub zmp: [f64; 2],
-    /// The reference it tracks, Y_ref[0] [m].
+    /// The reference it tracks, Y_ref\[0\] \[m\].
     pub zmp_ref: [f64; 2],
-    /// Jerk input u = u_fb + u_ff (eq. 12) [m/s³].
+    /// Jerk input u = u_fb + u_ff (eq. 12) \[m/s³\].
     pub jerk: [f64; 2],
-    /// Feedback part K_fb·x [m/s³].
+    /// Feedback part K_fb·x \[m/s³\].
     pub jerk_fb: [f64; 2],
-    /// Preview part K_ff·Y_ref [m/s³].
+    /// Preview part K_ff·Y_ref \[m/s³\].
     pub jerk_ff: [f64; 2],
 }
 
@@ -404,9 +404,9 @@ pub struct CartesianRef {
     /// The second stage: the CoM offset that cancels the predicted whole-body ZMP error of the
     /// swing motion (its `zmp` tracks minus that error); zero without a multibody model.
     pub compensation: CartTableState,
-    /// CoM position, world [m]: the pattern plus the compensation's offset.
+    /// CoM position, world \[m\]: the pattern plus the compensation's offset.
     pub com: [f64; 3],
-    /// CoM velocity, world [m/s].
+    /// CoM velocity, world \[m/s\].
     pub com_vel: [f64; 3],
     /// Left sole pose in world.
     pub t_world_lsole: Pose,
@@ -441,9 +441,9 @@ pub struct JointState {
     pub header: Header,
     /// Floating-base pose in world.
     pub base: Pose,
-    /// Joint positions in the order of `RobotInfo::joint_names` [rad].
+    /// Joint positions in the order of `RobotInfo::joint_names` \[rad\].
     pub q: Vec<f64>,
-    /// Joint velocities of this tick's solution [rad/s].
+    /// Joint velocities of this tick's solution \[rad/s\].
     pub q_vel: Vec<f64>,
     /// Task-error norms after the update, per level (m or rad, see `TaskErrors`).
     pub errors: TaskErrors,
@@ -455,7 +455,7 @@ pub struct JointState {
     pub status: IkStatus,
     /// Solver iterations this tick (active-set steps or QP iterations, over all passes).
     pub solver_iterations: u32,
-    /// Wall time of the solve [µs] (not reproducible between runs).
+    /// Wall time of the solve \[µs\] (not reproducible between runs).
     pub solve_time_us: f64,
 }
 
@@ -463,17 +463,17 @@ pub struct JointState {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct TaskErrors {
-    /// Level 1: both soles, max of position error [m].
+    /// Level 1: both soles, max of position error \[m\].
     pub feet_position: f64,
-    /// Level 1: both soles, max of orientation error [rad].
+    /// Level 1: both soles, max of orientation error \[rad\].
     pub feet_orientation: f64,
-    /// Level 2: CoM position error [m].
+    /// Level 2: CoM position error \[m\].
     pub com: f64,
-    /// Level 2: waist orientation error [rad].
+    /// Level 2: waist orientation error \[rad\].
     pub waist: f64,
-    /// Level 3: torso roll error [rad].
+    /// Level 3: torso roll error \[rad\].
     pub torso: f64,
-    /// Level 4: posture error, Euclidean norm over the joints [rad].
+    /// Level 4: posture error, Euclidean norm over the joints \[rad\].
     pub posture: f64,
 }
 
@@ -496,7 +496,7 @@ pub enum IkStatus {
 pub struct RobotInfo {
     pub robot: String,
     pub joint_names: Vec<String>,
-    /// Generator tick period [s].
+    /// Generator tick period \[s\].
     pub dt: f64,
 }
 
@@ -550,15 +550,15 @@ impl CommandIds {
 pub enum CommandKind {
     Start,
     Stop,
-    /// Incremental heading change φ for the next step [rad], positive = left turn.
+    /// Incremental heading change φ for the next step \[rad\], positive = left turn.
     Steer {
         phi: f64,
     },
-    /// Stride: same-foot travel per step in steady walking [m] (sets α_sag^max).
+    /// Stride: same-foot travel per step in steady walking \[m\] (sets α_sag^max).
     Stride {
         stride: f64,
     },
-    /// Lateral distance between the sole centres [m].
+    /// Lateral distance between the sole centres \[m\].
     FeetDistance {
         distance: f64,
     },
@@ -625,19 +625,19 @@ pub struct SimState {
     pub header: Header,
     /// Floating-base pose, measured.
     pub base: Pose,
-    /// Base twist: linear velocity of the base origin [m/s], then angular velocity [rad/s],
+    /// Base twist: linear velocity of the base origin \[m/s\], then angular velocity \[rad/s\],
     /// world axes.
     pub base_twist: [f64; 6],
-    /// Joint positions [rad], velocities [rad/s] and applied torques [N·m].
+    /// Joint positions \[rad\], velocities \[rad/s\] and applied torques \[N·m\].
     pub q: Vec<f64>,
     pub q_vel: Vec<f64>,
     pub torque: Vec<f64>,
-    /// Whole-body CoM [m] and its velocity [m/s].
+    /// Whole-body CoM \[m\] and its velocity \[m/s\].
     pub com: [f64; 3],
     pub com_vel: [f64; 3],
     /// Left, then right foot.
     pub feet: [FootContact; 2],
-    /// Centre of pressure of all floor contacts on the ground, world xy [m]; `None` when the
+    /// Centre of pressure of all floor contacts on the ground, world xy \[m\]; `None` when the
     /// robot is (nearly) unloaded.
     pub cop: Option<[f64; 2]>,
     /// `None` while upright; once fallen, why (sticky until the simulation is reset).
@@ -650,11 +650,11 @@ pub struct SimState {
 pub struct FootContact {
     /// Pose of the sole frame.
     pub sole: Pose,
-    /// Total force of the floor on the foot [N], world axes.
+    /// Total force of the floor on the foot \[N\], world axes.
     pub force: [f64; 3],
-    /// Total moment of the floor on the foot about the sole frame origin [N·m], world axes.
+    /// Total moment of the floor on the foot about the sole frame origin \[N·m\], world axes.
     pub torque: [f64; 3],
-    /// The foot's centre of pressure on the ground, world xy [m]; `None` when it carries
+    /// The foot's centre of pressure on the ground, world xy \[m\]; `None` when it carries
     /// less than the configured share of the weight.
     pub cop: Option<[f64; 2]>,
 }
@@ -665,7 +665,7 @@ pub struct FootContact {
 pub struct ServiceStatus {
     pub header: Header,
     pub service: String,
-    /// Measured input rate over the last report period [Hz].
+    /// Measured input rate over the last report period \[Hz\].
     pub rate_hz: f64,
     pub last_tick: u64,
     /// Tick-continuity counters on this service's input since start-up.
@@ -675,7 +675,7 @@ pub struct ServiceStatus {
     /// Ticks issued later than one period after their deadline (tick sources only).
     pub late: u64,
     /// Latency from the tick's clock publication to this service's output, median and p99
-    /// over the last report period [µs]; NaN until measured.
+    /// over the last report period \[µs\]; NaN until measured.
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
     /// `None` when healthy, else why the service is degraded (e.g. a peer was lost).

@@ -24,11 +24,11 @@ use crate::msgs::{
 /// Version of the message schemas. Bump on any change of any body layout.
 pub const SCHEMA_VERSION: u16 = 3;
 
-/// Largest payload `decode` accepts [bytes]: a length field beyond this is malformed input,
+/// Largest payload `decode` accepts \[bytes\]: a length field beyond this is malformed input,
 /// not an allocation request.
 pub const MAX_PAYLOAD: u64 = 1 << 22;
 
-/// Length of the prefix before the body [bytes].
+/// Length of the prefix before the body \[bytes\].
 pub const PREFIX_LEN: usize = 4;
 
 /// A message type that travels on a key expression.

@@ -51,7 +51,7 @@ fn last(t: &Table, name: &str) -> f64 {
     *t.floats(name).last().unwrap_or_else(|| panic!("{name}: no rows"))
 }
 
-/// Horizontal CoM error [m] and heading error [deg] of the measured state at the end of the
+/// Horizontal CoM error \[m\] and heading error \[deg\] of the measured state at the end of the
 /// walk against the reference of the same tick, read from the recorded files (an independent
 /// route from the verdict the launcher prints).
 fn final_errors(dir: &Path) -> (f64, f64) {

@@ -24,11 +24,11 @@ pub const REF_RSOLE_FRAME: &str = "reference/r_sole";
 
 /// How many landed footprints the scene keeps, the latest.
 const MAX_FOOTPRINTS: usize = 256;
-/// A grounded foot this close to that foot's last footprint is still on it [m, rad].
+/// A grounded foot this close to that foot's last footprint is still on it \[m, rad\].
 const SAME_FOOTPRINT: f64 = 1e-4;
-/// Diameter of the spheres marking points (CoM, ZMPs, CoP) [m].
+/// Diameter of the spheres marking points (CoM, ZMPs, CoP) \[m\].
 const MARKER: f64 = 0.03;
-/// Width of the drawn lines [m].
+/// Width of the drawn lines \[m\].
 const LINE: f64 = 0.005;
 
 const LANDED: [f64; 4] = [0.1, 0.4, 0.9, 1.0];
@@ -43,14 +43,14 @@ const COM_MEASURED: [f64; 4] = [0.5, 0.2, 0.9, 1.0];
 
 /// The gait's scene, with the footprints the walk has left so far.
 pub struct GaitScene {
-    /// Sole length and width [m].
+    /// Sole length and width \[m\].
     sole_length: f64,
     sole_width: f64,
     landed: VecDeque<(Side, FootPose)>,
 }
 
 impl GaitScene {
-    /// The scene of a robot whose soles are `sole_length` × `sole_width` [m].
+    /// The scene of a robot whose soles are `sole_length` × `sole_width` \[m\].
     pub fn new(sole_length: f64, sole_width: f64) -> Self {
         GaitScene { sole_length, sole_width, landed: VecDeque::new() }
     }
@@ -122,7 +122,7 @@ impl GaitScene {
         SceneUpdate { deletions: Vec::new(), entities }
     }
 
-    /// The sole rectangles at `poses`, as the segment pairs of a line list, world frame [m].
+    /// The sole rectangles at `poses`, as the segment pairs of a line list, world frame \[m\].
     fn outlines<'a>(&self, poses: impl Iterator<Item = &'a FootPose>) -> Vec<Point3> {
         let mut points = Vec::new();
         for p in poses {

@@ -28,16 +28,16 @@ pub use schema::{json_body, json_schema};
 
 use foxglove::messages::Timestamp;
 
-/// The log time of generator time 0: 2000-01-01T00:00:00Z [ns since the UNIX epoch].
+/// The log time of generator time 0: 2000-01-01T00:00:00Z \[ns since the UNIX epoch\].
 pub const LOG_TIME_BASE_NS: u64 = 946_684_800_000_000_000;
 
-/// Log time of generator time `t` [s]: [`LOG_TIME_BASE_NS`] + t [ns since the UNIX epoch]
+/// Log time of generator time `t` \[s\]: [`LOG_TIME_BASE_NS`] + t \[ns since the UNIX epoch\]
 /// (negative times clamp to the base).
 pub fn log_time_ns(t: f64) -> u64 {
     LOG_TIME_BASE_NS + (t.max(0.0) * 1e9).round() as u64
 }
 
-/// The Foxglove timestamp of `ns` [ns since the UNIX epoch].
+/// The Foxglove timestamp of `ns` \[ns since the UNIX epoch\].
 pub(crate) fn timestamp(ns: u64) -> Timestamp {
     Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
 }

@@ -20,7 +20,7 @@ pub const TOPIC_ROBOT: &str = "/scene/robot";
 pub const TOPIC_GAIT: &str = "/scene/gait";
 
 /// How often the robot's geometry is logged again (a viewer that connects late or seeks
-/// gets it within this) [ns].
+/// gets it within this) \[ns\].
 const ROBOT_PERIOD_NS: u64 = 1_000_000_000;
 
 /// One scene of one robot on the channels of a context.
@@ -32,9 +32,9 @@ pub struct Scene {
     robot: Channel<SceneUpdate>,
     gait_channel: Channel<SceneUpdate>,
     json: HashMap<String, Arc<RawChannel>>,
-    /// Log time of the last robot geometry sent [ns].
+    /// Log time of the last robot geometry sent \[ns\].
     robot_sent: Option<u64>,
-    /// Log time of the latest stamped message, for the unstamped ones [ns].
+    /// Log time of the latest stamped message, for the unstamped ones \[ns\].
     latest: u64,
 }
 

@@ -44,7 +44,7 @@ pub struct Calibration {
     pub multibody: MultibodyConfig,
     /// Single-support ticks fitted.
     pub samples: usize,
-    /// RMS of the error before and after subtracting the fit, stance frame (x, y) [m].
+    /// RMS of the error before and after subtracting the fit, stance frame (x, y) \[m\].
     pub rms_error: [f64; 2],
     pub rms_residual: [f64; 2],
 }

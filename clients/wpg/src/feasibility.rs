@@ -8,14 +8,14 @@ pub use wpg_common::geometry::{Polygon, sole_corners};
 use wpg_common::geometry::{rotate, support_polygon};
 use wpg_common::msgs::{CartesianRef, FootPose, Side, Support, WalkState};
 
-/// Margins of `p` [m] inside the sole at `pose`, in the sole's frame: (fore-aft, sideways), each
+/// Margins of `p` \[m\] inside the sole at `pose`, in the sole's frame: (fore-aft, sideways), each
 /// half the extent minus |offset|, negative beyond that edge.
 pub fn sole_margins(pose: &FootPose, length: f64, width: f64, p: Vector2<f64>) -> (f64, f64) {
     let q = rotate(p - Vector2::new(pose.x, pose.y), -pose.yaw);
     (0.5 * length - q.x.abs(), 0.5 * width - q.y.abs())
 }
 
-/// Sole dimensions [m].
+/// Sole dimensions \[m\].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sole {
     pub length: f64,
@@ -48,7 +48,7 @@ fn stance_pose(r: &CartesianRef, side: Side) -> FootPose {
     }
 }
 
-/// A point against a tick's support polygon [m]; positive inside.
+/// A point against a tick's support polygon \[m\]; positive inside.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Margins {
     /// Signed margin to the support polygon ([`Polygon::margin`]).
@@ -151,7 +151,7 @@ pub fn near_support_switch(references: &[CartesianRef], half_window: usize) -> V
     near
 }
 
-/// Half of the allowance around a support switch [s]: 30 ms in all.
+/// Half of the allowance around a support switch \[s\]: 30 ms in all.
 pub const SWITCH_HALF_WINDOW_S: f64 = 0.015;
 
 /// One tick of `zmp.csv`.
@@ -160,15 +160,15 @@ pub struct ZmpRow {
     pub class: StepClass,
     /// Within [`SWITCH_HALF_WINDOW_S`] of a support switch.
     pub near_switch: bool,
-    /// The reference's cart-table ZMP (the preview controller's C·x, eq. 10), world xy [m].
+    /// The reference's cart-table ZMP (the preview controller's C·x, eq. 10), world xy \[m\].
     pub cart_table: Vector2<f64>,
     pub cart_table_margins: Margins,
-    /// The whole-body ZMP of the IK's joint motion (centroidal momentum rate), world xy [m];
+    /// The whole-body ZMP of the IK's joint motion (centroidal momentum rate), world xy \[m\];
     /// `None` without the IK, or where the ground would have to pull.
     pub whole_body: Option<Vector2<f64>>,
     pub whole_body_margins: Option<Margins>,
-    /// What the ground must supply besides: the free yaw moment about the ZMP [N·m] and the
-    /// friction ratio |F_xy| / F_z [-] (NaN without the IK).
+    /// What the ground must supply besides: the free yaw moment about the ZMP \[N·m\] and the
+    /// friction ratio |F_xy| / F_z \[-\] (NaN without the IK).
     pub yaw_moment: f64,
     pub friction_ratio: f64,
 }
@@ -177,11 +177,11 @@ pub struct ZmpRow {
 /// momentum rate).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GroundReaction {
-    /// Whole-body ZMP, world xy [m]; `None` where the ground would have to pull.
+    /// Whole-body ZMP, world xy \[m\]; `None` where the ground would have to pull.
     pub zmp: Option<Vector2<f64>>,
-    /// Free moment about the vertical through the ZMP, τ_z = L̇_G,z − ((p − c) × F)_z [N·m].
+    /// Free moment about the vertical through the ZMP, τ_z = L̇_G,z − ((p − c) × F)_z \[N·m\].
     pub yaw_moment: f64,
-    /// |F_xy| / F_z with F = Ṗ − m g⃗ [-]: the least friction coefficient that holds it.
+    /// |F_xy| / F_z with F = Ṗ − m g⃗ \[-\]: the least friction coefficient that holds it.
     pub friction_ratio: f64,
 }
 
@@ -202,8 +202,8 @@ impl GroundReaction {
     }
 }
 
-/// Header of `zmp.csv`, one row per tick: the commanded stride [m], the cart-table and
-/// whole-body ZMP against the support polygon, margins positive inside [m] (fore-aft/sideways:
+/// Header of `zmp.csv`, one row per tick: the commanded stride \[m\], the cart-table and
+/// whole-body ZMP against the support polygon, margins positive inside \[m\] (fore-aft/sideways:
 /// to the stance sole's edges, empty in double support; whole-body columns empty without the
 /// IK).
 pub const ZMP_HEADER: &str = "tick,t,state,step,stride,support,class,near_switch,zmp_ref_x,zmp_ref_y,cart_zmp_x,cart_zmp_y,cart_margin,cart_fore_aft,cart_sideways,wb_zmp_x,wb_zmp_y,wb_margin,wb_fore_aft,wb_sideways,wb_yaw_moment,wb_friction";
@@ -276,7 +276,7 @@ pub fn write_zmp_row(
     )
 }
 
-/// Worst margins [m] of one step class.
+/// Worst margins \[m\] of one step class.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ClassSummary {
     pub class: StepClass,
@@ -288,7 +288,7 @@ pub struct ClassSummary {
     pub cart_table_sideways: f64,
     pub whole_body: Option<f64>,
     pub whole_body_all: Option<f64>,
-    /// Largest free yaw moment [N·m] and friction ratio [-] the motion asks of the ground.
+    /// Largest free yaw moment \[N·m\] and friction ratio \[-\] the motion asks of the ground.
     pub yaw_moment: f64,
     pub friction_ratio: f64,
 }

@@ -19,7 +19,7 @@ use wpg_node::{LastValueCache, PeerWatch};
 use crate::acl::TickSource;
 use crate::compose::{Compose, Restart};
 
-/// How long a dependency may take to announce itself [s] (model loading, the N = 2000 KKT).
+/// How long a dependency may take to announce itself \[s\] (model loading, the N = 2000 KKT).
 const DEPENDENCY_TIMEOUT: Duration = Duration::from_secs(60);
 /// Grace period between SIGTERM and SIGKILL when stopping a service.
 const STOP_GRACE: Duration = Duration::from_secs(5);

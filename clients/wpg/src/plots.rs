@@ -81,7 +81,7 @@ fn sole_polygon(x: f64, y: f64, yaw: f64, length: f64, width: f64) -> Vec<(f64, 
         .collect()
 }
 
-/// A named, coloured path in the ground plane (x [m], y [m]).
+/// A named, coloured path in the ground plane (x \[m\], y \[m\]).
 type GroundPath<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
 
 /// Footprints and CoM path in the ground plane, equal axis scales (Fig. 9-10).
@@ -176,7 +176,7 @@ fn ground_plot(
     root.present().map_err(err)
 }
 
-/// A named, coloured series of (t [s], value) points.
+/// A named, coloured series of (t \[s\], value) points.
 type Series<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
 
 /// Several named time series on one chart.

@@ -83,8 +83,8 @@ pub fn joints_header(names: &[String]) -> String {
     format!("tick,t,x,y,z,qx,qy,qz,qw,{},{JOINTS_ERROR_COLUMNS}", names.join(","))
 }
 
-/// One `joints.csv` row. `err_feet` is the larger of the soles' position error [m] and
-/// orientation error [rad].
+/// One `joints.csv` row. `err_feet` is the larger of the soles' position error \[m\] and
+/// orientation error \[rad\].
 pub fn write_joints_row(w: &mut impl Write, j: &JointState) -> io::Result<()> {
     write!(w, "{},{}", j.header.tick, j.header.t)?;
     for v in j.base.position.iter().chain(j.base.orientation.iter()).chain(j.q.iter()) {

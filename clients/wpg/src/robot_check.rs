@@ -29,9 +29,9 @@ const CLOSE_NAMES: usize = 4;
 #[derive(Clone, Debug, PartialEq)]
 pub struct NearLimit {
     pub joint: String,
-    /// Distance to the limit at the closest approach [rad or m].
+    /// Distance to the limit at the closest approach \[rad or m\].
     pub distance: f64,
-    /// The joint's position then and the limit it approached [rad or m].
+    /// The joint's position then and the limit it approached \[rad or m\].
     pub value: f64,
     pub limit: f64,
 }
@@ -41,7 +41,7 @@ pub struct NearLimit {
 pub struct WalkCheck {
     pub ticks: usize,
     pub landings: usize,
-    /// Worst sole position [m] and orientation [rad] errors and CoM error [m] over the walk.
+    /// Worst sole position \[m\] and orientation \[rad\] errors and CoM error \[m\] over the walk.
     pub feet_position: f64,
     pub feet_orientation: f64,
     pub com: f64,
@@ -117,7 +117,7 @@ fn naming_problems(config: &RobotConfig, urdf: &urdf_rs::Robot) -> Vec<String> {
 }
 
 /// Load the robot config at `config_path` against its URDF and measure it, walking
-/// `scenario_path`'s commands through the IK; joints closer than `margin` [rad or m] to a
+/// `scenario_path`'s commands through the IK; joints closer than `margin` \[rad or m\] to a
 /// limit are reported. An error lists the config's problems.
 pub fn check(config_path: &Path, scenario_path: &Path, margin: f64) -> Result<CheckReport> {
     let config: RobotConfig = load(config_path)?;

@@ -34,18 +34,18 @@ use wpg_wbik::WholeBodyIk;
 /// (hip pitch axis above the sole): 0.06 bends humanoid28's knees by about 0.7 rad.
 pub const DEFAULT_COM_DROP: f64 = 0.06;
 
-/// Seed bend θ of the hip / knee / ankle pitch joints before the IK lowers the CoM [rad]:
+/// Seed bend θ of the hip / knee / ankle pitch joints before the IK lowers the CoM \[rad\]:
 /// enough to leave the straight leg's singularity.
 const SEED_BEND: f64 = 0.2;
 
 /// Joints outside the legs start this far inside a limit that excludes 0 or is closer to it
-/// [rad or m].
+/// \[rad or m\].
 const SEED_LIMIT_MARGIN: f64 = 0.1;
 
 /// A joint axis counts as a pitch axis when its direction is within this of ±y (cosine).
 const PITCH_AXIS_COS: f64 = 0.99;
 
-/// Tick period of the IK's home solve [s].
+/// Tick period of the IK's home solve \[s\].
 const SOLVE_DT: f64 = 0.01;
 
 /// Ticks over which the CoM target moves from the seed to the chosen point.
@@ -54,8 +54,8 @@ const SOLVE_RAMP_TICKS: usize = 200;
 /// Largest number of ticks of the home solve.
 const SOLVE_MAX_TICKS: usize = 3000;
 
-/// The home solve has converged when the CoM is this close to its target [m] and the feet
-/// to theirs [m, rad].
+/// The home solve has converged when the CoM is this close to its target \[m\] and the feet
+/// to theirs \[m, rad\].
 const SOLVE_TOLERANCE: f64 = 1e-10;
 
 /// The IK settings `init` proposes: those of the shipped robots (config/robots/*.toml).
@@ -79,17 +79,17 @@ pub struct InitOptions {
     /// Robot name (default: the URDF's, with characters other than letters, digits, `_`
     /// and `-` replaced by `_`).
     pub name: Option<String>,
-    /// CoM height above the soles at home [m] (default: see [`DEFAULT_COM_DROP`]).
+    /// CoM height above the soles at home \[m\] (default: see [`DEFAULT_COM_DROP`]).
     pub com_height: Option<f64>,
 }
 
-/// The foot's collision geometry below the ankle, in the sole frame [m].
+/// The foot's collision geometry below the ankle, in the sole frame \[m\].
 #[derive(Clone, Debug, PartialEq)]
 pub struct Footprint {
-    /// Bounding box along the sole's x (heel → toe) and y (right → left) [m].
+    /// Bounding box along the sole's x (heel → toe) and y (right → left) \[m\].
     pub x: [f64; 2],
     pub y: [f64; 2],
-    /// Lowest point, above the sole frame (≤ 0 when the sole frame is on the bottom) [m].
+    /// Lowest point, above the sole frame (≤ 0 when the sole frame is on the bottom) \[m\].
     pub z_min: f64,
     /// What was measured: `link: box` / `link: mesh file`.
     pub sources: Vec<String>,
@@ -108,11 +108,11 @@ pub struct Proposal {
     /// The left foot's footprint (the right one is checked to be its mirror image).
     pub footprint: Footprint,
     pub legs: [Leg; 2],
-    /// Hip pitch axis above the sole at the zero posture, mean of both legs [m].
+    /// Hip pitch axis above the sole at the zero posture, mean of both legs \[m\].
     pub leg_length: f64,
-    /// CoM above the soles with straight legs [m].
+    /// CoM above the soles with straight legs \[m\].
     pub straight_com_height: f64,
-    /// The chosen CoM height above the soles [m].
+    /// The chosen CoM height above the soles \[m\].
     pub com_height: f64,
     /// The model at the proposed home.
     pub geometry: GaitGeometry,
@@ -279,7 +279,7 @@ impl<'a> Tree<'a> {
     }
 }
 
-/// The lowest link named `*sole*` on each side of the base: [left, right].
+/// The lowest link named `*sole*` on each side of the base: \[left, right\].
 fn find_soles(tree: &Tree) -> Result<[usize; 2]> {
     let candidates: Vec<usize> = (0..tree.urdf.links.len())
         .filter(|&l| tree.name(l).to_lowercase().contains("sole"))
@@ -391,7 +391,7 @@ fn relative_path(target: &Path, base: &Path) -> PathBuf {
     rel
 }
 
-/// The vertices of an STL mesh [m, mesh frame].
+/// The vertices of an STL mesh \[m, mesh frame\].
 fn stl_vertices(path: &Path) -> Result<Vec<Point3<f64>>> {
     let mut file = std::io::BufReader::new(
         std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?,
@@ -471,13 +471,13 @@ fn footprint(
 }
 
 impl Footprint {
-    /// The largest rectangle centred on the sole frame inside the footprint: [length, width].
+    /// The largest rectangle centred on the sole frame inside the footprint: \[length, width\].
     fn centred_rectangle(&self) -> [f64; 2] {
         [2.0 * (-self.x[0]).min(self.x[1]), 2.0 * (-self.y[0]).min(self.y[1])]
     }
 }
 
-/// The point of [lower, upper] closest to 0 that is `SEED_LIMIT_MARGIN` inside (the middle
+/// The point of \[lower, upper\] closest to 0 that is `SEED_LIMIT_MARGIN` inside (the middle
 /// of a narrower range).
 fn seed_inside(lower: f64, upper: f64) -> f64 {
     if upper - lower <= 2.0 * SEED_LIMIT_MARGIN {
@@ -662,7 +662,7 @@ pub fn propose(urdf_path: &Path, urdf_key: &Path, options: &InitOptions) -> Resu
 }
 
 /// The ankles' midpoint at home, gait world frame (the soles are level at home, so an ankle's
-/// offset in its sole frame is one in world, turned by the sole's yaw) [m].
+/// offset in its sole frame is one in world, turned by the sole's yaw) \[m\].
 pub fn ankles_midpoint(g: &GaitGeometry) -> [f64; 2] {
     let ankle = |sole: &wpg_common::msgs::FootPose, a: &[f64; 3]| {
         let (s, c) = sole.yaw.sin_cos();
@@ -723,7 +723,7 @@ fn solve_home(model: &RobotModel, ik: &IkConfig, com_height: f64) -> Result<(Vec
     )
 }
 
-/// Width of the comment lines of [`Proposal::to_toml`] [characters].
+/// Width of the comment lines of [`Proposal::to_toml`] \[characters\].
 const COMMENT_WIDTH: usize = 92;
 
 /// `text` as `#` comment lines of at most [`COMMENT_WIDTH`] characters (longer words alone).

@@ -14,7 +14,7 @@ use wpg_viz::{Body, GaitScene, log_time_ns};
 /// Segments of a circle drawn for cylinders and spheres.
 const CIRCLE: usize = 24;
 
-/// A polyline in world coordinates [m] and its colour.
+/// A polyline in world coordinates \[m\] and its colour.
 type Polyline = (Vec<Point3<f64>>, RGBColor);
 
 /// Draw `body` at `joints`, the gait scene of `references` (the footprints left up to the last

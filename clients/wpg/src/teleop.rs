@@ -13,12 +13,12 @@ use wpg_common::keys::{self, Service};
 use wpg_common::msgs::{AckOutcome, Command, CommandAck, CommandIds, CommandKind, GaitState};
 use wpg_node::{Pub, Sub};
 
-/// How long to wait for an acknowledgement [s]: long enough for the launcher to restart a
+/// How long to wait for an acknowledgement \[s\]: long enough for the launcher to restart a
 /// crashed footstep service, which then takes the re-sent command.
 const ACK_TIMEOUT: Duration = Duration::from_secs(8);
-/// An unacknowledged command is sent again (same id) this often [s]: a command put while no
+/// An unacknowledged command is sent again (same id) this often \[s\]: a command put while no
 /// footstep service is subscribed is otherwise lost.
-const RESEND_PERIOD: Duration = Duration::from_millis(250);
+pub const RESEND_PERIOD: Duration = Duration::from_millis(250);
 
 /// Robots with a footstep service alive.
 pub async fn robots_alive(session: &zenoh::Session) -> Result<BTreeSet<String>> {
@@ -165,11 +165,11 @@ pub fn describe(a: &CommandAck) -> String {
 /// Increments of the interactive mode.
 #[derive(Clone, Copy, Debug)]
 pub struct Steps {
-    /// Heading change per arrow key [deg].
+    /// Heading change per arrow key \[deg\].
     pub steer_deg: f64,
-    /// Stride change per arrow key [m].
+    /// Stride change per arrow key \[m\].
     pub stride_m: f64,
-    /// Feet-distance change per key [m].
+    /// Feet-distance change per key \[m\].
     pub feet_distance_m: f64,
 }
 

@@ -70,7 +70,7 @@ impl McapRecording {
         Ok(())
     }
 
-    /// Finish the file; its path and size [bytes].
+    /// Finish the file; its path and size \[bytes\].
     pub fn close(self) -> Result<(PathBuf, u64)> {
         self.writer.close().map_err(|e| anyhow!("{}: closing: {e}", self.path.display()))?;
         let size = std::fs::metadata(&self.path)?.len();
@@ -118,7 +118,7 @@ pub enum Until {
     WalkEnd,
 }
 
-/// Generator time the walk stays Idle after walking before a recording ends [s].
+/// Generator time the walk stays Idle after walking before a recording ends \[s\].
 pub const END_IDLE_S: f64 = 0.5;
 /// Silence after the walk started that ends a recording (the pipeline stopped).
 pub const END_SILENCE: Duration = Duration::from_secs(3);

@@ -26,7 +26,7 @@ const TICK_TIMEOUT: Duration = Duration::from_secs(30);
 /// Silence after which the lockstep driver sends a tick (and its commands) again: a
 /// restarted footstep service may have missed them; it takes each tick and command once.
 const TICK_RESEND: Duration = Duration::from_millis(500);
-/// How long the driver waits for a tick's gait state or reference once its joints are in [s]:
+/// How long the driver waits for a tick's gait state or reference once its joints are in \[s\]:
 /// they come from other publishers than the joints and may arrive after them, and the next
 /// tick's commands and the end of the walk are decided on them.
 const TRAILING_GRACE: Duration = Duration::from_secs(1);
@@ -97,7 +97,7 @@ pub enum Clock {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Fall {
     pub tick: u64,
-    /// Generator time [s].
+    /// Generator time \[s\].
     pub t: f64,
     /// Step number of the reference then.
     pub step: u32,
@@ -111,17 +111,17 @@ pub struct SimVerdict {
     /// Measured states taken.
     pub states: u64,
     pub fall: Option<Fall>,
-    /// Measured minus reference CoM at the last state, or at the fall [m].
+    /// Measured minus reference CoM at the last state, or at the fall \[m\].
     pub com_error: Option<[f64; 3]>,
-    /// Base yaw minus the reference heading at the same instant, wrapped to (−π, π] [rad].
+    /// Base yaw minus the reference heading at the same instant, wrapped to (−π, π\] \[rad\].
     pub heading_error: Option<f64>,
-    /// Largest horizontal CoM error while upright [m].
+    /// Largest horizontal CoM error while upright \[m\].
     pub max_com_error: f64,
-    /// Largest tilt of the base from the vertical while upright [rad].
+    /// Largest tilt of the base from the vertical while upright \[rad\].
     pub max_tilt: f64,
 }
 
-/// Yaw [rad] and tilt from the vertical [rad] of a quaternion `[x, y, z, w]`.
+/// Yaw \[rad\] and tilt from the vertical \[rad\] of a quaternion `[x, y, z, w]`.
 fn yaw_tilt(q: [f64; 4]) -> (f64, f64) {
     let [x, y, z, w] = q;
     let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
@@ -199,7 +199,7 @@ pub struct WalkSummary {
     pub lost_joints: u64,
     pub acks: Vec<CommandAck>,
     pub files: Vec<PathBuf>,
-    /// Tick → joints latency, median and p99 [µs] (external clock only).
+    /// Tick → joints latency, median and p99 \[µs\] (external clock only).
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
     /// With the simulated robot.
@@ -216,7 +216,7 @@ struct References {
     robot: Option<&'static str>,
     /// Consecutive Idle ticks since the script finished.
     idle_ticks: u64,
-    /// Progress line: when it was last shown, references since, the rate then [Hz].
+    /// Progress line: when it was last shown, references since, the rate then \[Hz\].
     shown: Instant,
     since_shown: u64,
     rate_hz: f64,

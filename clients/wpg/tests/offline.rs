@@ -223,7 +223,7 @@ fn faster_gait_swings_less() {
     assert!((fast - 0.019).abs() < 0.003 && (slow - 0.027).abs() < 0.004, "{fast} {slow}");
 }
 
-/// The signed margin [m] of `p` in the convex hull of `points`, by brute force: a pair of
+/// The signed margin \[m\] of `p` in the convex hull of `points`, by brute force: a pair of
 /// points is a hull edge when every point lies on its left; the margin is the least signed
 /// distance to those edges (the same convention as `feasibility::Polygon::margin`, computed
 /// without its monotone chain).
@@ -244,7 +244,7 @@ fn hull_margin(points: &[Vector2<f64>], p: Vector2<f64>) -> f64 {
     margin
 }
 
-/// The CoM acceleration [m/s²] of the preview controller's cart (eq. 9: a triple integrator
+/// The CoM acceleration \[m/s²\] of the preview controller's cart (eq. 9: a triple integrator
 /// whose jerk is constant over each tick) from its positions alone: such a path is a C² cubic
 /// spline in time, so the second differences satisfy the spline relation
 /// (a_{k−1} + 4a_k + a_{k+1}) / 6 = (c_{k+1} − 2c_k + c_{k−1}) / dt², solved here for a with

@@ -24,7 +24,7 @@ fn walk(robot_path: &Path) -> (ScenarioRun, RobotModel) {
     (simulate(&s, true).unwrap_or_else(|e| panic!("{e:#}")), model)
 }
 
-/// Largest feet position error over the run [m].
+/// Largest feet position error over the run \[m\].
 fn worst_feet(run: &ScenarioRun) -> f64 {
     run.joints.iter().map(|j| j.errors.feet_position).fold(0.0, f64::max)
 }

@@ -27,7 +27,7 @@ fn paper_walk(robot: &Path) -> (Scenario, ScenarioRun) {
     (s, run)
 }
 
-/// Worst feet position [m], orientation [rad] and CoM [m] errors, after checking every joint
+/// Worst feet position \[m\], orientation \[rad\] and CoM \[m\] errors, after checking every joint
 /// against its position and velocity limits at every tick.
 fn worst_errors(model: &RobotModel, run: &ScenarioRun) -> [f64; 3] {
     let (lo, hi, vmax) = (model.position_lower(), model.position_upper(), model.velocity_limit());

@@ -59,7 +59,7 @@
 //! ```
 //!
 //! With L̇_G = 0 and Ṗ_z = 0 this is the cart-table ZMP p = c − (c_z − z_g) c̈ / g of the
-//! lateral plane (sec. 4, eq. 10, C = [1, 0, −h/g]); the difference between the two is what
+//! lateral plane (sec. 4, eq. 10, C = \[1, 0, −h/g\]); the difference between the two is what
 //! the template ignores (limb swing, vertical CoM motion). The ZMP is undefined when the
 //! ground would have to pull (F_z ≤ 0): [`zmp_from_momentum_rate`] returns `None` then.
 //!
@@ -95,20 +95,20 @@ use crate::kinematics::KinematicsData;
 use crate::model::{CentroidalModel, FrameId, JointMotion, RobotModel};
 use crate::spatial::{log_so3, quat_from_xyzw, urdf_pose};
 
-/// Standard gravity g [m/s²], the default of [`ZmpSettings`].
+/// Standard gravity g \[m/s²\], the default of [`ZmpSettings`].
 pub const STANDARD_GRAVITY: f64 = 9.81;
 
 /// Relative tolerance of the inertia checks: principal moments may be negative, or break the
-/// triangle inequality, by this fraction of the trace [–] (URDFs carry ~10 significant digits).
+/// triangle inequality, by this fraction of the trace \[–\] (URDFs carry ~10 significant digits).
 const INERTIA_TOLERANCE: f64 = 1e-9;
 
 /// A link whose principal moments break the triangle inequality by at most this fraction of
-/// the trace [–] is kept as given and reported ([`CentroidalModel::non_physical_links`]):
+/// the trace \[–\] is kept as given and reported ([`CentroidalModel::non_physical_links`]):
 /// URDFs exported from CAD ship such links (Talos's `gripper_*_motor_single_link`, by 1.3 %),
 /// and Pinocchio loads them. A larger break is refused: more likely a typo or a unit error.
-const NON_PHYSICAL_TOLERANCE: f64 = 0.05;
+pub const NON_PHYSICAL_TOLERANCE: f64 = 0.05;
 
-/// Relative tolerance of the check that the URDF's masses and CoMs are the model's [–].
+/// Relative tolerance of the check that the URDF's masses and CoMs are the model's \[–\].
 const MATCH_TOLERANCE: f64 = 1e-9;
 
 /// A problem with the inertias or with a trajectory, naming the link or the sample.
@@ -242,14 +242,14 @@ impl CentroidalModel {
         &self.non_physical
     }
 
-    /// Rotational inertia of every body about its CoM, in the body frame [kg·m²], in model
+    /// Rotational inertia of every body about its CoM, in the body frame \[kg·m²\], in model
     /// body order (body 0 is the floating base; body j + 1 is moved by joint j of `q`).
     pub fn body_inertias(&self) -> &[Matrix3<f64>] {
         &self.inertia_body
     }
 }
 
-/// An inertia tensor [kg·m²] is that of a physical rigid body: finite, principal moments
+/// An inertia tensor \[kg·m²\] is that of a physical rigid body: finite, principal moments
 /// non-negative and each at most the sum of the two others (within [`INERTIA_TOLERANCE`]).
 /// `Ok(false)`: it breaks the triangle inequality by at most [`NON_PHYSICAL_TOLERANCE`].
 fn check_inertia(link: &str, inertia: &Matrix3<f64>) -> Result<bool, CentroidalError> {
@@ -283,13 +283,13 @@ pub struct CentroidalData {
     kinematics: KinematicsData,
     /// Per body: pose in world.
     t_world_body: Vec<Isometry3<f64>>,
-    /// Per body: linear velocity ȯ_b of the body frame's origin, world [m/s].
+    /// Per body: linear velocity ȯ_b of the body frame's origin, world \[m/s\].
     v_origin: Vec<Vector3<f64>>,
-    /// Per body: angular velocity ω_b, world [rad/s].
+    /// Per body: angular velocity ω_b, world \[rad/s\].
     omega: Vec<Vector3<f64>>,
-    /// Per body: CoM velocity ċ_b, world [m/s].
+    /// Per body: CoM velocity ċ_b, world \[m/s\].
     v_com: Vec<Vector3<f64>>,
-    /// Per body: CoM c_b, world [m].
+    /// Per body: CoM c_b, world \[m\].
     com_body: Vec<Vector3<f64>>,
     linear_momentum: Vector3<f64>,
     angular_momentum: Vector3<f64>,
@@ -314,8 +314,8 @@ impl CentroidalData {
     }
 
     /// Kinematics, body twists and centroidal momentum (module doc) at the configuration
-    /// (`t_world_base`, `q` [rad or m]) moving with `v` (6 + n: base-origin linear velocity
-    /// [m/s] and base angular velocity [rad/s], both world axes, then q̇ [rad/s or m/s]).
+    /// (`t_world_base`, `q` \[rad or m\]) moving with `v` (6 + n: base-origin linear velocity
+    /// \[m/s\] and base angular velocity \[rad/s\], both world axes, then q̇ \[rad/s or m/s\]).
     ///
     /// Panics if `q` is not `model.nq()` long or `v` not `model.nv()` long, or if
     /// `centroidal` was built for another model.
@@ -377,32 +377,32 @@ impl CentroidalData {
         &self.kinematics
     }
 
-    /// Whole-body CoM c, world [m].
+    /// Whole-body CoM c, world \[m\].
     pub fn com(&self) -> Vector3<f64> {
         self.kinematics.com()
     }
 
-    /// CoM velocity ċ = P / m, world [m/s].
+    /// CoM velocity ċ = P / m, world \[m/s\].
     pub fn com_velocity(&self) -> Vector3<f64> {
         self.linear_momentum / self.mass
     }
 
-    /// Linear momentum P = Σ m_i ċ_i, world [kg·m/s].
+    /// Linear momentum P = Σ m_i ċ_i, world \[kg·m/s\].
     pub fn linear_momentum(&self) -> Vector3<f64> {
         self.linear_momentum
     }
 
     /// Angular momentum about the CoM L_G = Σ m_i (c_i − c) × ċ_i + R_i I_i R_iᵀ ω_i, world
-    /// axes [kg·m²/s].
+    /// axes \[kg·m²/s\].
     pub fn angular_momentum(&self) -> Vector3<f64> {
         self.angular_momentum
     }
 }
 
-/// The whole-body ZMP on the ground plane z = `z_ground` [m], world (x, y) [m], of a robot of
-/// `mass` [kg] with CoM `com` [m] whose linear momentum changes at `linear_momentum_rate` Ṗ
-/// [N] and angular momentum about the CoM at `angular_momentum_rate` L̇_G [N·m], under gravity
-/// `gravity` g [m/s²] along −z:
+/// The whole-body ZMP on the ground plane z = `z_ground` \[m\], world (x, y) \[m\], of a robot of
+/// `mass` \[kg\] with CoM `com` \[m\] whose linear momentum changes at `linear_momentum_rate` Ṗ
+/// \[N\] and angular momentum about the CoM at `angular_momentum_rate` L̇_G \[N·m\], under gravity
+/// `gravity` g \[m/s²\] along −z:
 ///
 /// ```text
 /// p_x = c_x − (c_z − z_g) Ṗ_x / (Ṗ_z + m g) − L̇_G,y / (Ṗ_z + m g)
@@ -434,11 +434,11 @@ pub fn zmp_from_momentum_rate(
 pub trait BaseAndJoints {
     /// Floating-base pose in world; `None` if it is not a valid pose.
     fn t_world_base(&self) -> Option<Isometry3<f64>>;
-    /// Joint positions [rad or m].
+    /// Joint positions \[rad or m\].
     fn q(&self) -> &[f64];
 }
 
-/// `base.position` [m] and `base.orientation` [x, y, z, w] (unit within 1e-6).
+/// `base.position` \[m\] and `base.orientation` \[x, y, z, w\] (unit within 1e-6).
 fn pose_to_isometry(base: &Pose) -> Option<Isometry3<f64>> {
     let rotation = quat_from_xyzw(&base.orientation)?;
     let [x, y, z] = base.position;
@@ -480,17 +480,17 @@ impl BaseAndJoints for (Isometry3<f64>, Vec<f64>) {
 /// Sampling and ground of [`whole_body_zmp`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ZmpSettings {
-    /// Sample period dt [s] (the tick period).
+    /// Sample period dt \[s\] (the tick period).
     pub dt: f64,
-    /// Height z_g of the flat ground in world [m] (0 with the base at
+    /// Height z_g of the flat ground in world \[m\] (0 with the base at
     /// [`RobotModel::t_world_base_home`]).
     pub z_ground: f64,
-    /// Gravity g along −z [m/s²].
+    /// Gravity g along −z \[m/s²\].
     pub gravity: f64,
 }
 
 impl ZmpSettings {
-    /// Period `dt` [s], ground at z = 0, g = [`STANDARD_GRAVITY`].
+    /// Period `dt` \[s\], ground at z = 0, g = [`STANDARD_GRAVITY`].
     pub fn new(dt: f64) -> Self {
         ZmpSettings { dt, z_ground: 0.0, gravity: STANDARD_GRAVITY }
     }
@@ -508,21 +508,21 @@ pub enum Stencil {
 /// The centroidal state of one sample of a trajectory: world frame, SI units.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CentroidalSample {
-    /// CoM c, world [m].
+    /// CoM c, world \[m\].
     pub com: Vector3<f64>,
-    /// Linear momentum P = m ċ, world [kg·m/s].
+    /// Linear momentum P = m ċ, world \[kg·m/s\].
     pub linear_momentum: Vector3<f64>,
-    /// Angular momentum about the CoM L_G, world axes [kg·m²/s].
+    /// Angular momentum about the CoM L_G, world axes \[kg·m²/s\].
     pub angular_momentum: Vector3<f64>,
-    /// Ṗ, world [N]: the ground's force is Ṗ − m g⃗.
+    /// Ṗ, world \[N\]: the ground's force is Ṗ − m g⃗.
     pub linear_momentum_rate: Vector3<f64>,
-    /// L̇_G, world axes [N·m]: the ground's moment about the CoM.
+    /// L̇_G, world axes \[N·m\]: the ground's moment about the CoM.
     pub angular_momentum_rate: Vector3<f64>,
-    /// Vertical ground reaction F_z = Ṗ_z + m g [N].
+    /// Vertical ground reaction F_z = Ṗ_z + m g \[N\].
     pub normal_force: f64,
-    /// Whole-body ZMP on z = z_g, world (x, y) [m]; `None` if F_z ≤ 0.
+    /// Whole-body ZMP on z = z_g, world (x, y) \[m\]; `None` if F_z ≤ 0.
     pub zmp: Option<Vector2<f64>>,
-    /// Cart-table ZMP of the same CoM motion, c − (c_z − z_g) Ṗ / (m g), world (x, y) [m]:
+    /// Cart-table ZMP of the same CoM motion, c − (c_z − z_g) Ṗ / (m g), world (x, y) \[m\]:
     /// what the lateral plane's model (eq. 10) predicts; the whole-body ZMP minus this is
     /// the effect of L̇_G and of the vertical CoM acceleration.
     pub cart_table_zmp: Vector2<f64>,
@@ -530,7 +530,7 @@ pub struct CentroidalSample {
     pub stencil: Stencil,
 }
 
-/// d/dt at sample `k` of `n` (period `dt` [s]) of the sequence `x`: central inside, three-point
+/// d/dt at sample `k` of `n` (period `dt` \[s\]) of the sequence `x`: central inside, three-point
 /// one-sided at both ends (module doc), written on differences so that a constant gives
 /// exactly 0. Needs n ≥ 3.
 fn d_dt<T>(n: usize, k: usize, dt: f64, x: impl Fn(usize) -> T) -> T

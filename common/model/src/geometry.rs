@@ -11,7 +11,7 @@ use crate::kinematics::KinematicsData;
 use crate::model::{FrameId, ModelError, RobotModel};
 use crate::spatial::log_so3;
 
-/// Tolerance of the flat-and-level check of the soles at home [rad] and [m].
+/// Tolerance of the flat-and-level check of the soles at home \[rad\] and \[m\].
 const SOLE_LEVEL_TOLERANCE: f64 = 1e-6;
 
 impl RobotModel {

@@ -4,9 +4,9 @@
 //! the joint positions `q` (n).
 //!
 //! Velocity convention (6 + n generalised velocities `v`, used by every Jacobian here):
-//! - `v[0..3]`: linear velocity of the base frame's origin, world axes [m/s];
-//! - `v[3..6]`: angular velocity of the base, world axes [rad/s];
-//! - `v[6..]`: joint velocities q̇ [rad/s or m/s].
+//! - `v[0..3]`: linear velocity of the base frame's origin, world axes \[m/s\];
+//! - `v[3..6]`: angular velocity of the base, world axes \[rad/s\];
+//! - `v[6..]`: joint velocities q̇ \[rad/s or m/s\].
 //!
 //! A frame Jacobian J (6 × (6 + n)) maps `v` to the frame's twist `[ṗ; ω]`: the linear
 //! velocity of the frame's origin and its angular velocity, both in world axes (Pinocchio's
@@ -26,7 +26,7 @@ use crate::spatial::skew;
 #[derive(Clone, Debug)]
 pub struct KinematicsData {
     t_world_body: Vec<Isometry3<f64>>,
-    /// Σ m·c over each body's subtree, world [kg·m].
+    /// Σ m·c over each body's subtree, world \[kg·m\].
     subtree_moment: Vec<Vector3<f64>>,
     com: Vector3<f64>,
 }
@@ -80,7 +80,7 @@ impl KinematicsData {
         self.t_world_body[f.body] * f.t_body_frame
     }
 
-    /// Whole-body CoM in world [m].
+    /// Whole-body CoM in world \[m\].
     pub fn com(&self) -> Vector3<f64> {
         self.com
     }

@@ -51,8 +51,8 @@ mod spatial;
 pub mod test_support;
 
 pub use centroidal::{
-    BaseAndJoints, CentroidalData, CentroidalError, CentroidalSample, STANDARD_GRAVITY, Stencil,
-    ZmpSettings, whole_body_zmp, zmp_from_momentum_rate,
+    BaseAndJoints, CentroidalData, CentroidalError, CentroidalSample, NON_PHYSICAL_TOLERANCE,
+    STANDARD_GRAVITY, Stencil, ZmpSettings, whole_body_zmp, zmp_from_momentum_rate,
 };
 pub use kinematics::{KinematicsData, integrate};
 pub use model::{CentroidalModel, FrameId, Mimic, ModelError, Notice, RobotModel, TaskFrames};

@@ -147,23 +147,23 @@ impl std::fmt::Display for Notice {
     }
 }
 
-/// A mimic joint (indices into `q`): its URDF tag q[joint] = tag_multiplier·q[tag_master] +
+/// A mimic joint (indices into `q`): its URDF tag q\[joint\] = tag_multiplier·q\[tag_master\] +
 /// tag_offset, and the same relation composed down a chain of mimics to `master`, the first
-/// joint that is no mimic: q[joint] = multiplier·q[master] + offset (equal up to rounding).
+/// joint that is no mimic: q\[joint\] = multiplier·q\[master\] + offset (equal up to rounding).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Mimic {
     pub joint: usize,
     /// The first non-mimic joint up the chain: the DoF that moves this joint.
     pub master: usize,
-    /// Composed multiplier [-] (rad/rad, m/m, or m/rad between prismatic and revolute).
+    /// Composed multiplier \[-\] (rad/rad, m/m, or m/rad between prismatic and revolute).
     pub multiplier: f64,
-    /// Composed offset [rad or m].
+    /// Composed offset \[rad or m\].
     pub offset: f64,
     /// The joint the URDF tag names (`master` unless it is a mimic itself).
     pub tag_master: usize,
-    /// The tag's multiplier [-] (1 when absent).
+    /// The tag's multiplier \[-\] (1 when absent).
     pub tag_multiplier: f64,
-    /// The tag's offset [rad or m] (0 when absent).
+    /// The tag's offset \[rad or m\] (0 when absent).
     pub tag_offset: f64,
 }
 
@@ -185,9 +185,9 @@ pub struct TaskFrames {
 /// How a movable joint moves its body, about / along a unit axis of the body frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) enum JointMotion {
-    /// Rotation by q [rad] (revolute and continuous joints).
+    /// Rotation by q \[rad\] (revolute and continuous joints).
     Revolute(Unit<Vector3<f64>>),
-    /// Translation by q [m].
+    /// Translation by q \[m\].
     Prismatic(Unit<Vector3<f64>>),
 }
 
@@ -200,11 +200,11 @@ pub(crate) struct Body {
     pub t_parent_joint: Isometry3<f64>,
     /// `None` for the floating base.
     pub motion: Option<JointMotion>,
-    /// Mass of the body with its welded links [kg].
+    /// Mass of the body with its welded links \[kg\].
     pub mass: f64,
-    /// Its CoM in the body frame [m].
+    /// Its CoM in the body frame \[m\].
     pub com_body: Vector3<f64>,
-    /// Mass of the subtree rooted at this body [kg].
+    /// Mass of the subtree rooted at this body \[kg\].
     pub subtree_mass: f64,
 }
 
@@ -249,7 +249,7 @@ pub struct RobotModel {
 /// [`RobotModel::centroidal`].
 #[derive(Clone, Debug)]
 pub struct CentroidalModel {
-    /// Per body (model order): rotational inertia I_b about the body's CoM, body axes [kg·m²].
+    /// Per body (model order): rotational inertia I_b about the body's CoM, body axes \[kg·m²\].
     pub(crate) inertia_body: Vec<Matrix3<f64>>,
     /// Per body: a frame welded to it, whose pose gives the body's.
     pub(crate) body_frame: Vec<FrameId>,
@@ -259,10 +259,10 @@ pub struct CentroidalModel {
     pub(crate) non_physical: Vec<String>,
 }
 
-/// How far `home.{joint}` of a mimic joint may be from its mimic value [rad or m].
+/// How far `home.{joint}` of a mimic joint may be from its mimic value \[rad or m\].
 const MIMIC_HOME_TOLERANCE: f64 = 1e-9;
 
-/// Narrowest position range a mimic joint may leave its master [rad or m].
+/// Narrowest position range a mimic joint may leave its master \[rad or m\].
 const MIMIC_MIN_RANGE: f64 = 1e-9;
 
 /// Limits of one joint after the robot config's overrides.
@@ -381,30 +381,30 @@ impl RobotModel {
         }
     }
 
-    /// Lower position limits [rad or m] (−∞ for continuous joints); a mimic joint's master is
+    /// Lower position limits \[rad or m\] (−∞ for continuous joints); a mimic joint's master is
     /// narrowed to what the mimic's limits allow.
     pub fn position_lower(&self) -> &[f64] {
         &self.lower
     }
 
-    /// Upper position limits [rad or m] (+∞ for continuous joints).
+    /// Upper position limits \[rad or m\] (+∞ for continuous joints).
     pub fn position_upper(&self) -> &[f64] {
         &self.upper
     }
 
-    /// Velocity limits [rad/s or m/s], all finite and positive; a mimic joint's master is held
+    /// Velocity limits \[rad/s or m/s\], all finite and positive; a mimic joint's master is held
     /// to what the mimic's limit allows (v_mimic / |multiplier|).
     pub fn velocity_limit(&self) -> &[f64] {
         &self.velocity
     }
 
-    /// The home (walking) posture `RobotConfig::home` [rad or m]; unlisted joints at 0, mimic
+    /// The home (walking) posture `RobotConfig::home` \[rad or m\]; unlisted joints at 0, mimic
     /// joints at their mimic value.
     pub fn home(&self) -> &[f64] {
         &self.home
     }
 
-    /// Total mass [kg].
+    /// Total mass \[kg\].
     pub fn mass(&self) -> f64 {
         self.mass
     }

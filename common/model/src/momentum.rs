@@ -24,13 +24,13 @@ use crate::model::{CentroidalModel, JointMotion, RobotModel};
 /// Subtree sums of one body (module doc), world.
 #[derive(Clone, Copy, Debug)]
 struct Subtree {
-    /// m [kg].
+    /// m \[kg\].
     mass: f64,
-    /// h [kg·m].
+    /// h \[kg·m\].
     moment: Vector3<f64>,
-    /// K [kg·m²].
+    /// K \[kg·m²\].
     second: Matrix3<f64>,
-    /// J [kg·m²].
+    /// J \[kg·m²\].
     inertia: Matrix3<f64>,
 }
 
@@ -117,7 +117,7 @@ impl MomentumJacobian {
     }
 
     /// The whole robot's rotational inertia about the vertical through its CoM, at the
-    /// configuration of the last [`Self::compute`] [kg·m²]: Σ J_zz + m_i ((x_i − c_x)² +
+    /// configuration of the last [`Self::compute`] \[kg·m²\]: Σ J_zz + m_i ((x_i − c_x)² +
     /// (y_i − c_y)²).
     pub fn yaw_inertia(&self, data: &KinematicsData) -> f64 {
         let s = &self.subtree[0];

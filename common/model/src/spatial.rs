@@ -6,7 +6,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 
-/// Rotation vector (axis × angle, angle in (−π, π]) of `r` [rad]: the log map of SO(3).
+/// Rotation vector (axis × angle, angle in (−π, π\]) of `r` \[rad\]: the log map of SO(3).
 pub fn log_so3(r: &UnitQuaternion<f64>) -> Vector3<f64> {
     let q = r.quaternion();
     // q and −q are the same rotation: take the one with w ≥ 0 so that the angle is ≤ π.
@@ -25,7 +25,7 @@ pub fn scale_rotation(r: &UnitQuaternion<f64>, lambda: f64) -> UnitQuaternion<f6
     UnitQuaternion::from_scaled_axis(log_so3(r) * lambda)
 }
 
-/// The matrix [v]× with [v]× w = v × w.
+/// The matrix \[v\]× with \[v\]× w = v × w.
 pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }

@@ -75,8 +75,8 @@ fn random_velocity(model: &RobotModel, rng: &mut Rng) -> Vec<f64> {
 // ---------------------------------------------------------------------------------------------
 // (a) A single rigid body: closed forms
 
-/// The fixture's mass [kg], CoM in the body frame [m] and inertia about the CoM in the body
-/// frame [kg·m²], written out from the URDF numbers: R_in = Rz(0.5)·Rx(π/2).
+/// The fixture's mass \[kg\], CoM in the body frame \[m\] and inertia about the CoM in the body
+/// frame \[kg·m²\], written out from the URDF numbers: R_in = Rz(0.5)·Rx(π/2).
 fn rigid_body_truth() -> (f64, Vector3<f64>, Matrix3<f64>) {
     let r_in = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.5)
         * Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
@@ -336,7 +336,7 @@ fn sinusoidal_base_translation_gives_cart_table_zmp() {
 }
 
 /// The model's link data seen by the independent route: for every URDF link with an
-/// `<inertial>`, its frame, mass [kg], inertial pose in the link frame and inertia [kg·m²]
+/// `<inertial>`, its frame, mass \[kg\], inertial pose in the link frame and inertia \[kg·m²\]
 /// in the inertial frame, read straight from the URDF (no merging into bodies).
 struct UrdfLinks(Vec<(wpg_model::FrameId, f64, Isometry3<f64>, Matrix3<f64>)>);
 
@@ -362,7 +362,7 @@ impl UrdfLinks {
         UrdfLinks(links)
     }
 
-    /// Per link: CoM [m] and inertial-frame rotation in world.
+    /// Per link: CoM \[m\] and inertial-frame rotation in world.
     fn placements(
         &self,
         model: &RobotModel,
@@ -375,7 +375,7 @@ impl UrdfLinks {
     }
 
     /// P and L_G by central differences of every link's placement along the path
-    /// s ↦ (base, q) ⊕ s·v (`integrate`), step h [s].
+    /// s ↦ (base, q) ⊕ s·v (`integrate`), step h \[s\].
     fn momentum_by_differences(
         &self,
         model: &RobotModel,

@@ -56,7 +56,7 @@ pub struct NodeArgs {
     pub multicast: bool,
 }
 
-/// The link lease every session announces [ms] (Zenoh's `transport/link/tx/lease`, default
+/// The link lease every session announces \[ms\] (Zenoh's `transport/link/tx/lease`, default
 /// 10 s): a peer that stops answering (network loss, a frozen process) is dropped after it,
 /// with its liveliness tokens, so the deadman stops the walk of an operator lost that way
 /// within 2 s (five steps of 0.4 s); a process that exits or crashes is dropped at once.
@@ -122,7 +122,7 @@ impl NodeArgs {
     }
 }
 
-/// Wall-clock time [ns since the UNIX epoch].
+/// Wall-clock time \[ns since the UNIX epoch\].
 pub fn now_ns() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
@@ -447,7 +447,7 @@ impl Health {
         }
     }
 
-    /// Record one latency [µs] (kept up to the buffer's capacity per report period).
+    /// Record one latency \[µs\] (kept up to the buffer's capacity per report period).
     pub fn latency(&mut self, us: f64) {
         if self.latencies_us.len() < self.latencies_us.capacity() {
             self.latencies_us.push(us);

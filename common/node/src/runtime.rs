@@ -56,7 +56,7 @@ struct Inbox {
     malformed: Option<(u64, String)>,
 }
 
-/// An input this far ahead of the last tick processed [s of ticks] is refused: no upstream
+/// An input this far ahead of the last tick processed \[s of ticks\] is refused: no upstream
 /// stage skips that far (a restarted one resumes its numbering, the scheduler re-sends within
 /// its window), so it is forged or corrupt, and taking it would make every real tick after
 /// it look old and freeze the stage.
@@ -439,7 +439,7 @@ pub async fn feed<M: Message + Send + 'static>(
 }
 
 /// How often [`BadInput`] reports at most.
-const BAD_INPUT_REPORT: Duration = Duration::from_secs(1);
+pub const BAD_INPUT_REPORT: Duration = Duration::from_secs(1);
 
 /// The log of bad input on one key (undecodable bytes, a refused tick, a dropped command):
 /// the first at once, then at most one line per [`BAD_INPUT_REPORT`] with how many came and
@@ -478,10 +478,10 @@ impl BadInput {
 }
 
 /// The per-tick chain latency the scheduler measured: from issuing a tick to the end of the
-/// chain answering it [µs], for the benchmark.
+/// chain answering it \[µs\], for the benchmark.
 #[derive(Clone, Debug, Default)]
 pub struct LatencyLog {
-    /// (tick, its latency [µs]) in the order answered.
+    /// (tick, its latency \[µs\]) in the order answered.
     pub ticks: Vec<(u64, f64)>,
     /// Ticks issued more than a period after their due time.
     pub late: u64,

@@ -34,7 +34,7 @@ pub enum Source {
 #[derive(Clone, Debug, PartialEq)]
 pub struct SchedulerConfig {
     pub source: Source,
-    /// Tick period [s] as a duration.
+    /// Tick period \[s\] as a duration.
     pub period: Duration,
     /// Ticks that may be unanswered at once (≥ 1). Zero answers needed: `None`.
     pub in_flight: Option<u64>,
@@ -254,7 +254,7 @@ mod tests {
     }
 
     /// Drive the internal clock with a chain answering each tick after `latency(k)` ms;
-    /// returns the issue time of every tick [ms].
+    /// returns the issue time of every tick \[ms\].
     fn run_internal(in_flight: u64, ticks: u64, latency: impl Fn(u64) -> f64) -> (Vec<f64>, u64) {
         let clock = Fake(Instant::now());
         let mut s = Scheduler::new(config(Source::Internal, in_flight), 0, None);

@@ -150,23 +150,23 @@ pub struct Footstep {
     phase: Phase,
     /// Ticks elapsed in the phase, 1 ..= phase length.
     phase_tick: u32,
-    /// Sole poses on the ground, [left, right] (the swing foot's entry is its lift-off pose).
+    /// Sole poses on the ground, \[left, right\] (the swing foot's entry is its lift-off pose).
     feet: [FootPose; 2],
-    /// Template CoM point and velocity at the start of the phase [m, m/s].
+    /// Template CoM point and velocity at the start of the phase \[m, m/s\].
     com: Vector2<f64>,
     com_vel: Vector2<f64>,
-    /// Heading at the start of the phase [rad].
+    /// Heading at the start of the phase \[rad\].
     heading: f64,
-    /// Heading changes of the two previous steps [rad], the last one first: the waist's turns
+    /// Heading changes of the two previous steps \[rad\], the last one first: the waist's turns
     /// still finishing (`trajectory::WaistTurn`).
     prev_turns: [f64; 2],
     /// ZMP reference where the current phase begins (the end of the previous one), world
-    /// xy [m].
+    /// xy \[m\].
     zmp_start: [f64; 2],
-    /// Commanded stride [m] and feet distance [m].
+    /// Commanded stride \[m\] and feet distance \[m\].
     stride: f64,
     feet_distance: f64,
-    /// Heading change waiting for the next walking step [rad].
+    /// Heading change waiting for the next walking step \[rad\].
     pending_steer: f64,
     plan_version: u64,
     /// Swing phase τ of the previous tick (the swing foot never moves backwards).
@@ -390,7 +390,7 @@ impl Footstep {
     }
 
     /// Inputs of the plan that follows `plan`, whose step starts with the feet at
-    /// `feet_before`, under the current commands and the heading change `steer` [rad].
+    /// `feet_before`, under the current commands and the heading change `steer` \[rad\].
     fn input_after(
         &self,
         plan: &StepPlan,
@@ -427,7 +427,7 @@ impl Footstep {
         Some(plan_step(&self.model, &self.plan_input_at_impact(plan, kind)))
     }
 
-    /// CoM speed at the end of the current phase [m/s].
+    /// CoM speed at the end of the current phase \[m/s\].
     fn speed_end(&self) -> f64 {
         match &self.phase {
             Phase::Step { plan, .. } => plan.speed_end,
@@ -489,8 +489,8 @@ impl Footstep {
         WaistTurn { step: self.model.step_duration(), ramp }
     }
 
-    /// ZMP reference standing on `feet` at heading `heading` [rad]: where the home posture
-    /// puts the CoM over its feet, so that standing still moves nothing, world xy [m].
+    /// ZMP reference standing on `feet` at heading `heading` \[rad\]: where the home posture
+    /// puts the CoM over its feet, so that standing still moves nothing, world xy \[m\].
     fn standing_zmp(&self, feet: &[FootPose; 2], heading: f64) -> [f64; 2] {
         let g = &self.model.geometry;
         let home_mid = feet_midpoint(&[g.home_lsole, g.home_rsole]);
@@ -498,7 +498,7 @@ impl Footstep {
         (feet_midpoint(feet) + rotate(offset, heading)).into()
     }
 
-    /// ZMP reference at tick `tick` of `plan` [m] (see [`StepPlan::zmp_ref_at`]).
+    /// ZMP reference at tick `tick` of `plan` \[m\] (see [`StepPlan::zmp_ref_at`]).
     fn zmp_ref_at(&self, plan: &StepPlan, tick: u32) -> [f64; 2] {
         plan.zmp_ref_at(tick, self.model.geometry.sole_length, self.model.params.zmp_sole_margin)
     }
@@ -695,7 +695,7 @@ impl Footstep {
     }
 }
 
-/// Midpoint of the two sole centres, world xy [m].
+/// Midpoint of the two sole centres, world xy \[m\].
 fn feet_midpoint(feet: &[FootPose; 2]) -> Vector2<f64> {
     let [l, r] = feet;
     Vector2::new(0.5 * (l.x + r.x), 0.5 * (l.y + r.y))

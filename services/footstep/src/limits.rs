@@ -1,28 +1,28 @@
 //! Dynamic and geometric limits of the gait (appendix eq. 17-20, sec. 7).
 
 /// Largest sagittal CoM acceleration that keeps the ZMP on the sole when the CoM is over its
-/// centre, ẍ < g·l / (2·h_com) (eq. 19) [m/s²]. `gravity` [m/s²], `sole_length` l [m],
-/// `h_com` sole → CoM height [m].
+/// centre, ẍ < g·l / (2·h_com) (eq. 19) \[m/s²\]. `gravity` \[m/s²\], `sole_length` l \[m\],
+/// `h_com` sole → CoM height \[m\].
 pub fn eq19_max_accel(gravity: f64, sole_length: f64, h_com: f64) -> f64 {
     gravity * sole_length / (2.0 * h_com)
 }
 
-/// Natural frequency of the LIPM ω = √(g / h_com) [1/s].
+/// Natural frequency of the LIPM ω = √(g / h_com) \[1/s\].
 pub fn lipm_omega(gravity: f64, h_com: f64) -> f64 {
     (gravity / h_com).sqrt()
 }
 
-/// Instantaneous capture point y_cp = y + ẏ/ω (eq. 20) [m]: where the ZMP must be put for the
-/// LIPM to come to rest over it. `y` [m], `y_vel` [m/s], `omega` [1/s]. The same formula
+/// Instantaneous capture point y_cp = y + ẏ/ω (eq. 20) \[m\]: where the ZMP must be put for the
+/// LIPM to come to rest over it. `y` \[m\], `y_vel` \[m/s\], `omega` \[1/s\]. The same formula
 /// holds along x.
 pub fn capture_point(y: f64, y_vel: f64, omega: f64) -> f64 {
     y + y_vel / omega
 }
 
-/// Geometric steering limit towards the swing side, atan(step / d) [rad] (sec. 7 and the
+/// Geometric steering limit towards the swing side, atan(step / d) \[rad\] (sec. 7 and the
 /// authors' code): beyond it the rotated swing goal falls behind the stance foot.
-/// `step`: sagittal distance of the straight swing goal ahead of the stance foot [m];
-/// `feet_distance`: d [m].
+/// `step`: sagittal distance of the straight swing goal ahead of the stance foot \[m\];
+/// `feet_distance`: d \[m\].
 pub fn steer_geometric_limit(step: f64, feet_distance: f64) -> f64 {
     step.max(0.0).atan2(feet_distance)
 }

@@ -13,10 +13,10 @@ use wpg_common::msgs::WalkState;
 
 use crate::plan::{GaitModel, StepKind};
 
-/// Tolerance on speeds compared with the per-step speed change [m/s].
+/// Tolerance on speeds compared with the per-step speed change \[m/s\].
 const SPEED_EPS: f64 = 1e-9;
 
-/// Transition at an impact, the CoM moving at `speed_end` [m/s]: the kind of the step to
+/// Transition at an impact, the CoM moving at `speed_end` \[m/s\]: the kind of the step to
 /// plan next (the state after it is that step's, [`walk_state`]), `None` when the robot then
 /// stands (Idle).
 pub fn next_step_kind(state: WalkState, speed_end: f64, model: &GaitModel) -> Option<StepKind> {
@@ -40,7 +40,7 @@ pub fn walk_state(kind: StepKind, stopping: bool) -> WalkState {
     }
 }
 
-/// Decelerating steps needed before the closing step from speed `speed` [m/s].
+/// Decelerating steps needed before the closing step from speed `speed` \[m/s\].
 pub fn steps_to_stop(speed: f64, model: &GaitModel) -> u32 {
     let dv = model.speed_change_per_step();
     let mut v = speed;

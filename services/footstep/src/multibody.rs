@@ -28,8 +28,8 @@ use wpg_common::msgs::{FootPose, Side};
 /// Number of swing features.
 pub const SWING_FEATURES: usize = 8;
 
-/// The swing features φ (module doc) of a swing foot with acceleration `acc` [m/s²] and
-/// horizontal offset from the template CoM `offset` [m], both in the stance sole's frame.
+/// The swing features φ (module doc) of a swing foot with acceleration `acc` \[m/s²\] and
+/// horizontal offset from the template CoM `offset` \[m\], both in the stance sole's frame.
 pub fn swing_features(
     acc: Vector3<f64>,
     offset: Vector2<f64>,
@@ -40,8 +40,8 @@ pub fn swing_features(
 }
 
 /// The features of a swing foot at three consecutive ticks `prev`, `now`, `next` (period
-/// `dt` [s]; acceleration by the central second difference), with the template CoM at `com`
-/// [m], seen from the stance sole at yaw `stance_yaw` [rad].
+/// `dt` \[s\]; acceleration by the central second difference), with the template CoM at `com`
+/// \[m\], seen from the stance sole at yaw `stance_yaw` \[rad\].
 pub fn features_at(
     prev: &FootPose,
     now: &FootPose,
@@ -58,7 +58,7 @@ pub fn features_at(
     swing_features(Vector3::new(acc_xy.x, acc_xy.y, acc_world.z), offset, swing)
 }
 
-/// The predicted whole-body ZMP error e = W φ, stance sole frame [m].
+/// The predicted whole-body ZMP error e = W φ, stance sole frame \[m\].
 pub fn zmp_error(w: &MultibodyConfig, phi: &[f64; SWING_FEATURES]) -> Vector2<f64> {
     let dot = |row: &[f64; SWING_FEATURES]| row.iter().zip(phi).map(|(a, b)| a * b).sum::<f64>();
     Vector2::new(dot(&w.zmp_error_x), dot(&w.zmp_error_y))

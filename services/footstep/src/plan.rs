@@ -17,20 +17,20 @@ use crate::trajectory::{CubicHermite2, HeadingBlend, SwingTrajectory};
 pub struct GaitModel {
     pub params: GaitParams,
     pub geometry: GaitGeometry,
-    /// g [m/s²] (the lateral configuration's value: one source of truth).
+    /// g \[m/s²\] (the lateral configuration's value: one source of truth).
     pub gravity: f64,
-    /// h: ankle → CoM height of the virtual leg (eq. 3-5, 15) [m].
+    /// h: ankle → CoM height of the virtual leg (eq. 3-5, 15) \[m\].
     pub h_sag: f64,
-    /// h_com: sole → CoM height (eq. 17-20) [m].
+    /// h_com: sole → CoM height (eq. 17-20) \[m\].
     pub h_com: f64,
-    /// Sagittal CoM acceleration limit: `accel_fraction` × eq. 19 [m/s²].
+    /// Sagittal CoM acceleration limit: `accel_fraction` × eq. 19 \[m/s²\].
     pub accel_limit: f64,
     /// Smallest feet distance: the configured minimum, raised so the soles keep
-    /// `sole_gap` between their edges [m].
+    /// `sole_gap` between their edges \[m\].
     pub feet_distance_min: f64,
-    /// LIPM ω = √(g / h_com) [1/s].
+    /// LIPM ω = √(g / h_com) \[1/s\].
     pub omega: f64,
-    /// N, the preview horizon of the ZMP preview controller [ticks]: how far ahead the ZMP
+    /// N, the preview horizon of the ZMP preview controller \[ticks\]: how far ahead the ZMP
     /// plan must reach.
     pub preview_ticks: u32,
     /// The robot's swing-leg ZMP model (`crate::multibody`); `None`: no compensation.
@@ -69,33 +69,33 @@ impl GaitModel {
         GaitModel { multibody, ..self }
     }
 
-    /// Step duration D [s].
+    /// Step duration D \[s\].
     pub fn step_duration(&self) -> f64 {
         self.params.step_duration()
     }
 
-    /// CoM speed of steady straight walking with stride `stride` [m]: the CoM advances half a
-    /// stride per step, v = stride / (2D) [m/s].
+    /// CoM speed of steady straight walking with stride `stride` \[m\]: the CoM advances half a
+    /// stride per step, v = stride / (2D) \[m/s\].
     pub fn speed_of_stride(&self, stride: f64) -> f64 {
         0.5 * stride / self.step_duration()
     }
 
-    /// α_sag^max of steady walking with stride `stride` [rad].
+    /// α_sag^max of steady walking with stride `stride` \[rad\].
     pub fn alpha_max_of_stride(&self, stride: f64) -> f64 {
         alpha_max_of_stride(stride, self.h_sag)
     }
 
-    /// Stride of steady walking at α_sag^max `alpha_max` [m].
+    /// Stride of steady walking at α_sag^max `alpha_max` \[m\].
     pub fn stride_of_alpha_max(&self, alpha_max: f64) -> f64 {
         stride_of_alpha_max(alpha_max, self.h_sag)
     }
 
-    /// Largest change of the CoM speed over one step, a_lim·D [m/s].
+    /// Largest change of the CoM speed over one step, a_lim·D \[m/s\].
     pub fn speed_change_per_step(&self) -> f64 {
         self.accel_limit * self.step_duration()
     }
 
-    /// Ankle of foot `side` at sole pose `sole`, world xy [m].
+    /// Ankle of foot `side` at sole pose `sole`, world xy \[m\].
     pub fn ankle_xy(&self, side: Side, sole: &FootPose) -> Vector2<f64> {
         let a = match side {
             Side::Left => self.geometry.l_ankle_in_sole,
@@ -131,18 +131,18 @@ pub struct PlanInput {
     pub kind: StepKind,
     /// The foot that stays on the ground during the step.
     pub stance: Side,
-    /// Current sole poses, [left, right].
+    /// Current sole poses, \[left, right\].
     pub feet: [FootPose; 2],
-    /// Sagittal CoM point and its velocity at lift-off [m, m/s].
+    /// Sagittal CoM point and its velocity at lift-off \[m, m/s\].
     pub com: Vector2<f64>,
     pub com_vel: Vector2<f64>,
-    /// Heading at lift-off [rad].
+    /// Heading at lift-off \[rad\].
     pub heading: f64,
-    /// Commanded steady CoM speed [m/s].
+    /// Commanded steady CoM speed \[m/s\].
     pub speed_target: f64,
-    /// Feet distance d for this step [m].
+    /// Feet distance d for this step \[m\].
     pub feet_distance: f64,
-    /// Requested heading change φ [rad] (already within the per-step limit).
+    /// Requested heading change φ \[rad\] (already within the per-step limit).
     pub steer: f64,
 }
 
@@ -152,7 +152,7 @@ pub struct StepPlan {
     pub kind: StepKind,
     pub stance: Side,
     pub stance_pose: FootPose,
-    /// Stance ankle, world xy [m]: the virtual leg's foot.
+    /// Stance ankle, world xy \[m\]: the virtual leg's foot.
     pub stance_ankle: Vector2<f64>,
     pub swing: SwingTrajectory,
     /// The template's CoM point over the step (sec. 3): its tilt over the stance ankle is
@@ -160,26 +160,26 @@ pub struct StepPlan {
     pub com: CubicHermite2,
     pub heading: HeadingBlend,
     /// α_sag at the start of the step, the previous impact (the sensed tilt, eq. 15-16, in
-    /// the step's final heading) [rad].
+    /// the step's final heading) \[rad\].
     pub alpha_min: f64,
-    /// α_sag at lift-off, the end of the double support [rad].
+    /// α_sag at lift-off, the end of the double support \[rad\].
     pub alpha_lift: f64,
-    /// α_sag at the impact [rad].
+    /// α_sag at the impact \[rad\].
     pub alpha_max: f64,
-    /// Duration [ticks].
+    /// Duration \[ticks\].
     pub ticks: u32,
-    /// Double support at the start of the step [ticks]: the swing foot lifts off after it.
+    /// Double support at the start of the step \[ticks\]: the swing foot lifts off after it.
     pub ds_ticks: u32,
     pub feet_distance: f64,
-    /// Requested and applied heading change [rad].
+    /// Requested and applied heading change \[rad\].
     pub steer_requested: f64,
     pub steer: f64,
     pub steer_limit: Option<SteerLimit>,
-    /// Sagittal CoM speed at the impact [m/s].
+    /// Sagittal CoM speed at the impact \[m/s\].
     pub speed_end: f64,
     /// The end speed was reduced by the eq. 20 capture-point check.
     pub capture_limited: bool,
-    /// Largest sagittal (along the heading) CoM acceleration of the step [m/s²].
+    /// Largest sagittal (along the heading) CoM acceleration of the step \[m/s²\].
     pub peak_sagittal_accel: f64,
 }
 
@@ -189,19 +189,19 @@ impl StepPlan {
         self.stance.other()
     }
 
-    /// Heading at the impact [rad].
+    /// Heading at the impact \[rad\].
     pub fn heading_end(&self) -> f64 {
         self.heading.psi0 + self.heading.phi
     }
 
-    /// Time of tick `tick` of the step since its start [s] (tick 0 is the previous impact).
+    /// Time of tick `tick` of the step since its start \[s\] (tick 0 is the previous impact).
     fn time_of(&self, tick: u32) -> f64 {
         self.com.duration * f64::from(tick) / f64::from(self.ticks)
     }
 
-    /// Swing phase τ ∈ [0, 1] at tick `tick` of the step (0 through the double support): the
+    /// Swing phase τ ∈ \[0, 1\] at tick `tick` of the step (0 through the double support): the
     /// virtual constraint, τ = (α − α_lift)/(α_max − α_lift) with α the template's tilt over
-    /// the stance ankle (h_sag [m]: ankle → CoM height); by time over the single support when
+    /// the stance ankle (h_sag \[m\]: ankle → CoM height); by time over the single support when
     /// α does not move.
     pub fn swing_tau(&self, tick: u32, h_sag: f64) -> f64 {
         if tick <= self.ds_ticks {
@@ -218,19 +218,19 @@ impl StepPlan {
         }
     }
 
-    /// α_sag at tick `tick` of the step [rad] (h_sag [m]).
+    /// α_sag at tick `tick` of the step \[rad\] (h_sag \[m\]).
     pub fn alpha_at(&self, tick: u32, h_sag: f64) -> f64 {
         let c = self.com.at(self.time_of(tick)).p;
         alpha_of_offset((c - self.stance_ankle).dot(&tangent(self.heading_end())), h_sag)
     }
 
-    /// The swing foot's pose at tick `tick` of the step (h_sag [m]).
+    /// The swing foot's pose at tick `tick` of the step (h_sag \[m\]).
     pub fn swing_at(&self, tick: u32, h_sag: f64) -> FootPose {
         self.swing.at(self.swing_tau(tick, h_sag))
     }
 
     /// The whole-body ZMP error (`crate::multibody`) the swing leg causes at tick `tick` of
-    /// the step, world xy [m]; zero in double support. `dt` the tick period [s].
+    /// the step, world xy \[m\]; zero in double support. `dt` the tick period \[s\].
     pub fn swing_zmp_error(&self, tick: u32, model: &GaitModel) -> [f64; 2] {
         let Some(w) = &model.multibody else { return [0.0; 2] };
         if tick <= self.ds_ticks {
@@ -252,10 +252,10 @@ impl StepPlan {
         rotate(zmp_error(w, &phi), yaw).into()
     }
 
-    /// ZMP reference at tick `tick` of the step, world xy [m]: on the stance sole's centre
+    /// ZMP reference at tick `tick` of the step, world xy \[m\]: on the stance sole's centre
     /// line (the lateral plane's reference, sec. 5), at the template CoM's progress along the
-    /// sole (the compass walker's ZMP, which at constant speed is its CoM), held `margin` [m]
-    /// inside the heel and toe. `sole_length` l [m].
+    /// sole (the compass walker's ZMP, which at constant speed is its CoM), held `margin` \[m\]
+    /// inside the heel and toe. `sole_length` l \[m\].
     pub fn zmp_ref_at(&self, tick: u32, sole_length: f64, margin: f64) -> [f64; 2] {
         let sole = Vector2::new(self.stance_pose.x, self.stance_pose.y);
         let axis = tangent(self.stance_pose.yaw);
@@ -268,7 +268,7 @@ impl StepPlan {
 /// Samples used to find the peak acceleration of a step's CoM path.
 const ACCEL_SAMPLES: usize = 16;
 
-/// Peak of the CoM path's acceleration along the path heading over the step [m/s²].
+/// Peak of the CoM path's acceleration along the path heading over the step \[m/s²\].
 fn peak_sagittal_accel(com: &CubicHermite2, heading: &HeadingBlend) -> f64 {
     (0..=ACCEL_SAMPLES)
         .map(|i| {

@@ -4,34 +4,34 @@
 use nalgebra::Vector2;
 use wpg_common::geometry::tangent;
 
-/// Output of the virtual constraint z = θ2 − π + 2θ1 (eq. 2) [rad]; zero on the constraint.
+/// Output of the virtual constraint z = θ2 − π + 2θ1 (eq. 2) \[rad\]; zero on the constraint.
 pub fn vc_output(theta1: f64, theta2: f64) -> f64 {
     theta2 - std::f64::consts::PI + 2.0 * theta1
 }
 
-/// Swing-leg angle θ2 that zeroes eq. 2 for the stance tilt θ1 [rad].
+/// Swing-leg angle θ2 that zeroes eq. 2 for the stance tilt θ1 \[rad\].
 pub fn vc_swing_angle(theta1: f64) -> f64 {
     std::f64::consts::PI - 2.0 * theta1
 }
 
-/// CoM displacement over the stance ankle c = h·tan θ1 (eq. 3) [m].
-/// `h`: ankle → CoM height [m]; `theta1`: tilt of the virtual leg [rad].
+/// CoM displacement over the stance ankle c = h·tan θ1 (eq. 3) \[m\].
+/// `h`: ankle → CoM height \[m\]; `theta1`: tilt of the virtual leg \[rad\].
 pub fn com_displacement(h: f64, theta1: f64) -> f64 {
     h * theta1.tan()
 }
 
-/// Step displacement of the compass walker s = h·tan θ1 + h·tan(π − θ1 − θ2) (eq. 4) [m].
+/// Step displacement of the compass walker s = h·tan θ1 + h·tan(π − θ1 − θ2) (eq. 4) \[m\].
 pub fn compass_step(h: f64, theta1: f64, theta2: f64) -> f64 {
     h * theta1.tan() + h * (std::f64::consts::PI - theta1 - theta2).tan()
 }
 
-/// Step displacement on the constraint s = 2h·tan θ1 (eq. 5) [m].
+/// Step displacement on the constraint s = 2h·tan θ1 (eq. 5) \[m\].
 pub fn step_length(h: f64, theta1: f64) -> f64 {
     2.0 * h * theta1.tan()
 }
 
-/// Phase α_sag [rad] of a CoM that is `x` ahead of the stance ankle along the heading [m],
-/// h the ankle → CoM height [m]:  α = ½·atan(2x / h).
+/// Phase α_sag \[rad\] of a CoM that is `x` ahead of the stance ankle along the heading \[m\],
+/// h the ankle → CoM height \[m\]:  α = ½·atan(2x / h).
 ///
 /// This is eq. 15's tilt written in the form that makes eq. 3 and 5 hold over a whole step
 /// the way the paper's numbers (0.08 rad ↔ 0.28 m) and the authors' code use them: a CoM
@@ -44,25 +44,25 @@ pub fn alpha_of_offset(x: f64, h: f64) -> f64 {
     0.5 * (2.0 * x / h).atan()
 }
 
-/// Inverse of [`alpha_of_offset`]: CoM offset ahead of the stance ankle x = (h/2)·tan 2α [m].
+/// Inverse of [`alpha_of_offset`]: CoM offset ahead of the stance ankle x = (h/2)·tan 2α \[m\].
 pub fn offset_of_alpha(alpha: f64, h: f64) -> f64 {
     0.5 * h * (2.0 * alpha).tan()
 }
 
-/// α_sag^max of steady straight walking with stride `stride` (same-foot travel) [m]:
+/// α_sag^max of steady straight walking with stride `stride` (same-foot travel) \[m\]:
 /// stride = 2h·tan(α_max − α_min) with α_min = −α_max, so α_max = ½·atan(stride / 2h).
 pub fn alpha_max_of_stride(stride: f64, h: f64) -> f64 {
     0.5 * (stride / (2.0 * h)).atan()
 }
 
-/// Stride of steady straight walking at α_sag^max = `alpha_max` [m] (inverse of the above).
+/// Stride of steady straight walking at α_sag^max = `alpha_max` \[m\] (inverse of the above).
 pub fn stride_of_alpha_max(alpha_max: f64, h: f64) -> f64 {
     2.0 * h * (2.0 * alpha_max).tan()
 }
 
-/// Sensed tilt of the virtual leg (eq. 15-16): the stance ankle `ankle` [m] seen from the CoM
-/// point `com` [m] in the CoM frame of heading `heading` [rad] (eq. 16 rotates this frame by φ
-/// at a steering step; pass the rotated heading). Returns α_sag [rad], positive when the CoM
+/// Sensed tilt of the virtual leg (eq. 15-16): the stance ankle `ankle` \[m\] seen from the CoM
+/// point `com` \[m\] in the CoM frame of heading `heading` \[rad\] (eq. 16 rotates this frame by φ
+/// at a steering step; pass the rotated heading). Returns α_sag \[rad\], positive when the CoM
 /// is ahead of the ankle.
 pub fn sensed_tilt(com: Vector2<f64>, ankle: Vector2<f64>, heading: f64, h: f64) -> f64 {
     alpha_of_offset((com - ankle).dot(&tangent(heading)), h)

@@ -6,7 +6,7 @@ use nalgebra::Vector2;
 use wpg_common::geometry::{min_jerk, wrap_angle};
 use wpg_common::msgs::FootPose;
 
-/// Position, velocity and acceleration of a planar point [m, m/s, m/s²].
+/// Position, velocity and acceleration of a planar point \[m, m/s, m/s²\].
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Planar {
     pub p: Vector2<f64>,
@@ -23,12 +23,12 @@ pub struct CubicHermite2 {
     pub v0: Vector2<f64>,
     pub p1: Vector2<f64>,
     pub v1: Vector2<f64>,
-    /// Duration [s], > 0.
+    /// Duration \[s\], > 0.
     pub duration: f64,
 }
 
 impl CubicHermite2 {
-    /// State at time `t` ∈ [0, duration] [s] (clamped).
+    /// State at time `t` ∈ \[0, duration\] \[s\] (clamped).
     pub fn at(&self, t: f64) -> Planar {
         let d = self.duration;
         let s = (t / d).clamp(0.0, 1.0);
@@ -56,16 +56,16 @@ impl CubicHermite2 {
 /// abruptly, unlike a heading step at impact).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HeadingBlend {
-    /// Heading at the step start [rad].
+    /// Heading at the step start \[rad\].
     pub psi0: f64,
-    /// Heading change over the step φ [rad].
+    /// Heading change over the step φ \[rad\].
     pub phi: f64,
-    /// Duration [s].
+    /// Duration \[s\].
     pub duration: f64,
 }
 
 impl HeadingBlend {
-    /// (ψ [rad], ψ̇ [rad/s], ψ̈ [rad/s²]) at time `t` [s].
+    /// (ψ \[rad\], ψ̇ \[rad/s\], ψ̈ \[rad/s²\]) at time `t` \[s\].
     pub fn at(&self, t: f64) -> (f64, f64, f64) {
         let (s, ds, dds) = min_jerk(t / self.duration);
         let d = self.duration;
@@ -81,15 +81,15 @@ impl HeadingBlend {
 /// alone carries the robot.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WaistTurn {
-    /// D, the step duration [s].
+    /// D, the step duration \[s\].
     pub step: f64,
-    /// Duration of each ramp [s], > 0.
+    /// Duration of each ramp \[s\], > 0.
     pub ramp: f64,
 }
 
 impl WaistTurn {
-    /// Fraction S ∈ [0, 1] of the turn done `t` [s] after the start of the turning step, and
-    /// its rate S' [1/s]: S' = ρ·r(t/ramp) over the first ramp (r(x) = 3x² − 2x³), ρ = 1/(2D)
+    /// Fraction S ∈ \[0, 1\] of the turn done `t` \[s\] after the start of the turning step, and
+    /// its rate S' \[1/s\]: S' = ρ·r(t/ramp) over the first ramp (r(x) = 3x² − 2x³), ρ = 1/(2D)
     /// until 2D, ρ·(1 − r) over the second ramp; ∫S' = ρ·2D = 1.
     pub fn at(&self, t: f64) -> (f64, f64) {
         let (d2, r) = (2.0 * self.step, self.ramp);
@@ -118,7 +118,7 @@ impl WaistTurn {
 /// stance foot slip in yaw).
 pub const SWING_YAW_PHASE: (f64, f64) = (0.2, 0.8);
 
-/// The swing-foot primitive (sec. 3.2): a polynomial in the phase τ ∈ [0, 1] with zero
+/// The swing-foot primitive (sec. 3.2): a polynomial in the phase τ ∈ \[0, 1\] with zero
 /// velocity and acceleration at lift-off and touch-down.
 /// - xy: minimum-jerk blend s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ from start to goal;
 /// - yaw: the same blend over [`SWING_YAW_PHASE`] only;
@@ -127,12 +127,12 @@ pub const SWING_YAW_PHASE: (f64, f64) = (0.2, 0.8);
 pub struct SwingTrajectory {
     pub start: FootPose,
     pub goal: FootPose,
-    /// Apex height above the start [m].
+    /// Apex height above the start \[m\].
     pub clearance: f64,
 }
 
 impl SwingTrajectory {
-    /// Foot pose at phase `tau` (clamped to [0, 1]); at τ = 1 the pose is exactly `goal`.
+    /// Foot pose at phase `tau` (clamped to \[0, 1\]); at τ = 1 the pose is exactly `goal`.
     pub fn at(&self, tau: f64) -> FootPose {
         let tau = tau.clamp(0.0, 1.0);
         if tau >= 1.0 {

@@ -17,13 +17,13 @@ use crate::lipm::Lipm;
 #[derive(Clone, Debug, PartialEq)]
 pub struct ResolvingController {
     problem: PreviewProblem,
-    /// x = [c [m], ċ [m/s], c̈ [m/s²]] for world x (index 0) and y (index 1).
+    /// x = \[c \[m\], ċ \[m/s\], c̈ \[m/s²\]\] for world x (index 0) and y (index 1).
     x: [Vector3<f64>; 2],
 }
 
 impl ResolvingController {
-    /// A controller at rest with its CoM at world xy `com0` [m] (`dt` [s], `h_com` sole →
-    /// CoM height [m]).
+    /// A controller at rest with its CoM at world xy `com0` \[m\] (`dt` \[s\], `h_com` sole →
+    /// CoM height \[m\]).
     pub fn new(
         params: &LateralParams,
         dt: f64,
@@ -43,7 +43,7 @@ impl ResolvingController {
         Ok(Self { problem, x: com0.map(|c| Vector3::new(c, 0.0, 0.0)) })
     }
 
-    /// The current state of each axis [c [m], ċ [m/s], c̈ [m/s²]].
+    /// The current state of each axis \[c \[m\], ċ \[m/s\], c̈ \[m/s²\]\].
     pub fn state(&self) -> [[f64; 3]; 2] {
         self.x.map(|x| [x[0], x[1], x[2]])
     }

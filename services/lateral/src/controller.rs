@@ -20,9 +20,9 @@ pub struct PreviewModel {
     b: Vector3<f64>,
     c: RowVector3<f64>,
     gains: PreviewGains,
-    /// k_ff_prefix[i] = Σ_{j<i} K_ff[j], i = 0..=N [1/s³].
+    /// k_ff_prefix\[i\] = Σ_{j<i} K_ff\[j\], i = 0..=N \[1/s³\].
     k_ff_prefix: Vec<f64>,
-    /// k_ff_moment[i] = Σ_{j<i} j·K_ff[j], i = 0..=N [1/s³]: with `k_ff_prefix`, the dot
+    /// k_ff_moment\[i\] = Σ_{j<i} j·K_ff\[j\], i = 0..=N \[1/s³\]: with `k_ff_prefix`, the dot
     /// product of K_ff with a linear ramp in O(1).
     k_ff_moment: Vec<f64>,
     eigenvalues: [Complex<f64>; 3],
@@ -33,8 +33,8 @@ pub struct PreviewModel {
 }
 
 impl PreviewModel {
-    /// Build the model of eq. 8-11 from the lateral parameters, the tick period `dt` [s] and
-    /// the sole → CoM height `h_com` [m]; compute the gains of eq. 12 by the KKT route, check
+    /// Build the model of eq. 8-11 from the lateral parameters, the tick period `dt` \[s\] and
+    /// the sole → CoM height `h_com` \[m\]; compute the gains of eq. 12 by the KKT route, check
     /// them against the Riccati route (relative [`GAIN_AGREEMENT_TOLERANCE`] on every gain)
     /// and check eq. 13.
     pub fn new(params: &LateralParams, dt: f64, h_com: f64) -> Result<Self, LateralError> {
@@ -79,7 +79,7 @@ impl PreviewModel {
         &self.problem
     }
 
-    /// N, the preview horizon [samples].
+    /// N, the preview horizon \[samples\].
     pub fn horizon(&self) -> usize {
         self.problem.horizon()
     }
@@ -89,7 +89,7 @@ impl PreviewModel {
         &self.gains
     }
 
-    /// Prefix sums of K_ff: element i is Σ_{j<i} K_ff[j], i = 0..=N [1/s³].
+    /// Prefix sums of K_ff: element i is Σ_{j<i} K_ff\[j\], i = 0..=N \[1/s³\].
     pub fn k_ff_prefix(&self) -> &[f64] {
         &self.k_ff_prefix
     }
@@ -120,9 +120,9 @@ impl PreviewModel {
     }
 
     /// K_ff·Y on each axis for a window already checked by [`check_window`], O(number of
-    /// segments) [m/s³]. A piece over samples o..o+n of the window, from a to b, has samples
+    /// segments) \[m/s³\]. A piece over samples o..o+n of the window, from a to b, has samples
     /// a + (b − a)(j + 1)/n, so its share is
-    /// a·Σ K[m] + (b − a)/n · Σ (m − o + 1)·K[m], both sums over m ∈ [o, o + n), read off the
+    /// a·Σ K\[m\] + (b − a)/n · Σ (m − o + 1)·K\[m\], both sums over m ∈ \[o, o + n), read off the
     /// prefix sums of K_ff and of m·K_ff.
     fn k_ff_dot_segments(&self, segments: &[ZmpSegment]) -> [f64; 2] {
         let (s0, s1) = (&self.k_ff_prefix, &self.k_ff_moment);
@@ -142,7 +142,7 @@ impl PreviewModel {
         sum
     }
 
-    /// Apply eq. 12 on each axis with the preview terms `jerk_ff` [m/s³], advance `x` by
+    /// Apply eq. 12 on each axis with the preview terms `jerk_ff` \[m/s³\], advance `x` by
     /// eq. 8, and write the state reached into `out`.
     fn advance(
         &self,
@@ -156,7 +156,7 @@ impl PreviewModel {
     }
 }
 
-/// x ← A·x + B·u on each axis with u = `jerk_fb` + `jerk_ff` [m/s³]; the state it reaches.
+/// x ← A·x + B·u on each axis with u = `jerk_fb` + `jerk_ff` \[m/s³\]; the state it reaches.
 pub(crate) fn advance(
     a: &Matrix3<f64>,
     b: &Vector3<f64>,
@@ -182,7 +182,7 @@ pub(crate) fn advance(
 
 /// Check a preview window against the horizon N: declared horizon N, segment lengths summing
 /// to exactly N (the compensation's too, unless it is empty), every value finite. Returns
-/// Y_ref[0], the first sample, world xy [m].
+/// Y_ref\[0\], the first sample, world xy \[m\].
 pub fn check_window(window: &PreviewWindow, horizon: usize) -> Result<[f64; 2], LateralError> {
     if window.horizon as usize != horizon {
         return Err(LateralError::WindowHorizon { declared: window.horizon, expected: horizon });
@@ -221,7 +221,7 @@ pub struct PreviewOutput {
 
 /// The preview controller (sec. 4) on both horizontal world axes: constant gains of eq. 12
 /// (read-only model, shared by the axes: the LIPM is isotropic, so in a fixed frame the two
-/// axes are exactly decoupled) and the cart-table state x = [c, ċ, c̈] of each axis
+/// axes are exactly decoupled) and the cart-table state x = \[c, ċ, c̈\] of each axis
 /// (mutable). The state is never sensed: it is integrated from its own input (sec. 4, "the
 /// state vector x is not updated with the real state").
 ///
@@ -232,7 +232,7 @@ pub struct PreviewOutput {
 #[derive(Clone, Debug, PartialEq)]
 pub struct PreviewController {
     model: PreviewModel,
-    /// x = [c [m], ċ [m/s], c̈ [m/s²]] for world x (index 0) and y (index 1).
+    /// x = \[c \[m\], ċ \[m/s\], c̈ \[m/s²\]\] for world x (index 0) and y (index 1).
     x: [Vector3<f64>; 2],
     /// The second stage's state (Kajita et al. 2003's ZMP compensation): the CoM offset δ,
     /// its rate and acceleration, per axis, driven by the same gains towards the cart-table
@@ -241,8 +241,8 @@ pub struct PreviewController {
 }
 
 impl PreviewController {
-    /// A controller at rest with its CoM at world xy `com0` [m]; see [`PreviewModel::new`] for
-    /// the gain computation and checks (`dt` [s], `h_com` sole → CoM height [m]).
+    /// A controller at rest with its CoM at world xy `com0` \[m\]; see [`PreviewModel::new`] for
+    /// the gain computation and checks (`dt` \[s\], `h_com` sole → CoM height \[m\]).
     pub fn new(
         params: &LateralParams,
         dt: f64,
@@ -266,8 +266,8 @@ impl PreviewController {
         &self.model
     }
 
-    /// The current state of each axis [c [m], ċ [m/s], c̈ [m/s²]], of the first stage and of
-    /// the compensation.
+    /// The current state of each axis \[c \[m\], ċ \[m/s\], c̈ \[m/s²\]\], of the first stage
+    /// and of the compensation.
     pub fn state(&self) -> ([[f64; 3]; 2], [[f64; 3]; 2]) {
         let of = |x: &[Vector3<f64>; 2]| x.map(|x| [x[0], x[1], x[2]]);
         (of(&self.x), of(&self.x_comp))
@@ -308,7 +308,7 @@ impl PreviewController {
         Ok(PreviewOutput { pattern, compensation })
     }
 
-    /// The same tick from the N samples Y_ref[0..N] (world xy) [m] by a plain dot product
+    /// The same tick from the N samples Y_ref\[0..N\] (world xy) \[m\] by a plain dot product
     /// K_ff·Y_ref. A wrong length or a non-finite sample is refused and leaves the state
     /// untouched.
     pub fn update_dense(&mut self, y_ref: &[[f64; 2]]) -> Result<CartTableState, LateralError> {
@@ -357,7 +357,7 @@ mod tests {
         window(&segments.iter().map(|&(v, t)| (v, v, t)).collect::<Vec<_>>())
     }
 
-    /// A deterministic pseudo-random sequence in [0, 1) (64-bit LCG, top 53 bits).
+    /// A deterministic pseudo-random sequence in \[0, 1) (64-bit LCG, top 53 bits).
     fn lcg(seed: &mut u64) -> f64 {
         *seed =
             seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);

@@ -45,7 +45,7 @@ pub enum LateralError {
     #[error("preview window segments cover {covered} samples, the controller needs N = {expected}")]
     WindowLength { covered: u64, expected: usize },
 
-    /// A non-finite ZMP reference value [m].
+    /// A non-finite ZMP reference value \[m\].
     #[error("preview window sample or segment {index} has the non-finite ZMP reference {value}")]
     NonFiniteReference { index: usize, value: f64 },
 }

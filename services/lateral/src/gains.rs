@@ -4,7 +4,7 @@
 //! Indexing (it reproduces the check values of REFERENCE-CODE.md 11.4): at tick t, with x_t the
 //! current state and Y the N-sample preview window,
 //!
-//! min Σ_{i=0}^{N−1} Q·(C·x_{t+1+i} − Y[i])² + R·u_{t+i}²   s.t. x_{k+1} = A·x_k + B·u_k,
+//! min Σ_{i=0}^{N−1} Q·(C·x_{t+1+i} − Y\[i\])² + R·u_{t+i}²   s.t. x_{k+1} = A·x_k + B·u_k,
 //!
 //! so window sample i is compared with the state reached i+1 ticks after the jerk u_t. The
 //! paper writes the same sum as Σ_{k=t+1}^{t+N} with r = R/Q.
@@ -35,20 +35,20 @@ const RHS_BATCH: usize = 64;
 pub struct PreviewProblem {
     /// The cart-table model (eq. 8-10).
     lipm: Lipm,
-    /// Q, weight on the squared ZMP tracking error [1/m²].
+    /// Q, weight on the squared ZMP tracking error \[1/m²\].
     q_zmp: f64,
-    /// R, weight on the squared jerk [s⁶/m²]; the paper's r = R/Q.
+    /// R, weight on the squared jerk \[s⁶/m²\]; the paper's r = R/Q.
     r_jerk: f64,
-    /// N, the preview horizon [samples].
+    /// N, the preview horizon \[samples\].
     horizon: usize,
 }
 
 /// The constant gains of eq. 12: u_t = k_fb·x_t + k_ff·Y_ref.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PreviewGains {
-    /// K_fb (1×3), the state feedback [1/s³, 1/s², 1/s].
+    /// K_fb (1×3), the state feedback \[1/s³, 1/s², 1/s\].
     pub k_fb: [f64; 3],
-    /// K_ff (1×N), the preview (feed-forward) gains on Y_ref[0..N] [1/s³].
+    /// K_ff (1×N), the preview (feed-forward) gains on Y_ref\[0..N\] \[1/s³\].
     pub k_ff: Vec<f64>,
 }
 
@@ -65,7 +65,7 @@ pub struct KktGains {
     pub backward_error: f64,
 }
 
-/// Column offsets of the KKT unknowns z = [x_{t+1} … x_{t+N} | u_t … u_{t+N−1} | ν_0 … ν_{N−1}]
+/// Column offsets of the KKT unknowns z = \[x_{t+1} … x_{t+N} | u_t … u_{t+N−1} | ν_0 … ν_{N−1}\]
 /// (3N states, N inputs, 3N multipliers: n = 7N, as in sec. 4). Row ν_k is the dynamics
 /// constraint x_{k+1} − A·x_k − B·u_k = 0 of step k (for k = 0 its right-hand side is A·x_t).
 #[derive(Clone, Copy, Debug)]
@@ -132,17 +132,17 @@ impl PreviewProblem {
         &self.lipm
     }
 
-    /// Q, weight on the squared ZMP tracking error [1/m²].
+    /// Q, weight on the squared ZMP tracking error \[1/m²\].
     pub fn q_zmp(&self) -> f64 {
         self.q_zmp
     }
 
-    /// R, weight on the squared jerk [s⁶/m²].
+    /// R, weight on the squared jerk \[s⁶/m²\].
     pub fn r_jerk(&self) -> f64 {
         self.r_jerk
     }
 
-    /// N, the preview horizon [samples].
+    /// N, the preview horizon \[samples\].
     pub fn horizon(&self) -> usize {
         self.horizon
     }
@@ -208,7 +208,7 @@ impl PreviewProblem {
         }
     }
 
-    /// Add the right-hand side of the reference sample Y[i] = `zmp_ref` [m] into `rhs`.
+    /// Add the right-hand side of the reference sample Y\[i\] = `zmp_ref` \[m\] into `rhs`.
     pub(crate) fn add_reference_rhs(&self, i: usize, zmp_ref: f64, mut rhs: ColMut<'_, f64>) {
         let l = KktLayout::new(self.horizon);
         let qc = self.lipm.c().transpose() * self.q_zmp;
@@ -219,7 +219,7 @@ impl PreviewProblem {
 
     /// Gains of eq. 12 by the paper's route: factor the sparse KKT system of eq. 11 once with
     /// faer's sparse LU, solve it for the right-hand sides of the unit state components
-    /// (x_t = e_j → K_fb[j]) and of the unit reference samples (Y = e_i → K_ff[i]), and read
+    /// (x_t = e_j → K_fb\[j\]) and of the unit reference samples (Y = e_i → K_ff\[i\]), and read
     /// off u_t.
     pub fn kkt_gains(&self) -> Result<KktGains, LateralError> {
         let n = self.horizon;
@@ -270,9 +270,9 @@ impl PreviewProblem {
     /// finite-horizon tracking LQR with its affine (reference) term.
     ///
     /// With V_k(x) = xᵀP_k x − 2 s_kᵀx + const the cost-to-go from x_{t+k} and P_N = 0,
-    /// M = P_{k+1} + Q·CᵀC, step k gives u_{t+k} = K_k·x + (R + BᵀMB)⁻¹Bᵀ(s_{k+1} + Q·Cᵀ·Y[k])
-    /// with K_k = −(R + BᵀMB)⁻¹BᵀMA, P_k = AᵀM(A + B·K_k), s_k = Φ_kᵀ(s_{k+1} + Q·Cᵀ·Y[k]),
-    /// Φ_k = A + B·K_k. Hence K_fb = K_0 and K_ff[i] = (R + BᵀM_1B)⁻¹Bᵀ·Φ_1ᵀ⋯Φ_iᵀ·Q·Cᵀ.
+    /// M = P_{k+1} + Q·CᵀC, step k gives u_{t+k} = K_k·x + (R + BᵀMB)⁻¹Bᵀ(s_{k+1} + Q·Cᵀ·Y\[k\])
+    /// with K_k = −(R + BᵀMB)⁻¹BᵀMA, P_k = AᵀM(A + B·K_k), s_k = Φ_kᵀ(s_{k+1} + Q·Cᵀ·Y\[k\]),
+    /// Φ_k = A + B·K_k. Hence K_fb = K_0 and K_ff\[i\] = (R + BᵀM_1B)⁻¹Bᵀ·Φ_1ᵀ⋯Φ_iᵀ·Q·Cᵀ.
     pub fn riccati_gains(&self) -> PreviewGains {
         let n = self.horizon;
         let (a, b, c) = (self.lipm.a(), self.lipm.b(), self.lipm.c());
@@ -404,7 +404,7 @@ fn ruiz_scaling(dim: usize, k: &[Triplet<usize, usize, f64>]) -> Vec<f64> {
 
 impl PreviewGains {
     /// Compare the KKT-route gains `self` with the Riccati-route gains `riccati`, gain by
-    /// gain: |a − b| / max(|a|, |b|) ≤ `tolerance` for each of K_fb[0..3] and K_ff[0..N].
+    /// gain: |a − b| / max(|a|, |b|) ≤ `tolerance` for each of K_fb\[0..3\] and K_ff\[0..N\].
     /// Returns the largest relative difference found.
     pub fn check_agreement(
         &self,
@@ -444,9 +444,9 @@ impl PreviewGains {
         Ok(worst)
     }
 
-    /// Σ K_ff [1/s³]. It equals −K_fb[0] for every N: standing still at y = c under the
+    /// Σ K_ff \[1/s³\]. It equals −K_fb\[0\] for every N: standing still at y = c under the
     /// constant reference Y ≡ c costs exactly 0, so it is the unique optimum and u_t = 0,
-    /// i.e. (K_fb[0] + Σ K_ff)·c = 0 for every c (zero steady-state ZMP offset).
+    /// i.e. (K_fb\[0\] + Σ K_ff)·c = 0 for every c (zero steady-state ZMP offset).
     pub fn k_ff_sum(&self) -> f64 {
         self.k_ff.iter().sum()
     }
@@ -530,7 +530,7 @@ mod tests {
         assert_eq!(riccati.check_agreement(&riccati, 0.0), Ok(0.0));
     }
 
-    /// ΣK_ff = −K_fb[0] holds for every horizon, stable or not, to rounding: it is the exact
+    /// ΣK_ff = −K_fb\[0\] holds for every horizon, stable or not, to rounding: it is the exact
     /// translation invariance of eq. 11 (see [`PreviewGains::k_ff_sum`]), not a limit N → ∞.
     #[test]
     fn zero_offset_holds_for_every_horizon() {

@@ -2,7 +2,7 @@
 //! preview control on the cart-table / LIPM model, and the composition of its CoM with the
 //! sagittal reference into the tick's Cartesian reference.
 //!
-//! - [`Lipm`]: the model of eq. 6-10, state x = [y, ẏ, ÿ], input the jerk u, ZOH period T.
+//! - [`Lipm`]: the model of eq. 6-10, state x = \[y, ẏ, ÿ\], input the jerk u, ZOH period T.
 //! - [`PreviewProblem`]: the finite-horizon problem of eq. 11 and its constant gains K_fb,
 //!   K_ff of eq. 12, by the paper's sparse KKT route ([`PreviewProblem::kkt_gains`], faer's
 //!   sparse LU) and by a backward Riccati recursion ([`PreviewProblem::riccati_gains`]).
@@ -11,10 +11,10 @@
 //!   to start when the gains of the two routes disagree or eq. 13 fails.
 //! - [`ResolvingController`]: the paper's procedure taken literally (assemble, factor and solve
 //!   the KKT system every tick), the benchmark baseline.
-//! - [`compose`]: the lateral stage's output, the controller's CoM (cart-table pattern plus
+//! - [`compose()`]: the lateral stage's output, the controller's CoM (cart-table pattern plus
 //!   compensation) with the sagittal feet and waist yaw as a `CartesianRef` for the IK.
 //!
-//! Indexing of eq. 11 (it reproduces REFERENCE-CODE.md 11.4): window sample Y[i] is compared
+//! Indexing of eq. 11 (it reproduces REFERENCE-CODE.md 11.4): window sample Y\[i\] is compared
 //! with C·x_{t+1+i}, the ZMP of the state i+1 ticks after this tick's jerk u_t, so sample 0 is
 //! the reference for the state this tick produces.
 //!

@@ -4,15 +4,15 @@ use nalgebra::{Matrix3, RowVector3, Vector3};
 
 /// The linear inverted pendulum / cart-table model of eq. 6-10, discretised by zero-order hold.
 ///
-/// State x = [y, ẏ, ÿ] (eq. 7): lateral CoM position [m], velocity [m/s], acceleration [m/s²];
-/// input u = the lateral CoM jerk [m/s³], held constant over one period `dt`.
+/// State x = \[y, ẏ, ÿ\] (eq. 7): lateral CoM position \[m\], velocity \[m/s\], acceleration
+/// \[m/s²\]; input u = the lateral CoM jerk \[m/s³\], held constant over one period `dt`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Lipm {
-    /// Sample period T [s].
+    /// Sample period T \[s\].
     pub dt: f64,
-    /// Sole → CoM height h_com of the LIPM [m] (not the sagittal ankle → CoM height).
+    /// Sole → CoM height h_com of the LIPM \[m\] (not the sagittal ankle → CoM height).
     pub h_com: f64,
-    /// Gravity g [m/s²].
+    /// Gravity g \[m/s²\].
     pub gravity: f64,
 }
 
@@ -23,23 +23,23 @@ impl Lipm {
         Matrix3::new(1.0, t, t * t / 2.0, 0.0, 1.0, t, 0.0, 0.0, 1.0)
     }
 
-    /// Input matrix B of eq. 9 = [T³/6, T²/2, T]: the response to one period of unit jerk.
+    /// Input matrix B of eq. 9 = \[T³/6, T²/2, T\]: the response to one period of unit jerk.
     pub fn b(&self) -> Vector3<f64> {
         let t = self.dt;
         Vector3::new(t * t * t / 6.0, t * t / 2.0, t)
     }
 
-    /// ZMP output row C_zmp of eq. 10 = [1, 0, −h_com/g]: y_zmp = y − (h_com/g)·ÿ (eq. 6).
+    /// ZMP output row C_zmp of eq. 10 = \[1, 0, −h_com/g\]: y_zmp = y − (h_com/g)·ÿ (eq. 6).
     pub fn c(&self) -> RowVector3<f64> {
         RowVector3::new(1.0, 0.0, -self.h_com / self.gravity)
     }
 
-    /// One step of eq. 8: x_{t+1} = A·x_t + B·u_t, u_t the jerk [m/s³] held over T.
+    /// One step of eq. 8: x_{t+1} = A·x_t + B·u_t, u_t the jerk \[m/s³\] held over T.
     pub fn step(&self, x: &Vector3<f64>, jerk: f64) -> Vector3<f64> {
         self.a() * x + self.b() * jerk
     }
 
-    /// ZMP of the state x, C_zmp·x (eq. 10) [m].
+    /// ZMP of the state x, C_zmp·x (eq. 10) \[m\].
     pub fn zmp(&self, x: &Vector3<f64>) -> f64 {
         (self.c() * x)[0]
     }

@@ -27,7 +27,7 @@ impl LateralStage {
     }
 }
 
-/// A stage's cart-table state [c, ċ, c̈] per world axis.
+/// A stage's cart-table state \[c, ċ, c̈\] per world axis.
 fn cart_state(c: &CartTableState) -> [[f64; 3]; 2] {
     [0, 1].map(|a| [c.com[a], c.com_vel[a], c.com_acc[a]])
 }

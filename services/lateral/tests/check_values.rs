@@ -41,10 +41,10 @@ fn feedback_gains_at_h_0_913() {
     assert_k_fb(0.913, [-262.5, -170.6, -30.77], [0.05, 0.05, 0.005]);
 }
 
-/// ΣK_ff = −K_fb[0]: not a large-N approximation but exact for every N, so it holds to
-/// rounding (measured ≈ 1e-13). With x_t = [c, 0, 0] and Y ≡ c, staying put (u ≡ 0) makes
+/// ΣK_ff = −K_fb\[0\]: not a large-N approximation but exact for every N, so it holds to
+/// rounding (measured ≈ 1e-13). With x_t = \[c, 0, 0\] and Y ≡ c, staying put (u ≡ 0) makes
 /// every term of eq. 11 zero; the cost is strictly convex in U (R > 0), so that is the unique
-/// optimum and u_t = K_fb[0]·c + ΣK_ff·c = 0 for every c.
+/// optimum and u_t = K_fb\[0\]·c + ΣK_ff·c = 0 for every c.
 #[test]
 fn preview_gains_sum_to_minus_the_position_gain() {
     let c = controller(0.887);

@@ -12,7 +12,7 @@ const H_COM: f64 = 0.887;
 const PARAMS: LateralParams =
     LateralParams { horizon: N as u32, q_zmp: 1e5, r_jerk: 1.0, gravity: 9.8 };
 
-/// The ZMP reference at tick k [m]: 0 until 0.5 s, then +0.1, −0.1, … alternating every 0.4 s.
+/// The ZMP reference at tick k \[m\]: 0 until 0.5 s, then +0.1, −0.1, … alternating every 0.4 s.
 fn zmp_at(k: usize) -> f64 {
     if k < 50 {
         0.0
@@ -23,12 +23,12 @@ fn zmp_at(k: usize) -> f64 {
     }
 }
 
-/// The sagittal ZMP reference at tick k [m]: at rest, then moving forward at 0.35 m/s.
+/// The sagittal ZMP reference at tick k \[m\]: at rest, then moving forward at 0.35 m/s.
 fn zmp_x_at(k: usize) -> f64 {
     0.35 * DT * k.saturating_sub(50) as f64
 }
 
-/// The window at tick t: Y[i] = reference at tick t + 1 + i, on y run-length encoded into
+/// The window at tick t: Y\[i\] = reference at tick t + 1 + i, on y run-length encoded into
 /// constant pieces, on x a ramp per piece.
 fn window_at(t: usize) -> PreviewWindow {
     let mut segments: Vec<ZmpSegment> = Vec::new();
@@ -47,7 +47,7 @@ fn window_at(t: usize) -> PreviewWindow {
 }
 
 /// Condensed form of eq. 11: X = Φ·x_t + Γ·U, minimise ‖√Q(C̄·X − Y)‖² + ‖√R·U‖², i.e. the
-/// stacked least-squares problem [√Q·C̄Γ; √R·I]·U ≈ [√Q(Y − C̄Φ·x_t); 0], solved by a dense
+/// stacked least-squares problem \[√Q·C̄Γ; √R·I\]·U ≈ \[√Q(Y − C̄Φ·x_t); 0\], solved by a dense
 /// Householder QR (nalgebra). The matrix does not depend on x_t or Y: it is factored once and
 /// the least-squares problem is solved for each tick's right-hand side.
 struct DenseLeastSquares {

@@ -28,7 +28,7 @@ pub enum SyncError {
     ShortPlan { covered: u64, phase: u32 },
 }
 
-/// Lateral phase α_lat ∈ (0, 1] (sec. 5): the progress of the current support phase,
+/// Lateral phase α_lat ∈ (0, 1\] (sec. 5): the progress of the current support phase,
 /// driven by the sagittal phase. In every step α_sag runs monotonically from α_sag^min to
 /// α_sag^max along the CoM path planned at lift-off; α_lat is the time fraction at which
 /// that plan reaches the current α_sag, so the window slides uniformly in time even where
@@ -45,7 +45,7 @@ pub struct Synchronizer {
 }
 
 impl Synchronizer {
-    /// `horizon`: N, the preview length of the lateral controller [samples].
+    /// `horizon`: N, the preview length of the lateral controller \[samples\].
     pub fn new(horizon: u32) -> Self {
         Synchronizer { horizon }
     }
@@ -110,8 +110,8 @@ impl Synchronizer {
     }
 }
 
-/// Lateral coordinate of world point `p` [m] in the walking frame of `s`: its offset from the
-/// template CoM point along the path's left normal n(ψ) [m] — the paper's lateral plane
+/// Lateral coordinate of world point `p` \[m\] in the walking frame of `s`: its offset from the
+/// template CoM point along the path's left normal n(ψ) \[m\] — the paper's lateral plane
 /// (sec. 4, Fig. 12), where the sole centres sit at ±d/2 and the CoM swings between them.
 pub fn lateral_offset(s: &SagittalState, p: [f64; 2]) -> f64 {
     (Vector2::from(p) - Vector2::from(s.com_sag)).dot(&left_normal(s.heading))

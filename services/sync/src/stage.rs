@@ -15,7 +15,7 @@ pub struct SyncStage {
 }
 
 impl SyncStage {
-    /// For `robot` at tick period `dt` [s], with the lateral controller's horizon N [samples].
+    /// For `robot` at tick period `dt` \[s\], with the lateral controller's horizon N \[samples\].
     pub fn new(robot: &str, dt: f64, horizon: u32) -> Self {
         SyncStage { sync: Synchronizer::new(horizon), robot: robot.to_owned(), dt }
     }

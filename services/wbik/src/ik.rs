@@ -27,7 +27,7 @@
 //! - **Level 4**: every joint towards the posture target (`RobotConfig::home` unless set).
 //!
 //! Mimic joints ([`wpg_model::Mimic`]) are no DoF of the solve: the model's Jacobians carry
-//! their motion in their masters' columns, their box is [0, 0] and their posture row is zero,
+//! their motion in their masters' columns, their box is \[0, 0\] and their posture row is zero,
 //! and after every integration they are set from their masters (the masters' limits already
 //! keep them within theirs). Continuous joints have an infinite position range: their box is
 //! the velocity limit alone.
@@ -64,24 +64,24 @@ use crate::qp::{ClarabelStack, QpFailure};
 use crate::stack::{LEVEL_NAMES, Stack, dot};
 
 /// A level counts as met when, after the tick, its task is within this distance of the
-/// tick's target [m or rad].
+/// tick's target \[m or rad\].
 pub const TASK_TOLERANCE: f64 = 1e-6;
 
-/// A joint within this distance of a position bound is reported at the limit [rad or m].
+/// A joint within this distance of a position bound is reported at the limit \[rad or m\].
 pub const LIMIT_TOLERANCE: f64 = 1e-7;
 
 /// How far a given posture's mimic joint may be from its mimic value; the IK then sets it
-/// exactly [rad or m].
+/// exactly \[rad or m\].
 pub const MIMIC_TOLERANCE: f64 = 1e-9;
 
 /// Extra passes run while levels 1-2 end further than this from what the last pass's
-/// linearisation predicted [m or rad].
+/// linearisation predicted \[m or rad\].
 const CORRECTION_TOLERANCE: f64 = 1e-7;
 
-/// A pass that changes Δ by less than this ends the full passes early [m or rad].
+/// A pass that changes Δ by less than this ends the full passes early \[m or rad\].
 const CONVERGED_STEP: f64 = 1e-12;
 
-/// Tick period used only to set up the QP solvers' structures [s].
+/// Tick period used only to set up the QP solvers' structures \[s\].
 const SETUP_DT: f64 = 0.01;
 
 /// A problem setting up the IK.
@@ -111,9 +111,9 @@ pub enum IkError {
 pub struct IkResult {
     /// Floating-base pose in world.
     pub base: Pose,
-    /// Joint positions in the order of [`RobotModel::joint_names`] [rad or m].
+    /// Joint positions in the order of [`RobotModel::joint_names`] \[rad or m\].
     pub q: Vec<f64>,
-    /// (q_end − q_start)/dt of this tick [rad/s or m/s].
+    /// (q_end − q_start)/dt of this tick \[rad/s or m/s\].
     pub q_vel: Vec<f64>,
     /// Task errors after the update, against the reference.
     pub errors: TaskErrors,
@@ -127,7 +127,7 @@ pub struct IkResult {
     pub passes: u32,
     /// Solver iterations over the passes: active-set steps (nullspace) or QP iterations.
     pub solver_iterations: u32,
-    /// Largest move back into the joint box after a solve [rad or m]: rounding (≈1e-16) for
+    /// Largest move back into the joint box after a solve \[rad or m\]: rounding (≈1e-16) for
     /// the nullspace solver, the QP solver's constraint tolerance for the others.
     pub bound_projection: f64,
     /// Wall time of the tick's solve.
@@ -217,7 +217,7 @@ struct Reference {
     com: Vector3<f64>,
     waist: UnitQuaternion<f64>,
     heading: f64,
-    /// Waist yaw rate [rad/s].
+    /// Waist yaw rate \[rad/s\].
     waist_yaw_rate: f64,
 }
 
@@ -225,11 +225,11 @@ struct Reference {
 struct YawMomentum {
     centroidal: CentroidalModel,
     jacobian: MomentumJacobian,
-    /// A_L at the current iterate (3 × nv) [kg·m² per unit of v].
+    /// A_L at the current iterate (3 × nv) \[kg·m² per unit of v\].
     a: Matrix3xX<f64>,
-    /// Row scale: the yaw inertia about the CoM at home [kg·m²].
+    /// Row scale: the yaw inertia about the CoM at home \[kg·m²\].
     inertia_home: f64,
-    /// This tick's target L_z [kg·m²/s].
+    /// This tick's target L_z \[kg·m²/s\].
     target: f64,
 }
 
@@ -380,7 +380,7 @@ impl WholeBodyIk {
         &self.result
     }
 
-    /// Current joint positions [rad or m].
+    /// Current joint positions \[rad or m\].
     pub fn q(&self) -> &[f64] {
         &self.q
     }
@@ -453,7 +453,7 @@ impl WholeBodyIk {
         Ok(())
     }
 
-    /// One tick: move the robot towards `reference` over `dt` [s] (eq. 14), within the joint
+    /// One tick: move the robot towards `reference` over `dt` \[s\] (eq. 14), within the joint
     /// position limits and the joint velocity limits × dt. Invalid input (a non-finite value,
     /// a non-unit quaternion, dt ≤ 0) holds the posture and answers `IkStatus::Holding`.
     ///
@@ -614,7 +614,7 @@ impl WholeBodyIk {
         }
     }
 
-    /// Torso roll about the heading direction ψ [rad] and its gradient with respect to the
+    /// Torso roll about the heading direction ψ \[rad\] and its gradient with respect to the
     /// torso's world angular velocity (see the module doc).
     fn torso_roll(&self, model: &RobotModel, heading: f64) -> (f64, Vector3<f64>) {
         let r = self.data.t_world_frame(model, model.task_frames().torso).rotation;
@@ -727,7 +727,7 @@ impl WholeBodyIk {
         }
     }
 
-    /// Keep q inside [max(q_min, q_start − q̇_max·dt), min(q_max, q_start + q̇_max·dt)] after
+    /// Keep q inside \[max(q_min, q_start − q̇_max·dt), min(q_max, q_start + q̇_max·dt)\] after
     /// integration (±∞ bounds of continuous joints leave the velocity box), then set the mimic
     /// joints from their masters; returns the largest correction (rounding or solver
     /// tolerance) of the independent joints.
@@ -780,7 +780,7 @@ impl WholeBodyIk {
         }
     }
 
-    /// Distance of levels 1 and 2 from `targets` [m or rad].
+    /// Distance of levels 1 and 2 from `targets` \[m or rad\].
     fn level_residuals(&self, model: &RobotModel, targets: &HigherTargets) -> [f64; 2] {
         let f = model.task_frames();
         let foot = |frame: FrameId, target: &Isometry3<f64>| {

@@ -2,10 +2,10 @@
 //! column pivoting, damped least squares. Sizes here are at most 6 + n (≈ 35), where a
 //! hand-written loop over a preallocated slice beats a general library call that allocates.
 //!
-//! A reflector H = I − τ·v·vᵀ is stored LAPACK-style: v = [1; tail], `tail` in place of the
+//! A reflector H = I − τ·v·vᵀ is stored LAPACK-style: v = \[1; tail\], `tail` in place of the
 //! entries it annihilated.
 
-/// Turn `x` into a reflector: afterwards H·x_old = [β; 0…], `x[0]` = β, `x[1..]` = the tail
+/// Turn `x` into a reflector: afterwards H·x_old = \[β; 0…\], `x[0]` = β, `x[1..]` = the tail
 /// of v; returns τ (0 when x_old is already a multiple of e₀).
 pub fn make_reflector(x: &mut [f64]) -> f64 {
     let alpha = x[0];
@@ -131,7 +131,7 @@ impl PivotedQr {
 
 /// Solve the damped least-squares problem min ‖Aᵀ·y − s‖² + μ²‖y‖² for a `k` × `m` upper
 /// trapezoidal A (the first `k` rows of R from [`PivotedQr`], read from `r` with leading
-/// dimension `ld`) through the QR factorisation of [Aᵀ; μ·I] (no normal equations, so the
+/// dimension `ld`) through the QR factorisation of \[Aᵀ; μ·I\] (no normal equations, so the
 /// conditioning is not squared). `work` holds ≥ (m + k)·k + (m + k) values. Writes y (k).
 #[allow(clippy::too_many_arguments)]
 pub fn damped_lsq(

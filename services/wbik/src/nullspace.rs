@@ -20,17 +20,17 @@ use crate::linalg::{PivotedQr, damped_lsq, make_reflector, reflect_columns};
 use crate::stack::{Stack, dot};
 
 /// |R_ii| below which a direction of a level counts as singular (dropped from the level and
-/// left to the levels below) [m or rad per unit δ].
+/// left to the levels below) \[m or rad per unit δ\].
 pub const RANK_EPS: f64 = 1e-9;
 
 /// Below this smallest pivot |R_ii| a level counts as near-singular and its damping grows
-/// (Nakamura / Maciejewski-Klein singularity-robust inverse) [m or rad per unit δ].
+/// (Nakamura / Maciejewski-Klein singularity-robust inverse) \[m or rad per unit δ\].
 pub const SINGULAR_ZONE: f64 = 0.02;
 
 /// Damping added at an exact singularity, fading out quadratically to 0 at [`SINGULAR_ZONE`].
 pub const SINGULAR_DAMPING: f64 = 0.02;
 
-/// A joint's step below this magnitude does not block the line search [rad or m].
+/// A joint's step below this magnitude does not block the line search \[rad or m\].
 const STEP_EPS: f64 = 1e-14;
 
 #[derive(Clone, Debug)]
@@ -249,7 +249,7 @@ impl NullspaceSolver {
         }
     }
 
-    /// Z ← Z·Q[:, rank..]: the directions of the current basis that the last factorised level
+    /// Z ← Z·Q\[:, rank..\]: the directions of the current basis that the last factorised level
     /// does not use.
     fn shrink_to_nullspace(&mut self, rank: usize) {
         let (nv, r) = (self.nv, self.r);

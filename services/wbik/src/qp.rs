@@ -34,7 +34,7 @@ pub struct QpOutcome {
     /// Solver iterations summed over the levels.
     pub iterations: u32,
     /// Largest distance by which a level's solution had to be moved back into the box
-    /// [rad or m] (the solver's constraint tolerance at work).
+    /// \[rad or m\] (the solver's constraint tolerance at work).
     pub projection: f64,
 }
 
@@ -213,7 +213,7 @@ impl ClarabelStack {
         }
     }
 
-    /// b = [d; hi; −lo] for A·δ + s = b, s ∈ {0}^m_eq × ℝ₊^2n.
+    /// b = \[d; hi; −lo\] for A·δ + s = b, s ∈ {0}^m_eq × ℝ₊^2n.
     fn fill_b(stack: &Stack, data: &LevelData, b: &mut [f64]) {
         let nq = stack.nv - 6;
         b[..data.m_eq].copy_from_slice(&data.d);

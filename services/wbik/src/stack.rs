@@ -1,6 +1,6 @@
 //! The linearised stack of tasks of one solver pass: four strict levels (eq. 14), each a set
-//! of rows aᵢᵀ·δ = bᵢ in the generalised displacement δ = v·dt (base linear [m], base angular
-//! [rad], joints [rad or m]), and the joint box lo ≤ δ_q ≤ hi that encodes the position and
+//! of rows aᵢᵀ·δ = bᵢ in the generalised displacement δ = v·dt (base linear \[m\], base angular
+//! \[rad\], joints \[rad or m\]), and the joint box lo ≤ δ_q ≤ hi that encodes the position and
 //! velocity limits of this tick.
 
 /// The four priority levels of eq. 14, highest first.
@@ -80,7 +80,7 @@ impl Stack {
         self.levels.iter().map(|l| l.m).max().unwrap_or(0)
     }
 
-    /// max |b − A·x| over the rows of level `k` [m or rad].
+    /// max |b − A·x| over the rows of level `k` \[m or rad\].
     pub fn linear_residual(&self, k: usize, x: &[f64]) -> f64 {
         let l = &self.levels[k];
         (0..l.m).map(|i| (l.b[i] - dot(l.row(i, self.nv), x)).abs()).fold(0.0, f64::max)

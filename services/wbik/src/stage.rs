@@ -9,7 +9,7 @@ use wpg_model::RobotModel;
 
 use crate::WholeBodyIk;
 
-/// The fastest a target of a plausible reference moves [m/s]: the shipped gaits' swing
+/// The fastest a target of a plausible reference moves \[m/s\]: the shipped gaits' swing
 /// foot peaks at 3.4 m/s (`turn30_max_stride`, the longest strides), the CoM below 1 m/s. A
 /// reference whose CoM or a sole moves faster since the last one taken (a teleport: forged,
 /// corrupt, or from a generator restarted without its state) is refused, the joints held.
@@ -21,7 +21,7 @@ pub struct IkStage {
     ik: WholeBodyIk,
     robot: String,
     dt: f64,
-    /// The targets (CoM, left sole, right sole, world [m]) of the last reference taken, with
+    /// The targets (CoM, left sole, right sole, world \[m\]) of the last reference taken, with
     /// its tick; or, before the first one after a start or a resume, where the posture the IK
     /// starts from puts them (forward kinematics; no tick).
     last_targets: (Option<u64>, [[f64; 3]; 3]),
@@ -79,7 +79,7 @@ impl IkStage {
     }
 }
 
-/// CoM, left and right sole positions (world [m]) at the IK's current posture.
+/// CoM, left and right sole positions (world \[m\]) at the IK's current posture.
 fn posture_targets(model: &RobotModel, ik: &WholeBodyIk) -> [[f64; 3]; 3] {
     let data = ik.kinematics();
     let frames = model.task_frames();

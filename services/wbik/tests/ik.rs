@@ -20,7 +20,7 @@ fn solvers() -> Vec<IkSolver> {
     v
 }
 
-/// Agreement expected between runs of one solver [m or rad]: the tick's task tolerance (the
+/// Agreement expected between runs of one solver \[m or rad\]: the tick's task tolerance (the
 /// lower levels act in the higher ones' nullspace to first order; the passes of a tick remove
 /// the second-order part down to it), plus the QP solvers' own tolerances.
 fn tolerance(solver: IkSolver) -> f64 {
