@@ -3,8 +3,8 @@
 //! ([`script`]), the robot body over the whole-body IK ([`robot`]), new robot configs
 //! ([`robot_init`]) and their check ([`robot_check`]), the launcher
 //! ([`compose`], [`launcher`]) and its networked walks ([`walk`]), teleop ([`teleop`]),
-//! introspection ([`introspect`]) and the 3D scene's recordings and live view ([`viz`]) and
-//! picture ([`scene_png`]).
+//! introspection ([`introspect`]), the 3D scene's recordings and live view ([`viz`]) and
+//! picture ([`scene_png`]), and standard output that a closed pipe ends quietly ([`stdout`]).
 
 pub mod acl;
 pub mod calibrate;
@@ -22,6 +22,7 @@ pub mod robot_init;
 pub mod scene_png;
 pub mod script;
 pub mod sim;
+pub mod stdout;
 pub mod teleop;
 pub mod viz;
 pub mod walk;

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use wpg::stdout::Out;
 use wpg_common::config::Scenario;
 use wpg_common::msgs::{AckOutcome, CommandKind};
 use wpg_node::NodeArgs;
@@ -242,8 +243,7 @@ fn robot(command: RobotCmd) -> Result<()> {
         RobotCmd::Calibrate { robot, gait, lateral } => {
             let stack = wpg_common::config::Stack::load(&robot, &gait, &lateral)?;
             let c = wpg::calibrate::calibrate(&stack)?;
-            print!("{}", wpg::calibrate::toml_section(&c));
-            Ok(())
+            write!(Out, "{}", wpg::calibrate::toml_section(&c))
         }
         RobotCmd::Init { urdf, out, name, com_height } => {
             let started = std::time::Instant::now();
@@ -257,15 +257,14 @@ fn robot(command: RobotCmd) -> Result<()> {
                         .with_context(|| format!("writing {}", file.display()))?;
                     eprintln!("wrote {}", file.display());
                 }
-                None => print!("{text}"),
+                None => write!(Out, "{text}")?,
             }
             eprintln!("proposed in {:.2} s", started.elapsed().as_secs_f64());
             Ok(())
         }
         RobotCmd::Check { config, scenario, margin } => {
             let report = wpg::robot_check::check(&config, &scenario, margin)?;
-            print!("{}", report.describe(&scenario, margin));
-            Ok(())
+            write!(Out, "{}", report.describe(&scenario, margin))
         }
     }
 }
@@ -278,6 +277,7 @@ fn sim(
     robot: Option<PathBuf>,
     mcap: Option<PathBuf>,
 ) -> Result<()> {
+    let mut stdout = Out;
     let mut s = Scenario::load(&scenario)?;
     if let Some(robot) = &robot {
         wpg::robot::swap_robot(&mut s, robot)?;
@@ -299,24 +299,27 @@ fn sim(
         .with_context(|| format!("writing {}", out.display()))?;
     let ticks = run.references.len();
     let simulated = ticks as f64 * s.stack.gait.dt;
-    println!("{}: {}", scenario.display(), s.description);
+    writeln!(stdout, "{}: {}", scenario.display(), s.description)?;
     if let Some(robot) = &robot {
-        println!("  robot {} ({})", s.stack.robot.name, robot.display());
+        writeln!(stdout, "  robot {} ({})", s.stack.robot.name, robot.display())?;
     }
-    println!(
+    writeln!(
+        stdout,
         "  {ticks} ticks ({simulated:.2} s simulated) in {:.3} s wall, {:.0}x real time; {} steps landed; final state {}",
         elapsed.as_secs_f64(),
         simulated / elapsed.as_secs_f64().max(1e-9),
         run.landings.len(),
         run.final_state().name()
-    );
+    )?;
     for a in &run.acks {
-        println!("  {}", wpg::teleop::describe(a));
+        writeln!(stdout, "  {}", wpg::teleop::describe(a))?;
     }
-    println!(
+    writeln!(
+        stdout,
         "  ZMP margin to the support polygon by step kind [mm] (> 0 inside; switches: the 30 ms around a support switch):"
-    );
-    println!(
+    )?;
+    writeln!(
+        stdout,
         "  {:>14} {:>6} {:>12} {:>14} {:>10} {:>14} {:>16} {:>10} {:>9}",
         "step kind",
         "ticks",
@@ -327,11 +330,12 @@ fn sim(
         "+ switches",
         "yaw [N·m]",
         "friction"
-    );
+    )?;
     let mm = |v: f64| if v.is_finite() { format!("{:+.1}", 1e3 * v) } else { "-".into() };
     let mm_opt = |v: Option<f64>| v.map_or("-".into(), mm);
     for c in wpg::feasibility::summarise(&run.feasibility) {
-        println!(
+        writeln!(
+            stdout,
             "  {:>14} {:>6} {:>12} {:>14} {:>10} {:>14} {:>16} {:>10.1} {:>9.3}",
             c.class.name(),
             c.ticks,
@@ -342,13 +346,13 @@ fn sim(
             mm_opt(c.whole_body_all),
             c.yaw_moment,
             c.friction_ratio
-        );
+        )?;
     }
     for f in files.files {
-        println!("  wrote {}", f.display());
+        writeln!(stdout, "  wrote {}", f.display())?;
     }
     if let Some((path, size)) = mcap {
-        println!("  wrote {} ({size} bytes)", path.display());
+        writeln!(stdout, "  wrote {} ({size} bytes)", path.display())?;
         if !no_plots {
             // The scene at the middle of the walk.
             let mid = run.references.len() / 2;
@@ -365,7 +369,7 @@ fn sim(
                 &run.references[..=mid],
                 &run.joints[mid],
             )?;
-            println!("  wrote {}", png.display());
+            writeln!(stdout, "  wrote {}", png.display())?;
         }
     }
     Ok(())
@@ -662,6 +666,8 @@ async fn run(cli: Cli) -> Result<ExitCode> {
 async fn main() -> ExitCode {
     match run(Cli::parse()).await {
         Ok(code) => code,
+        // The reader of a report went away (`wpg sim … | head`): it has what it wanted.
+        Err(e) if wpg::stdout::closed(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
