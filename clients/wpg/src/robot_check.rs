@@ -7,8 +7,10 @@
 //! - Geometry at home: CoM height above the soles and above the ankles, CoM offset from the
 //!   ankles' midpoint, feet distance, mass, joint count.
 //! - The walk: a scenario (the paper walk by default) on this robot through the whole-body
-//!   IK, offline: the worst feet and CoM tracking errors, ticks the IK did not meet, and the
-//!   joints that come within a margin of a position limit.
+//!   IK, offline: the worst feet and CoM tracking errors, ticks the IK did not meet, the
+//!   joints the walk brings within a margin of a position limit, and apart from them those
+//!   that are that near at home already and that the walk brings no closer (Talos's
+//!   grippers, open at their limit 0, which the walk turns by at most 0.3 mrad, away from it).
 
 use std::path::Path;
 
@@ -19,11 +21,15 @@ use wpg_common::robot::GaitGeometry;
 use wpg_model::RobotModel;
 
 use crate::robot::swap_robot;
-use crate::robot_init::ankles_midpoint;
+use crate::robot_init::{ankles_midpoint, fixed, signed};
 use crate::sim::simulate;
 
 /// How many close names a problem lists.
 const CLOSE_NAMES: usize = 4;
+
+/// The walk brings a joint closer to a limit than it is at home when its closest approach
+/// is nearer by more than this (rounding) \[rad or m\].
+const CLOSER: f64 = 1e-9;
 
 /// One joint's closest approach to a position limit during the walk.
 #[derive(Clone, Debug, PartialEq)]
@@ -34,6 +40,17 @@ pub struct NearLimit {
     /// The joint's position then and the limit it approached \[rad or m\].
     pub value: f64,
     pub limit: f64,
+    /// Distance to the nearer limit at home \[rad or m\].
+    pub home_distance: f64,
+    /// The largest change of the joint's position from home during the walk \[rad or m\].
+    pub travel: f64,
+}
+
+impl NearLimit {
+    /// Whether the walk brings the joint closer to a limit than it is at home.
+    pub fn closer_than_home(&self) -> bool {
+        self.distance < self.home_distance - CLOSER
+    }
 }
 
 /// The walk through the IK.
@@ -48,7 +65,8 @@ pub struct WalkCheck {
     /// Ticks whose IK status was not Ok, and the first one's tick and reason.
     pub not_ok: usize,
     pub first_not_ok: Option<(u64, String)>,
-    /// Joints within the margin of a limit, closest first.
+    /// Joints within the margin of a limit, closest first (brought there by the walk or
+    /// there at home already).
     pub near_limits: Vec<NearLimit>,
 }
 
@@ -142,7 +160,12 @@ pub fn check(config_path: &Path, scenario_path: &Path, margin: f64) -> Result<Ch
     let run = simulate(&scenario, true)
         .with_context(|| format!("walking {} on this robot", scenario_path.display()))?;
     let (lo, hi) = (model.position_lower(), model.position_upper());
+    let home = model.home();
+    let to_limit = |k: usize, q: f64| {
+        if q - lo[k] < hi[k] - q { (q - lo[k], lo[k]) } else { (hi[k] - q, hi[k]) }
+    };
     let mut closest: Vec<Option<NearLimit>> = vec![None; model.nq()];
+    let mut travel = vec![0.0f64; model.nq()];
     let (mut feet_position, mut feet_orientation, mut com) = (0.0f64, 0.0f64, 0.0f64);
     let (mut not_ok, mut first_not_ok) = (0, None);
     for j in &run.joints {
@@ -155,20 +178,27 @@ pub fn check(config_path: &Path, scenario_path: &Path, margin: f64) -> Result<Ch
             first_not_ok.get_or_insert_with(|| (j.header.tick, reason.clone()));
         }
         for (k, &q) in j.q.iter().enumerate() {
-            let (distance, limit) =
-                if q - lo[k] < hi[k] - q { (q - lo[k], lo[k]) } else { (hi[k] - q, hi[k]) };
+            travel[k] = travel[k].max((q - home[k]).abs());
+            let (distance, limit) = to_limit(k, q);
             if closest[k].as_ref().is_none_or(|c| distance < c.distance) {
                 closest[k] = Some(NearLimit {
                     joint: model.joint_names()[k].clone(),
                     distance,
                     value: q,
                     limit,
+                    home_distance: to_limit(k, home[k]).0,
+                    travel: 0.0,
                 });
             }
         }
     }
-    let mut near_limits: Vec<NearLimit> =
-        closest.into_iter().flatten().filter(|c| c.distance < margin).collect();
+    let mut near_limits: Vec<NearLimit> = closest
+        .into_iter()
+        .flatten()
+        .zip(travel)
+        .map(|(c, travel)| NearLimit { travel, ..c })
+        .filter(|c| c.distance < margin)
+        .collect();
     near_limits.sort_by(|a, b| a.distance.total_cmp(&b.distance));
     Ok(CheckReport {
         notices: model.notices().iter().map(|n| n.to_string()).collect(),
@@ -198,7 +228,7 @@ impl CheckReport {
         let mut s: String = self.notices.iter().map(|n| format!("note: {n}\n")).collect();
         s += &format!(
             "mass {:.2} kg, {} joints ({} mimic)\n\
-             CoM at home: {:.4} m above the soles, {:.4} m above the ankles, {:+.4} / {:+.4} m \
+             CoM at home: {:.4} m above the soles, {:.4} m above the ankles, {} / {} m \
              from the ankles' midpoint (x / y)\n\
              feet {:.4} m apart; sole {:.4} x {:.4} m\n\
              {}: {} ticks through the IK, {} steps landed; worst errors: feet {:.1e} m / {:.1e} \
@@ -208,8 +238,8 @@ impl CheckReport {
             self.mimic_count,
             g.h_com(),
             g.h_sag(),
-            g.home_com[0] - mid[0],
-            g.home_com[1] - mid[1],
+            signed(g.home_com[0] - mid[0], 4),
+            signed(g.home_com[1] - mid[1], 4),
             g.home_feet_distance(),
             g.sole_length,
             g.sole_width,
@@ -224,15 +254,35 @@ impl CheckReport {
         if let Some((tick, reason)) = &w.first_not_ok {
             s.push_str(&format!("first tick not Ok: {tick}: {reason}\n"));
         }
-        if w.near_limits.is_empty() {
-            s.push_str(&format!("no joint comes within {margin} of a position limit\n"));
+        let (walk, home): (Vec<&NearLimit>, Vec<&NearLimit>) =
+            w.near_limits.iter().partition(|n| n.closer_than_home());
+        if walk.is_empty() {
+            s += &format!("the walk brings no joint within {margin} of a position limit\n");
         } else {
-            s.push_str(&format!("joints within {margin} of a position limit:\n"));
-            for n in &w.near_limits {
-                s.push_str(&format!(
-                    "  {}: {:.4} from its limit {:.4} (at {:.4})\n",
-                    n.joint, n.distance, n.limit, n.value
-                ));
+            s += &format!("joints the walk brings within {margin} of a position limit:\n");
+            for n in walk {
+                s += &format!(
+                    "  {}: {} from its limit {} (at {})\n",
+                    n.joint,
+                    fixed(n.distance, 4),
+                    fixed(n.limit, 4),
+                    fixed(n.value, 4)
+                );
+            }
+        }
+        if !home.is_empty() {
+            s += &format!(
+                "within {margin} of a position limit at home already, the walk brings them no \
+                 closer:\n"
+            );
+            for n in home {
+                s += &format!(
+                    "  {}: {} from its limit {} at home; the walk moves it by at most {}\n",
+                    n.joint,
+                    fixed(n.home_distance, 4),
+                    fixed(n.limit, 4),
+                    fixed(n.travel, 4)
+                );
             }
         }
         s

@@ -661,6 +661,20 @@ pub fn propose(urdf_path: &Path, urdf_key: &Path, options: &InitOptions) -> Resu
     })
 }
 
+/// `v` with `places` decimals; a value that rounds to zero prints as zero (`0.0000`), never
+/// as `-0.0000`.
+pub fn fixed(v: f64, places: usize) -> String {
+    let s = format!("{v:.places$}");
+    if s.bytes().all(|b| matches!(b, b'-' | b'0' | b'.')) { format!("{:.places$}", 0.0) } else { s }
+}
+
+/// `v` with `places` decimals and its sign (`+0.0057`, `-0.1052`); a value that rounds to
+/// zero prints as `0.0000`, without a sign.
+pub fn signed(v: f64, places: usize) -> String {
+    let s = fixed(v, places);
+    if v > 0.0 && s.bytes().any(|b| matches!(b, b'1'..=b'9')) { format!("+{s}") } else { s }
+}
+
 /// The ankles' midpoint at home, gait world frame (the soles are level at home, so an ankle's
 /// offset in its sole frame is one in world, turned by the sole's yaw) \[m\].
 pub fn ankles_midpoint(g: &GaitGeometry) -> [f64; 2] {
@@ -781,7 +795,7 @@ impl Proposal {
              left_sole = {}\n\
              right_sole = {}\n\
              # Left / right ankle frame (URDF link): the foot's rigid body, its origin on the ankle\n\
-             # axes, {:.4} m above the sole and {:+.4} m ahead of its centre; the stance point of\n\
+             # axes, {:.4} m above the sole and {} m ahead of its centre; the stance point of\n\
              # the virtual leg (eq. 15).\n\
              left_ankle = {}\n\
              right_ankle = {}\n\
@@ -793,7 +807,7 @@ impl Proposal {
             q(&fr.left_sole),
             q(&fr.right_sole),
             g.l_ankle_in_sole[2],
-            g.l_ankle_in_sole[0],
+            signed(g.l_ankle_in_sole[0], 4),
             q(&fr.left_ankle),
             q(&fr.right_ankle),
             q(&fr.waist),
@@ -802,16 +816,16 @@ impl Proposal {
         comment(
             w,
             &format!(
-                "Measured on the foot's collision geometry below the ankle ({}): x {:+.4} .. \
-                 {:+.4} m, y {:+.4} .. {:+.4} m in the sole frame, lowest point {:+.4} m; the \
+                "Measured on the foot's collision geometry below the ankle ({}): x {} .. {} m, \
+                 y {} .. {} m in the sole frame, lowest point {} m; the \
                  rectangle is the largest one centred on the sole frame inside that box (both \
                  feet).",
                 f.sources.join(", "),
-                f.x[0],
-                f.x[1],
-                f.y[0],
-                f.y[1],
-                f.z_min,
+                signed(f.x[0], 4),
+                signed(f.x[1], 4),
+                signed(f.y[0], 4),
+                signed(f.y[1], 4),
+                signed(f.z_min, 4),
             ),
         );
         let _ = writeln!(
@@ -832,7 +846,7 @@ impl Proposal {
                  the soles held flat and level, the CoM brought over the ankles {:.4} m above the \
                  soles (straight legs: {:.4} m; leg length {:.4} m); joints outside the legs at 0 \
                  or {SEED_LIMIT_MARGIN} inside a limit. Measured: CoM {:.4} m above the soles, \
-                 {:.4} m above the ankles, {:+.4} / {:+.4} m from the ankles' midpoint (x / y); \
+                 {:.4} m above the ankles, {} / {} m from the ankles' midpoint (x / y); \
                  feet {:.4} m apart.",
                 self.solve_ticks,
                 2.0 * SEED_BEND,
@@ -843,8 +857,8 @@ impl Proposal {
                 self.leg_length,
                 g.h_com(),
                 g.h_sag(),
-                g.home_com[0] - ankles_mid[0],
-                g.home_com[1] - ankles_mid[1],
+                signed(g.home_com[0] - ankles_mid[0], 4),
+                signed(g.home_com[1] - ankles_mid[1], 4),
                 g.home_feet_distance()
             ),
         );
@@ -988,6 +1002,14 @@ mod tests {
         assert_eq!(p.config.name, "test_biped");
         assert!(p.config.home["l_knee"] > 0.3, "{:?}", p.config.home);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn numbers_that_round_to_zero_print_as_zero_without_a_sign() {
+        assert_eq!([fixed(-1e-12, 4), fixed(-0.0, 4), fixed(0.0, 2)], ["0.0000", "0.0000", "0.00"]);
+        assert_eq!([fixed(-0.34337, 4), fixed(0.00005, 4)], ["-0.3434", "0.0001"]);
+        assert_eq!([signed(-4e-5, 4), signed(4e-5, 4), signed(0.0, 4)], ["0.0000"; 3]);
+        assert_eq!([signed(0.0178, 4), signed(-0.1052, 4)], ["+0.0178", "-0.1052"]);
     }
 
     #[test]

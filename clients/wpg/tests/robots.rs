@@ -258,6 +258,40 @@ fn shipped_talos_config_walks_the_paper_walk_through_the_ik() {
     );
 }
 
+/// `check` on the shipped Talos config tells the joints the paper walk brings near a position
+/// limit (its hip yaw, `leg_left_1_joint`, within 6 mm·rad) from those already at a limit at
+/// home that the walk brings no closer (the grippers, open at their limit 0), and prints no
+/// negative zero.
+#[test]
+fn check_on_talos_tells_the_walks_limits_from_the_homes() {
+    if !installed(&talos_uri("talos_reduced.urdf")) {
+        return;
+    }
+    let (path, scenario) =
+        (root().join("config/robots/talos.toml"), root().join("config/scenarios/paper_fig10.toml"));
+    let report = check(&path, &scenario, 0.05).unwrap_or_else(|e| panic!("{e:#}"));
+    let near =
+        |joint: &str| {
+            report.walk.near_limits.iter().find(|n| n.joint == joint).unwrap_or_else(|| {
+                panic!("{joint} not near a limit: {:?}", report.walk.near_limits)
+            })
+        };
+    for gripper in ["gripper_left_joint", "gripper_right_joint"] {
+        let n = near(gripper);
+        assert!(!n.closer_than_home() && n.home_distance == 0.0, "{n:?}");
+        assert!(n.travel < 1e-3, "{n:?}");
+    }
+    let hip = near("leg_left_1_joint");
+    assert!(hip.closer_than_home() && hip.distance < 0.01 && hip.home_distance > 0.3, "{hip:?}");
+    let text = report.describe(&scenario, 0.05);
+    println!("{text}");
+    assert!(!text.contains("-0.0000"), "{text}");
+    let (_, limits) = text.split_once("joints the walk brings").unwrap_or_else(|| panic!("{text}"));
+    let (walk, home) = limits.split_once("at home already").unwrap_or_else(|| panic!("{text}"));
+    assert!(walk.contains("leg_left_1_joint") && !walk.contains("gripper"), "{text}");
+    assert!(home.contains("gripper_left_joint") && !home.contains("leg_left_1"), "{text}");
+}
+
 /// The shipped Talos config's `[multibody]` section is a fresh identification on the URDF as
 /// it ships (its slightly non-physical gripper inertias kept as given).
 #[test]
