@@ -863,14 +863,29 @@ impl WholeBodyIk {
                 LEVEL_NAMES[level], residuals[level]
             );
         }
-        if !self.result.at_position_limit.is_empty() {
-            reason.push_str("; at a position limit:");
-            for &j in self.result.at_position_limit.iter().take(4) {
-                reason.push(' ');
-                reason.push_str(&model.joint_names()[usize::from(j)]);
-            }
-        }
+        let names = model.joint_names();
+        push_joints(&mut reason, "position", &self.result.at_position_limit, names);
+        push_joints(&mut reason, "velocity", &self.result.at_velocity_limit, names);
         self.result.status = IkStatus::Degraded { reason };
+    }
+}
+
+/// How many joints at a limit a `Degraded` reason names (then how many more there are).
+const NAMED_AT_LIMIT: usize = 4;
+
+/// Append "; at a `kind` limit: " and the names of `joints` (indices into `names`) to
+/// `reason`, the first [`NAMED_AT_LIMIT`] of them and how many more; nothing if none.
+fn push_joints(reason: &mut String, kind: &str, joints: &[u16], names: &[String]) {
+    if joints.is_empty() {
+        return;
+    }
+    let _ = write!(reason, "; at a {kind} limit:");
+    for &j in joints.iter().take(NAMED_AT_LIMIT) {
+        reason.push(' ');
+        reason.push_str(&names[usize::from(j)]);
+    }
+    if joints.len() > NAMED_AT_LIMIT {
+        let _ = write!(reason, " and {} more", joints.len() - NAMED_AT_LIMIT);
     }
 }
 

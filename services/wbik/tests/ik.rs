@@ -254,7 +254,20 @@ fn velocity_limits_are_constraints_and_reported() {
         let mut ik_state = WholeBodyIk::new(&model, &ik).unwrap();
         let r = ik_state.solve(&model, &reference, DT);
         assert!(!r.at_velocity_limit.is_empty(), "{solver:?}: no joint at its velocity limit");
-        assert!(matches!(r.status, IkStatus::Degraded { .. }), "{solver:?}: {:?}", r.status);
+        // The reason names the joints that held the CoM back (the first four, then a count).
+        let IkStatus::Degraded { reason } = &r.status else {
+            panic!("{solver:?}: expected Degraded, got {:?}", r.status)
+        };
+        let named = r.at_velocity_limit.iter().take(4).map(|&j| &model.joint_names()[j as usize]);
+        let mut expected =
+            format!("; at a velocity limit: {}", named.cloned().collect::<Vec<_>>().join(" "));
+        if r.at_velocity_limit.len() > 4 {
+            expected += &format!(" and {} more", r.at_velocity_limit.len() - 4);
+        }
+        assert!(
+            reason.starts_with("level 2") && reason.ends_with(&expected),
+            "{solver:?}: {reason}"
+        );
         let mut q_prev = r.q.clone();
         for _ in 0..100 {
             let r = ik_state.solve(&model, &reference, DT);
