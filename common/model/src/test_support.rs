@@ -1,12 +1,17 @@
 //! Helpers shared by the integration tests and benchmarks of this crate and of `wpg-wbik`:
-//! robot loading (the fixtures of `common/model/tests/fixtures`, the shipped robots) and a
-//! deterministic random generator with random postures. Not part of the API.
+//! robot loading (the fixtures of `common/model/tests/fixtures`, the shipped robots), a
+//! deterministic random generator with random postures and base poses, and the Jacobians
+//! against central differences. Not part of the API.
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 
+use nalgebra::{Isometry3, Matrix3xX, Matrix6xX, Translation3, UnitQuaternion, Vector3};
 use wpg_common::config::{RobotConfig, load};
 
+use crate::kinematics::KinematicsData;
 use crate::model::RobotModel;
+use crate::spatial::log_so3;
 
 /// `common/model/tests/fixtures/<name>`.
 pub fn fixture(name: &str) -> PathBuf {
@@ -97,25 +102,21 @@ pub fn published_layout(dir: &Path) -> PathBuf {
   </joint>
   <joint name="LHipLat" type="revolute">"#,
     );
-    urdf = replace_once(
-        &urdf,
-        &format!(
-            r#"<joint name="{PUBLISHED_CONTINUOUS}" type="revolute">
+    // The continuous joint: the revolute one without its position limits.
+    let revolute = format!(
+        r#"<joint name="{PUBLISHED_CONTINUOUS}" type="revolute">
     <parent link="LShLatLink"/>
     <child link="LUpperArm"/>
     <origin xyz="0 0 -0.12" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-2.5" upper="2.5" velocity="10" effort="60"/>"#
-        ),
-        &format!(
-            r#"<joint name="{PUBLISHED_CONTINUOUS}" type="continuous">
-    <parent link="LShLatLink"/>
-    <child link="LUpperArm"/>
-    <origin xyz="0 0 -0.12" rpy="0 0 0"/>
-    <axis xyz="0 0 1"/>
-    <limit velocity="10" effort="60"/>"#
-        ),
     );
+    let continuous = replace_once(
+        &replace_once(&revolute, r#"type="revolute""#, r#"type="continuous""#),
+        r#"lower="-2.5" upper="2.5" "#,
+        "",
+    );
+    urdf = replace_once(&urdf, &revolute, &continuous);
     let (joint, master, k, o) = PUBLISHED_MIMICS[0];
     urdf = replace_once(
         &urdf,
@@ -184,4 +185,60 @@ pub fn random_posture(model: &RobotModel, rng: &mut Rng) -> Vec<f64> {
         .collect::<Vec<f64>>();
     model.apply_mimic(&mut q);
     q
+}
+
+/// A random floating-base pose: its origin in \[−1, 1\] × \[−1, 1\] × \[0, 1.5\] m, turned by
+/// 0.1-2.5 rad about a random axis.
+pub fn random_base(rng: &mut Rng) -> Isometry3<f64> {
+    let axis = Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
+    Isometry3::from_parts(
+        Translation3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.0, 1.5)),
+        UnitQuaternion::from_scaled_axis(axis * rng.range(0.1, 2.5)),
+    )
+}
+
+/// The largest difference between the Jacobians at (`base`, `q`) — the CoM's and every
+/// frame's, linear and angular rows — and central differences with step `h` of the forward
+/// kinematics, over the generalised coordinates `columns`. `displaced(i, h)` is the
+/// configuration moved by `h` along coordinate i in the Jacobians' convention (world-frame
+/// base translation, world-frame base rotation, then the joints) \[m or rad per unit\].
+pub fn jacobians_vs_central_differences(
+    model: &RobotModel,
+    (base, q): (&Isometry3<f64>, &[f64]),
+    columns: Range<usize>,
+    h: f64,
+    displaced: impl Fn(usize, f64) -> (Isometry3<f64>, Vec<f64>),
+) -> f64 {
+    let mut data = KinematicsData::new(model);
+    data.update(model, base, q);
+    let mut j3 = Matrix3xX::zeros(model.nv());
+    data.com_jacobian(model, &mut j3);
+    let frames: Vec<_> = model.frame_names().map(|n| model.frame_id(n).unwrap()).collect();
+    let j6: Vec<Matrix6xX<f64>> = frames
+        .iter()
+        .map(|&f| {
+            let mut j = Matrix6xX::zeros(model.nv());
+            data.frame_jacobian(model, f, &mut j);
+            j
+        })
+        .collect();
+    let (mut plus, mut minus) = (KinematicsData::new(model), KinematicsData::new(model));
+    let mut worst: f64 = 0.0;
+    for i in columns {
+        let (bp, qp) = displaced(i, h);
+        let (bm, qm) = displaced(i, -h);
+        plus.update(model, &bp, &qp);
+        minus.update(model, &bm, &qm);
+        worst = worst.max(((plus.com() - minus.com()) / (2.0 * h) - j3.column(i)).amax());
+        for (&f, j) in frames.iter().zip(&j6) {
+            let (tp, tm) = (plus.t_world_frame(model, f), minus.t_world_frame(model, f));
+            let lin = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
+            let ang = log_so3(&(tp.rotation * tm.rotation.inverse())) / (2.0 * h);
+            let col = j.column(i);
+            worst = worst
+                .max((lin - col.fixed_rows::<3>(0)).amax())
+                .max((ang - col.fixed_rows::<3>(3)).amax());
+        }
+    }
+    worst
 }

@@ -9,7 +9,9 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vect
 use wpg_common::config::RobotConfig;
 use wpg_common::msgs::Pose;
 use wpg_model::resources::urdf_file;
-use wpg_model::test_support::{Rng, fixture, load_robot, random_posture, robot_config_path};
+use wpg_model::test_support::{
+    Rng, fixture, load_robot, random_base, random_posture, robot_config_path,
+};
 use wpg_model::{
     CentroidalData, CentroidalError, CentroidalModel, CentroidalSample, KinematicsData, RobotModel,
     STANDARD_GRAVITY, Stencil, ZmpSettings, integrate, log_so3, whole_body_zmp,
@@ -51,14 +53,6 @@ fn all_robots() -> Vec<(String, RobotConfig, RobotModel, CentroidalModel)> {
 fn pose(t: &Isometry3<f64>) -> Pose {
     let q = t.rotation;
     Pose { position: t.translation.vector.into(), orientation: [q.i, q.j, q.k, q.w] }
-}
-
-fn random_base(rng: &mut Rng) -> Isometry3<f64> {
-    let axis = Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
-    Isometry3::from_parts(
-        Translation3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.0, 1.5)),
-        UnitQuaternion::from_scaled_axis(axis * rng.range(0.1, 2.5)),
-    )
 }
 
 /// A random generalised velocity: base ±0.5 m/s, ±1 rad/s; joints ±2 rad/s.

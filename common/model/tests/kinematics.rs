@@ -1,11 +1,12 @@
 //! Forward kinematics, Jacobians and CoM against independent computations.
 
-use nalgebra::{Isometry3, Matrix3xX, Matrix6xX, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use wpg_model::resources::urdf_file;
 use wpg_model::test_support::{
-    Rng, biped, fixture, load_robot, random_posture, robot_config_path, shipped_robot,
+    Rng, biped, fixture, jacobians_vs_central_differences, load_robot, random_base, random_posture,
+    robot_config_path, shipped_robot,
 };
-use wpg_model::{KinematicsData, RobotModel, log_so3};
+use wpg_model::{KinematicsData, RobotModel};
 
 /// Models to test: the fixture biped and both shipped robots.
 fn models() -> Vec<(String, RobotModel)> {
@@ -14,14 +15,6 @@ fn models() -> Vec<(String, RobotModel)> {
         v.push((name.to_owned(), shipped_robot(name).1));
     }
     v
-}
-
-fn random_base(rng: &mut Rng) -> Isometry3<f64> {
-    let axis = Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
-    Isometry3::from_parts(
-        Translation3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.0, 1.5)),
-        UnitQuaternion::from_scaled_axis(axis * rng.range(0.1, 2.5)),
-    )
 }
 
 /// Configuration displaced by h along generalised coordinate i (the Jacobians' convention:
@@ -43,39 +36,18 @@ fn displaced(base: &Isometry3<f64>, q: &[f64], i: usize, h: f64) -> (Isometry3<f
 
 #[test]
 fn frame_and_com_jacobians_match_central_differences() {
-    let h = 1e-6;
     for (name, model) in models() {
         let mut rng = Rng::new(7);
-        let mut data = KinematicsData::new(&model);
-        let mut plus = KinematicsData::new(&model);
-        let mut minus = KinematicsData::new(&model);
-        let mut j6 = Matrix6xX::zeros(model.nv());
-        let mut j3 = Matrix3xX::zeros(model.nv());
-        let frames: Vec<_> = model.frame_names().map(|n| model.frame_id(n).unwrap()).collect();
         for _ in 0..3 {
             let base = random_base(&mut rng);
             let q = random_posture(&model, &mut rng);
-            data.update(&model, &base, &q);
-            data.com_jacobian(&model, &mut j3);
-            let mut worst: f64 = 0.0;
-            for i in 0..model.nv() {
-                let (bp, qp) = displaced(&base, &q, i, h);
-                let (bm, qm) = displaced(&base, &q, i, -h);
-                plus.update(&model, &bp, &qp);
-                minus.update(&model, &bm, &qm);
-                let fd_com = (plus.com() - minus.com()) / (2.0 * h);
-                worst = worst.max((fd_com - j3.column(i)).amax());
-                for &f in &frames {
-                    data.frame_jacobian(&model, f, &mut j6);
-                    let (tp, tm) = (plus.t_world_frame(&model, f), minus.t_world_frame(&model, f));
-                    let fd_lin = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
-                    let fd_ang = log_so3(&(tp.rotation * tm.rotation.inverse())) / (2.0 * h);
-                    let col = j6.column(i);
-                    let err_lin = (fd_lin - col.fixed_rows::<3>(0)).amax();
-                    let err_ang = (fd_ang - col.fixed_rows::<3>(3)).amax();
-                    worst = worst.max(err_lin).max(err_ang);
-                }
-            }
+            let worst = jacobians_vs_central_differences(
+                &model,
+                (&base, &q),
+                0..model.nv(),
+                1e-6,
+                |i, h| displaced(&base, &q, i, h),
+            );
             assert!(worst < 1e-6, "{name}: Jacobian vs finite differences off by {worst:e}");
         }
     }

@@ -5,15 +5,14 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{DVector, Isometry3, Matrix3xX, Matrix6xX, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{DVector, Matrix3xX, Matrix6xX};
 use wpg_common::config::{RobotConfig, load};
 use wpg_model::resources::{SearchPath, resolve, urdf_file};
 use wpg_model::test_support::{
-    PUBLISHED_CONTINUOUS, PUBLISHED_MIMICS, Rng, published_layout, random_posture, shipped_robot,
+    PUBLISHED_CONTINUOUS, PUBLISHED_MIMICS, Rng, jacobians_vs_central_differences,
+    published_layout, random_base, random_posture, shipped_robot,
 };
-use wpg_model::{
-    CentroidalData, KinematicsData, ModelError, MomentumJacobian, Notice, RobotModel, log_so3,
-};
+use wpg_model::{CentroidalData, KinematicsData, ModelError, MomentumJacobian, Notice, RobotModel};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("published").join(name);
@@ -153,58 +152,34 @@ fn the_published_layout_loads_as_the_same_walking_robot() {
     );
 }
 
-fn random_base(rng: &mut Rng) -> Isometry3<f64> {
-    let axis = Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
-    Isometry3::from_parts(
-        Translation3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.0, 1.5)),
-        UnitQuaternion::from_scaled_axis(axis * rng.range(0.1, 2.5)),
-    )
-}
-
 /// Frame, CoM and centroidal-momentum Jacobians of the mimic model against central differences
 /// of the forward kinematics moved through the mimic relation: displacing a master moves its
 /// mimics, displacing a mimic joint alone is undone by the relation (zero column).
 #[test]
 fn mimic_jacobians_match_finite_differences_through_the_mimic_relation() {
     let (_, _, model) = published("jacobians");
-    let h = 1e-6;
     let mut rng = Rng::new(5);
-    let (mut data, mut plus, mut minus) =
-        (KinematicsData::new(&model), KinematicsData::new(&model), KinematicsData::new(&model));
+    let mut data = KinematicsData::new(&model);
     let mut j6 = Matrix6xX::zeros(model.nv());
     let mut j3 = Matrix3xX::zeros(model.nv());
-    let frames: Vec<_> = model.frame_names().map(|n| model.frame_id(n).unwrap()).collect();
     let finger = model.frame_id("LFinger2").unwrap();
     for _ in 0..3 {
         let base = random_base(&mut rng);
         let q = random_posture(&model, &mut rng);
-        data.update(&model, &base, &q);
-        data.com_jacobian(&model, &mut j3);
-        let mut worst: f64 = 0.0;
-        for i in 6..model.nv() {
-            let moved = |step: f64| {
-                let mut q = q.clone();
-                q[i - 6] += step;
-                model.apply_mimic(&mut q);
-                q
-            };
-            plus.update(&model, &base, &moved(h));
-            minus.update(&model, &base, &moved(-h));
-            worst = worst.max(((plus.com() - minus.com()) / (2.0 * h) - j3.column(i)).amax());
-            for &f in &frames {
-                data.frame_jacobian(&model, f, &mut j6);
-                let (tp, tm) = (plus.t_world_frame(&model, f), minus.t_world_frame(&model, f));
-                let lin = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
-                let ang = log_so3(&(tp.rotation * tm.rotation.inverse())) / (2.0 * h);
-                let col = j6.column(i);
-                worst = worst
-                    .max((lin - col.fixed_rows::<3>(0)).amax())
-                    .max((ang - col.fixed_rows::<3>(3)).amax());
-            }
-        }
+        // The joints only: a step of joint i − 6, then the mimic relation.
+        let moved = |i: usize, step: f64| {
+            let mut q = q.clone();
+            q[i - 6] += step;
+            model.apply_mimic(&mut q);
+            (base, q)
+        };
+        let worst =
+            jacobians_vs_central_differences(&model, (&base, &q), 6..model.nv(), 1e-6, moved);
         assert!(worst < 1e-6, "Jacobians vs finite differences off by {worst:e}");
         // The fold is not vacuous: the wrist roll moves the last finger segment by its own
         // rotation plus −2× that of the chain, and the mimic columns are zero.
+        data.update(&model, &base, &q);
+        data.com_jacobian(&model, &mut j3);
         data.frame_jacobian(&model, finger, &mut j6);
         let w = 6 + index(&model, "LWrj2");
         assert!(j6.column(w).fixed_rows::<3>(3).norm() > 0.5);
@@ -276,30 +251,28 @@ fn unsupported_bases_and_joints_are_refused_by_name() {
         err.starts_with("joint `reference` (planar) attaches the robot to the root link `world`"),
         "{err}"
     );
-    let err = refused("planar", |t| {
-        t.replace(
-            r#"<joint name="WaistYaw" type="revolute">"#,
-            r#"<joint name="WaistYaw" type="planar">"#,
-        )
-    });
-    assert!(
-        err.starts_with("joint `WaistYaw` has unsupported type `planar`: a planar joint"),
-        "{err}"
-    );
-    let err = refused("floating_mid_tree", |t| {
-        t.replace(
-            r#"<joint name="LElbj" type="revolute">"#,
-            r#"<joint name="LElbj" type="floating">"#,
-        )
-    });
-    assert!(err.starts_with("joint `LElbj` has unsupported type `floating`: a floating joint is supported only as the floating base"), "{err}");
-    let err = refused("spherical", |t| {
-        t.replace(
-            r#"<joint name="LElbj" type="revolute">"#,
-            r#"<joint name="LElbj" type="spherical">"#,
-        )
-    });
-    assert!(err.starts_with("joint `LElbj` has unsupported type `spherical`"), "{err}");
+    // A revolute joint of the tree made a `kind` joint.
+    let retyped = |joint: &str, kind: &str| {
+        refused(&format!("{joint}_{kind}"), |t| {
+            t.replace(
+                &format!(r#"<joint name="{joint}" type="revolute">"#),
+                &format!(r#"<joint name="{joint}" type="{kind}">"#),
+            )
+        })
+    };
+    for (joint, kind, start) in [
+        ("WaistYaw", "planar", "joint `WaistYaw` has unsupported type `planar`: a planar joint"),
+        (
+            "LElbj",
+            "floating",
+            "joint `LElbj` has unsupported type `floating`: a floating joint is supported only as \
+             the floating base",
+        ),
+        ("LElbj", "spherical", "joint `LElbj` has unsupported type `spherical`"),
+    ] {
+        let err = retyped(joint, kind);
+        assert!(err.starts_with(start), "{err}");
+    }
     // A floating joint from a root link that is a body (it has mass).
     let err = refused("massive_world", |t| {
         t.replace(
