@@ -21,7 +21,7 @@ use wpg_common::robot::GaitGeometry;
 use wpg_model::RobotModel;
 
 use crate::robot::swap_robot;
-use crate::robot_init::{ankles_midpoint, fixed, signed};
+use crate::robot_init::{fixed, home_geometry};
 use crate::sim::simulate;
 
 /// How many close names a problem lists.
@@ -223,24 +223,18 @@ impl CheckReport {
     /// The report as `wpg robot check` prints it; `margin` as passed to [`check`].
     pub fn describe(&self, scenario: &Path, margin: f64) -> String {
         let g = &self.geometry;
-        let mid = ankles_midpoint(g);
         let w = &self.walk;
         let mut s: String = self.notices.iter().map(|n| format!("note: {n}\n")).collect();
         s += &format!(
             "mass {:.2} kg, {} joints ({} mimic)\n\
-             CoM at home: {:.4} m above the soles, {:.4} m above the ankles, {} / {} m \
-             from the ankles' midpoint (x / y)\n\
-             feet {:.4} m apart; sole {:.4} x {:.4} m\n\
+             at home: {}\n\
+             sole {:.4} x {:.4} m\n\
              {}: {} ticks through the IK, {} steps landed; worst errors: feet {:.1e} m / {:.1e} \
              rad, CoM {:.1e} m; {} tick(s) not Ok\n",
             self.mass,
             self.joint_count,
             self.mimic_count,
-            g.h_com(),
-            g.h_sag(),
-            signed(g.home_com[0] - mid[0], 4),
-            signed(g.home_com[1] - mid[1], 4),
-            g.home_feet_distance(),
+            home_geometry(g),
             g.sole_length,
             g.sole_width,
             scenario.display(),
@@ -256,18 +250,20 @@ impl CheckReport {
         }
         let (walk, home): (Vec<&NearLimit>, Vec<&NearLimit>) =
             w.near_limits.iter().partition(|n| n.closer_than_home());
+        let row = |n: &NearLimit, distance: f64, then: String| {
+            format!(
+                "  {}: {} from its limit {}{then}\n",
+                n.joint,
+                fixed(distance, 4),
+                fixed(n.limit, 4)
+            )
+        };
         if walk.is_empty() {
             s += &format!("the walk brings no joint within {margin} of a position limit\n");
         } else {
             s += &format!("joints the walk brings within {margin} of a position limit:\n");
             for n in walk {
-                s += &format!(
-                    "  {}: {} from its limit {} (at {})\n",
-                    n.joint,
-                    fixed(n.distance, 4),
-                    fixed(n.limit, 4),
-                    fixed(n.value, 4)
-                );
+                s += &row(n, n.distance, format!(" (at {})", fixed(n.value, 4)));
             }
         }
         if !home.is_empty() {
@@ -276,13 +272,8 @@ impl CheckReport {
                  closer:\n"
             );
             for n in home {
-                s += &format!(
-                    "  {}: {} from its limit {} at home; the walk moves it by at most {}\n",
-                    n.joint,
-                    fixed(n.home_distance, 4),
-                    fixed(n.limit, 4),
-                    fixed(n.travel, 4)
-                );
+                let then = format!(" at home; the walk moves it by at most {}", fixed(n.travel, 4));
+                s += &row(n, n.home_distance, then);
             }
         }
         s

@@ -675,6 +675,22 @@ pub fn signed(v: f64, places: usize) -> String {
     if v > 0.0 && s.bytes().any(|b| matches!(b, b'1'..=b'9')) { format!("+{s}") } else { s }
 }
 
+/// The CoM and feet at home as `wpg robot init` and `check` print them: the CoM's height
+/// above the soles and above the ankles, its offset from the ankles' midpoint, the feet
+/// distance.
+pub fn home_geometry(g: &GaitGeometry) -> String {
+    let mid = ankles_midpoint(g);
+    format!(
+        "CoM {:.4} m above the soles, {:.4} m above the ankles, {} / {} m from the ankles' \
+         midpoint (x / y); feet {:.4} m apart",
+        g.h_com(),
+        g.h_sag(),
+        signed(g.home_com[0] - mid[0], 4),
+        signed(g.home_com[1] - mid[1], 4),
+        g.home_feet_distance()
+    )
+}
+
 /// The ankles' midpoint at home, gait world frame (the soles are level at home, so an ankle's
 /// offset in its sole frame is one in world, turned by the sole's yaw) \[m\].
 pub fn ankles_midpoint(g: &GaitGeometry) -> [f64; 2] {
@@ -767,7 +783,6 @@ impl Proposal {
             let bare = s.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
             if bare { s.to_owned() } else { q(s) }
         };
-        let ankles_mid = ankles_midpoint(g);
         let mut s = String::new();
         let w = &mut s;
         let _ = writeln!(
@@ -845,9 +860,7 @@ impl Proposal {
                  -{SEED_BEND}, {}, -{SEED_BEND} rad about the lateral axis (left {}, right {}), \
                  the soles held flat and level, the CoM brought over the ankles {:.4} m above the \
                  soles (straight legs: {:.4} m; leg length {:.4} m); joints outside the legs at 0 \
-                 or {SEED_LIMIT_MARGIN} inside a limit. Measured: CoM {:.4} m above the soles, \
-                 {:.4} m above the ankles, {} / {} m from the ankles' midpoint (x / y); \
-                 feet {:.4} m apart.",
+                 or {SEED_LIMIT_MARGIN} inside a limit. Measured: {}.",
                 self.solve_ticks,
                 2.0 * SEED_BEND,
                 self.legs[0].pitch.join(", "),
@@ -855,11 +868,7 @@ impl Proposal {
                 self.com_height,
                 self.straight_com_height,
                 self.leg_length,
-                g.h_com(),
-                g.h_sag(),
-                signed(g.home_com[0] - ankles_mid[0], 4),
-                signed(g.home_com[1] - ankles_mid[1], 4),
-                g.home_feet_distance()
+                home_geometry(g)
             ),
         );
         let _ = writeln!(w, "[home]");

@@ -134,14 +134,21 @@ fn init_on_strider31_walks_and_agrees_with_its_shipped_config() {
     agrees_with_shipped("strider31");
 }
 
+/// [`init_and_walk`] on the Talos URDF `file` of example-robot-data: its URI, the config's
+/// path and the config; `None` when the package is not installed (see [`installed`]).
+fn init_and_walk_talos(file: &str) -> Option<(String, PathBuf, RobotConfig)> {
+    let uri = talos_uri(file);
+    if !installed(&uri) {
+        return None;
+    }
+    let out = init_and_walk(&uri, file.trim_end_matches(".urdf"));
+    let config = load(&out).unwrap();
+    Some((uri, out, config))
+}
+
 #[test]
 fn init_on_talos_reduced_measures_its_mesh_sole_and_walks() {
-    let uri = talos_uri("talos_reduced.urdf");
-    if !installed(&uri) {
-        return;
-    }
-    let out = init_and_walk(&uri, "talos_reduced");
-    let c: RobotConfig = load(&out).unwrap();
+    let Some((_, _, c)) = init_and_walk_talos("talos_reduced.urdf") else { return };
     assert_eq!(
         [c.frames.left_sole.as_str(), &c.frames.left_ankle, &c.frames.waist, &c.frames.torso],
         ["left_sole_link", "leg_left_6_link", "base_link", "torso_2_link"]
@@ -154,12 +161,7 @@ fn init_on_talos_reduced_measures_its_mesh_sole_and_walks() {
 
 #[test]
 fn init_on_talos_box_measures_its_foot_box() {
-    let uri = talos_uri("talos_reduced_box.urdf");
-    if !installed(&uri) {
-        return;
-    }
-    let out = init_and_walk(&uri, "talos_reduced_box");
-    let c: RobotConfig = load(&out).unwrap();
+    let Some((uri, _, c)) = init_and_walk_talos("talos_reduced_box.urdf") else { return };
     let urdf = std::fs::read_to_string(
         resolve(&uri, Path::new("."), &SearchPath::from_env(Vec::new())).unwrap(),
     )
@@ -178,12 +180,7 @@ fn init_on_talos_box_measures_its_foot_box() {
 
 #[test]
 fn init_on_talos_full_v2_with_mimic_grippers_walks() {
-    let uri = talos_uri("talos_full_v2.urdf");
-    if !installed(&uri) {
-        return;
-    }
-    let out = init_and_walk(&uri, "talos_full_v2");
-    let c: RobotConfig = load(&out).unwrap();
+    let Some((_, out, c)) = init_and_walk_talos("talos_full_v2.urdf") else { return };
     let model = RobotModel::load(&c, &out).unwrap();
     // 44 revolute joints, 12 of them gripper joints that mimic another: none in [home].
     assert_eq!((model.nq(), model.mimics().len()), (44, 12));
