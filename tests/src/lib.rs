@@ -250,7 +250,7 @@ pub fn same_files(a: &Path, b: &Path) {
 }
 
 /// The 3D scene of recording `path`: every message on the Foxglove topics (link and reference
-/// frames, the robot's geometry, the gait scene) as (topic, log time [ns], bytes), sorted.
+/// frames, the robot's geometry, the gait scene) as (topic, log time \[ns\], bytes), sorted.
 /// The JSON channels are left out: their headers carry each run's wall-clock origin.
 pub fn scene_messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));

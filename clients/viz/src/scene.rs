@@ -52,10 +52,10 @@ pub struct Scene {
     robot: Channel<SceneUpdate>,
     gait_channel: Channel<SceneUpdate>,
     json: HashMap<String, Arc<RawChannel>>,
-    /// Log time of the latest `JointState` [ns].
+    /// Log time of the latest `JointState` \[ns\].
     last_joints: Option<u64>,
     robot_requests: GeometryRequests,
-    /// Log time of the latest stamped message, for the unstamped ones [ns].
+    /// Log time of the latest stamped message, for the unstamped ones \[ns\].
     latest: u64,
 }
 

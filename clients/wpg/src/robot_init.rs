@@ -34,18 +34,18 @@ use wpg_wbik::WholeBodyIk;
 /// (hip pitch axis above the sole): 0.06 bends humanoid28's knees by about 0.7 rad.
 pub const DEFAULT_COM_DROP: f64 = 0.06;
 
-/// Seed bend θ of the hip / knee / ankle pitch joints before the IK lowers the CoM [rad]:
+/// Seed bend θ of the hip / knee / ankle pitch joints before the IK lowers the CoM \[rad\]:
 /// enough to leave the straight leg's singularity.
 const SEED_BEND: f64 = 0.2;
 
 /// Joints outside the legs start this far inside a limit that excludes 0 or is closer to it
-/// [rad or m].
+/// \[rad or m\].
 const SEED_LIMIT_MARGIN: f64 = 0.1;
 
 /// A joint axis counts as a pitch axis when its direction is within this of ±y (cosine).
 const PITCH_AXIS_COS: f64 = 0.99;
 
-/// Tick period of the IK's home solve [s].
+/// Tick period of the IK's home solve \[s\].
 const SOLVE_DT: f64 = 0.01;
 
 /// Ticks over which the CoM target moves from the seed to the chosen point.
@@ -54,8 +54,8 @@ const SOLVE_RAMP_TICKS: usize = 200;
 /// Largest number of ticks of the home solve.
 const SOLVE_MAX_TICKS: usize = 3000;
 
-/// The home solve has converged when the CoM is this close to its target [m] and the feet
-/// to theirs [m, rad].
+/// The home solve has converged when the CoM is this close to its target \[m\] and the feet
+/// to theirs \[m, rad\].
 const SOLVE_TOLERANCE: f64 = 1e-10;
 
 /// The IK settings `init` proposes: those of the shipped robots (config/robots/*.toml).
@@ -79,17 +79,17 @@ pub struct InitOptions {
     /// Robot name (default: the URDF's, with characters other than letters, digits, `_`
     /// and `-` replaced by `_`).
     pub name: Option<String>,
-    /// CoM height above the soles at home [m] (default: see [`DEFAULT_COM_DROP`]).
+    /// CoM height above the soles at home \[m\] (default: see [`DEFAULT_COM_DROP`]).
     pub com_height: Option<f64>,
 }
 
-/// The foot's collision geometry below the ankle, in the sole frame [m].
+/// The foot's collision geometry below the ankle, in the sole frame \[m\].
 #[derive(Clone, Debug, PartialEq)]
 pub struct Footprint {
-    /// Bounding box along the sole's x (heel → toe) and y (right → left) [m].
+    /// Bounding box along the sole's x (heel → toe) and y (right → left) \[m\].
     pub x: [f64; 2],
     pub y: [f64; 2],
-    /// Lowest point, above the sole frame (≤ 0 when the sole frame is on the bottom) [m].
+    /// Lowest point, above the sole frame (≤ 0 when the sole frame is on the bottom) \[m\].
     pub z_min: f64,
     /// What was measured: `link: box` / `link: mesh file`.
     pub sources: Vec<String>,
@@ -108,11 +108,11 @@ pub struct Proposal {
     /// The left foot's footprint (the right one is checked to be its mirror image).
     pub footprint: Footprint,
     pub legs: [Leg; 2],
-    /// Hip pitch axis above the sole at the zero posture, mean of both legs [m].
+    /// Hip pitch axis above the sole at the zero posture, mean of both legs \[m\].
     pub leg_length: f64,
-    /// CoM above the soles with straight legs [m].
+    /// CoM above the soles with straight legs \[m\].
     pub straight_com_height: f64,
-    /// The chosen CoM height above the soles [m].
+    /// The chosen CoM height above the soles \[m\].
     pub com_height: f64,
     /// The model at the proposed home.
     pub geometry: GaitGeometry,
@@ -279,7 +279,7 @@ impl<'a> Tree<'a> {
     }
 }
 
-/// The lowest link named `*sole*` on each side of the base: [left, right].
+/// The lowest link named `*sole*` on each side of the base: \[left, right\].
 fn find_soles(tree: &Tree) -> Result<[usize; 2]> {
     let candidates: Vec<usize> = (0..tree.urdf.links.len())
         .filter(|&l| tree.name(l).to_lowercase().contains("sole"))
@@ -391,7 +391,7 @@ fn relative_path(target: &Path, base: &Path) -> PathBuf {
     rel
 }
 
-/// The vertices of an STL mesh [m, mesh frame].
+/// The vertices of an STL mesh \[m, mesh frame\].
 fn stl_vertices(path: &Path) -> Result<Vec<Point3<f64>>> {
     let mut file = std::io::BufReader::new(
         std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?,
@@ -471,13 +471,13 @@ fn footprint(
 }
 
 impl Footprint {
-    /// The largest rectangle centred on the sole frame inside the footprint: [length, width].
+    /// The largest rectangle centred on the sole frame inside the footprint: \[length, width\].
     fn centred_rectangle(&self) -> [f64; 2] {
         [2.0 * (-self.x[0]).min(self.x[1]), 2.0 * (-self.y[0]).min(self.y[1])]
     }
 }
 
-/// The point of [lower, upper] closest to 0 that is `SEED_LIMIT_MARGIN` inside (the middle
+/// The point of \[lower, upper\] closest to 0 that is `SEED_LIMIT_MARGIN` inside (the middle
 /// of a narrower range).
 fn seed_inside(lower: f64, upper: f64) -> f64 {
     if upper - lower <= 2.0 * SEED_LIMIT_MARGIN {
@@ -661,8 +661,38 @@ pub fn propose(urdf_path: &Path, urdf_key: &Path, options: &InitOptions) -> Resu
     })
 }
 
+/// `v` with `places` decimals; a value that rounds to zero prints as zero (`0.0000`), never
+/// as `-0.0000`.
+pub fn fixed(v: f64, places: usize) -> String {
+    let s = format!("{v:.places$}");
+    if s.bytes().all(|b| matches!(b, b'-' | b'0' | b'.')) { format!("{:.places$}", 0.0) } else { s }
+}
+
+/// `v` with `places` decimals and its sign (`+0.0057`, `-0.1052`); a value that rounds to
+/// zero prints as `0.0000`, without a sign.
+pub fn signed(v: f64, places: usize) -> String {
+    let s = fixed(v, places);
+    if v > 0.0 && s.bytes().any(|b| matches!(b, b'1'..=b'9')) { format!("+{s}") } else { s }
+}
+
+/// The CoM and feet at home as `wpg robot init` and `check` print them: the CoM's height
+/// above the soles and above the ankles, its offset from the ankles' midpoint, the feet
+/// distance.
+pub fn home_geometry(g: &GaitGeometry) -> String {
+    let mid = ankles_midpoint(g);
+    format!(
+        "CoM {:.4} m above the soles, {:.4} m above the ankles, {} / {} m from the ankles' \
+         midpoint (x / y); feet {:.4} m apart",
+        g.h_com(),
+        g.h_sag(),
+        signed(g.home_com[0] - mid[0], 4),
+        signed(g.home_com[1] - mid[1], 4),
+        g.home_feet_distance()
+    )
+}
+
 /// The ankles' midpoint at home, gait world frame (the soles are level at home, so an ankle's
-/// offset in its sole frame is one in world, turned by the sole's yaw) [m].
+/// offset in its sole frame is one in world, turned by the sole's yaw) \[m\].
 pub fn ankles_midpoint(g: &GaitGeometry) -> [f64; 2] {
     let ankle = |sole: &wpg_common::msgs::FootPose, a: &[f64; 3]| {
         let (s, c) = sole.yaw.sin_cos();
@@ -723,7 +753,7 @@ fn solve_home(model: &RobotModel, ik: &IkConfig, com_height: f64) -> Result<(Vec
     )
 }
 
-/// Width of the comment lines of [`Proposal::to_toml`] [characters].
+/// Width of the comment lines of [`Proposal::to_toml`] \[characters\].
 const COMMENT_WIDTH: usize = 92;
 
 /// `text` as `#` comment lines of at most [`COMMENT_WIDTH`] characters (longer words alone).
@@ -753,7 +783,6 @@ impl Proposal {
             let bare = s.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
             if bare { s.to_owned() } else { q(s) }
         };
-        let ankles_mid = ankles_midpoint(g);
         let mut s = String::new();
         let w = &mut s;
         let _ = writeln!(
@@ -781,7 +810,7 @@ impl Proposal {
              left_sole = {}\n\
              right_sole = {}\n\
              # Left / right ankle frame (URDF link): the foot's rigid body, its origin on the ankle\n\
-             # axes, {:.4} m above the sole and {:+.4} m ahead of its centre; the stance point of\n\
+             # axes, {:.4} m above the sole and {} m ahead of its centre; the stance point of\n\
              # the virtual leg (eq. 15).\n\
              left_ankle = {}\n\
              right_ankle = {}\n\
@@ -793,7 +822,7 @@ impl Proposal {
             q(&fr.left_sole),
             q(&fr.right_sole),
             g.l_ankle_in_sole[2],
-            g.l_ankle_in_sole[0],
+            signed(g.l_ankle_in_sole[0], 4),
             q(&fr.left_ankle),
             q(&fr.right_ankle),
             q(&fr.waist),
@@ -802,16 +831,16 @@ impl Proposal {
         comment(
             w,
             &format!(
-                "Measured on the foot's collision geometry below the ankle ({}): x {:+.4} .. \
-                 {:+.4} m, y {:+.4} .. {:+.4} m in the sole frame, lowest point {:+.4} m; the \
+                "Measured on the foot's collision geometry below the ankle ({}): x {} .. {} m, \
+                 y {} .. {} m in the sole frame, lowest point {} m; the \
                  rectangle is the largest one centred on the sole frame inside that box (both \
                  feet).",
                 f.sources.join(", "),
-                f.x[0],
-                f.x[1],
-                f.y[0],
-                f.y[1],
-                f.z_min,
+                signed(f.x[0], 4),
+                signed(f.x[1], 4),
+                signed(f.y[0], 4),
+                signed(f.y[1], 4),
+                signed(f.z_min, 4),
             ),
         );
         let _ = writeln!(
@@ -831,9 +860,7 @@ impl Proposal {
                  -{SEED_BEND}, {}, -{SEED_BEND} rad about the lateral axis (left {}, right {}), \
                  the soles held flat and level, the CoM brought over the ankles {:.4} m above the \
                  soles (straight legs: {:.4} m; leg length {:.4} m); joints outside the legs at 0 \
-                 or {SEED_LIMIT_MARGIN} inside a limit. Measured: CoM {:.4} m above the soles, \
-                 {:.4} m above the ankles, {:+.4} / {:+.4} m from the ankles' midpoint (x / y); \
-                 feet {:.4} m apart.",
+                 or {SEED_LIMIT_MARGIN} inside a limit. Measured: {}.",
                 self.solve_ticks,
                 2.0 * SEED_BEND,
                 self.legs[0].pitch.join(", "),
@@ -841,11 +868,7 @@ impl Proposal {
                 self.com_height,
                 self.straight_com_height,
                 self.leg_length,
-                g.h_com(),
-                g.h_sag(),
-                g.home_com[0] - ankles_mid[0],
-                g.home_com[1] - ankles_mid[1],
-                g.home_feet_distance()
+                home_geometry(g)
             ),
         );
         let _ = writeln!(w, "[home]");
@@ -988,6 +1011,14 @@ mod tests {
         assert_eq!(p.config.name, "test_biped");
         assert!(p.config.home["l_knee"] > 0.3, "{:?}", p.config.home);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn numbers_that_round_to_zero_print_as_zero_without_a_sign() {
+        assert_eq!([fixed(-1e-12, 4), fixed(-0.0, 4), fixed(0.0, 2)], ["0.0000", "0.0000", "0.00"]);
+        assert_eq!([fixed(-0.34337, 4), fixed(0.00005, 4)], ["-0.3434", "0.0001"]);
+        assert_eq!([signed(-4e-5, 4), signed(4e-5, 4), signed(0.0, 4)], ["0.0000"; 3]);
+        assert_eq!([signed(0.0178, 4), signed(-0.1052, 4)], ["+0.0178", "-0.1052"]);
     }
 
     #[test]

@@ -27,7 +27,7 @@ fn paper_walk(robot: &Path) -> (Scenario, ScenarioRun) {
     (s, run)
 }
 
-/// Worst feet position [m], orientation [rad] and CoM [m] errors, after checking every joint
+/// Worst feet position \[m\], orientation \[rad\] and CoM \[m\] errors, after checking every joint
 /// against its position and velocity limits at every tick.
 fn worst_errors(model: &RobotModel, run: &ScenarioRun) -> [f64; 3] {
     let (lo, hi, vmax) = (model.position_lower(), model.position_upper(), model.velocity_limit());
@@ -134,14 +134,21 @@ fn init_on_strider31_walks_and_agrees_with_its_shipped_config() {
     agrees_with_shipped("strider31");
 }
 
+/// [`init_and_walk`] on the Talos URDF `file` of example-robot-data: its URI, the config's
+/// path and the config; `None` when the package is not installed (see [`installed`]).
+fn init_and_walk_talos(file: &str) -> Option<(String, PathBuf, RobotConfig)> {
+    let uri = talos_uri(file);
+    if !installed(&uri) {
+        return None;
+    }
+    let out = init_and_walk(&uri, file.trim_end_matches(".urdf"));
+    let config = load(&out).unwrap();
+    Some((uri, out, config))
+}
+
 #[test]
 fn init_on_talos_reduced_measures_its_mesh_sole_and_walks() {
-    let uri = talos_uri("talos_reduced.urdf");
-    if !installed(&uri) {
-        return;
-    }
-    let out = init_and_walk(&uri, "talos_reduced");
-    let c: RobotConfig = load(&out).unwrap();
+    let Some((_, _, c)) = init_and_walk_talos("talos_reduced.urdf") else { return };
     assert_eq!(
         [c.frames.left_sole.as_str(), &c.frames.left_ankle, &c.frames.waist, &c.frames.torso],
         ["left_sole_link", "leg_left_6_link", "base_link", "torso_2_link"]
@@ -154,12 +161,7 @@ fn init_on_talos_reduced_measures_its_mesh_sole_and_walks() {
 
 #[test]
 fn init_on_talos_box_measures_its_foot_box() {
-    let uri = talos_uri("talos_reduced_box.urdf");
-    if !installed(&uri) {
-        return;
-    }
-    let out = init_and_walk(&uri, "talos_reduced_box");
-    let c: RobotConfig = load(&out).unwrap();
+    let Some((uri, _, c)) = init_and_walk_talos("talos_reduced_box.urdf") else { return };
     let urdf = std::fs::read_to_string(
         resolve(&uri, Path::new("."), &SearchPath::from_env(Vec::new())).unwrap(),
     )
@@ -178,12 +180,7 @@ fn init_on_talos_box_measures_its_foot_box() {
 
 #[test]
 fn init_on_talos_full_v2_with_mimic_grippers_walks() {
-    let uri = talos_uri("talos_full_v2.urdf");
-    if !installed(&uri) {
-        return;
-    }
-    let out = init_and_walk(&uri, "talos_full_v2");
-    let c: RobotConfig = load(&out).unwrap();
+    let Some((_, out, c)) = init_and_walk_talos("talos_full_v2.urdf") else { return };
     let model = RobotModel::load(&c, &out).unwrap();
     // 44 revolute joints, 12 of them gripper joints that mimic another: none in [home].
     assert_eq!((model.nq(), model.mimics().len()), (44, 12));
@@ -256,6 +253,40 @@ fn shipped_talos_config_walks_the_paper_walk_through_the_ik() {
         worst[2],
         degraded.count()
     );
+}
+
+/// `check` on the shipped Talos config tells the joints the paper walk brings near a position
+/// limit (its hip yaw, `leg_left_1_joint`, within 6 mm·rad) from those already at a limit at
+/// home that the walk brings no closer (the grippers, open at their limit 0), and prints no
+/// negative zero.
+#[test]
+fn check_on_talos_tells_the_walks_limits_from_the_homes() {
+    if !installed(&talos_uri("talos_reduced.urdf")) {
+        return;
+    }
+    let (path, scenario) =
+        (root().join("config/robots/talos.toml"), root().join("config/scenarios/paper_fig10.toml"));
+    let report = check(&path, &scenario, 0.05).unwrap_or_else(|e| panic!("{e:#}"));
+    let near =
+        |joint: &str| {
+            report.walk.near_limits.iter().find(|n| n.joint == joint).unwrap_or_else(|| {
+                panic!("{joint} not near a limit: {:?}", report.walk.near_limits)
+            })
+        };
+    for gripper in ["gripper_left_joint", "gripper_right_joint"] {
+        let n = near(gripper);
+        assert!(!n.closer_than_home() && n.home_distance == 0.0, "{n:?}");
+        assert!(n.travel < 1e-3, "{n:?}");
+    }
+    let hip = near("leg_left_1_joint");
+    assert!(hip.closer_than_home() && hip.distance < 0.01 && hip.home_distance > 0.3, "{hip:?}");
+    let text = report.describe(&scenario, 0.05);
+    println!("{text}");
+    assert!(!text.contains("-0.0000"), "{text}");
+    let (_, limits) = text.split_once("joints the walk brings").unwrap_or_else(|| panic!("{text}"));
+    let (walk, home) = limits.split_once("at home already").unwrap_or_else(|| panic!("{text}"));
+    assert!(walk.contains("leg_left_1_joint") && !walk.contains("gripper"), "{text}");
+    assert!(home.contains("gripper_left_joint") && !home.contains("leg_left_1"), "{text}");
 }
 
 /// The shipped Talos config's `[multibody]` section is a fresh identification on the URDF as

@@ -9,7 +9,9 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vect
 use wpg_common::config::RobotConfig;
 use wpg_common::msgs::Pose;
 use wpg_model::resources::urdf_file;
-use wpg_model::test_support::{Rng, fixture, load_robot, random_posture, robot_config_path};
+use wpg_model::test_support::{
+    Rng, fixture, load_robot, random_base, random_posture, robot_config_path,
+};
 use wpg_model::{
     CentroidalData, CentroidalError, CentroidalModel, CentroidalSample, KinematicsData, RobotModel,
     STANDARD_GRAVITY, Stencil, ZmpSettings, integrate, log_so3, whole_body_zmp,
@@ -53,14 +55,6 @@ fn pose(t: &Isometry3<f64>) -> Pose {
     Pose { position: t.translation.vector.into(), orientation: [q.i, q.j, q.k, q.w] }
 }
 
-fn random_base(rng: &mut Rng) -> Isometry3<f64> {
-    let axis = Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
-    Isometry3::from_parts(
-        Translation3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.0, 1.5)),
-        UnitQuaternion::from_scaled_axis(axis * rng.range(0.1, 2.5)),
-    )
-}
-
 /// A random generalised velocity: base ±0.5 m/s, ±1 rad/s; joints ±2 rad/s.
 fn random_velocity(model: &RobotModel, rng: &mut Rng) -> Vec<f64> {
     (0..model.nv())
@@ -75,8 +69,8 @@ fn random_velocity(model: &RobotModel, rng: &mut Rng) -> Vec<f64> {
 // ---------------------------------------------------------------------------------------------
 // (a) A single rigid body: closed forms
 
-/// The fixture's mass [kg], CoM in the body frame [m] and inertia about the CoM in the body
-/// frame [kg·m²], written out from the URDF numbers: R_in = Rz(0.5)·Rx(π/2).
+/// The fixture's mass \[kg\], CoM in the body frame \[m\] and inertia about the CoM in the body
+/// frame \[kg·m²\], written out from the URDF numbers: R_in = Rz(0.5)·Rx(π/2).
 fn rigid_body_truth() -> (f64, Vector3<f64>, Matrix3<f64>) {
     let r_in = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.5)
         * Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
@@ -336,7 +330,7 @@ fn sinusoidal_base_translation_gives_cart_table_zmp() {
 }
 
 /// The model's link data seen by the independent route: for every URDF link with an
-/// `<inertial>`, its frame, mass [kg], inertial pose in the link frame and inertia [kg·m²]
+/// `<inertial>`, its frame, mass \[kg\], inertial pose in the link frame and inertia \[kg·m²\]
 /// in the inertial frame, read straight from the URDF (no merging into bodies).
 struct UrdfLinks(Vec<(wpg_model::FrameId, f64, Isometry3<f64>, Matrix3<f64>)>);
 
@@ -362,7 +356,7 @@ impl UrdfLinks {
         UrdfLinks(links)
     }
 
-    /// Per link: CoM [m] and inertial-frame rotation in world.
+    /// Per link: CoM \[m\] and inertial-frame rotation in world.
     fn placements(
         &self,
         model: &RobotModel,
@@ -375,7 +369,7 @@ impl UrdfLinks {
     }
 
     /// P and L_G by central differences of every link's placement along the path
-    /// s ↦ (base, q) ⊕ s·v (`integrate`), step h [s].
+    /// s ↦ (base, q) ⊕ s·v (`integrate`), step h \[s\].
     fn momentum_by_differences(
         &self,
         model: &RobotModel,
