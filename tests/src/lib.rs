@@ -207,20 +207,6 @@ pub fn listening_ports(pid: i32) -> Vec<u16> {
     ports
 }
 
-/// Whether the package URI `uri` resolves through the environment's package search path
-/// (`WPG_PACKAGE_PATH`, …); if not, a failure under `WPG_REQUIRE_LIVE=1` (as tests/run sets
-/// it), else a skip that says why.
-pub fn package_installed(uri: &str) -> bool {
-    use wpg_model::resources::{SearchPath, resolve};
-    let Err(e) = resolve(uri, Path::new("."), &SearchPath::from_env(Vec::new())) else {
-        return true;
-    };
-    let why = format!("{e} (tests/run installs example-robot-data and sets WPG_PACKAGE_PATH)");
-    assert!(std::env::var("WPG_REQUIRE_LIVE").as_deref() != Ok("1"), "{why}");
-    eprintln!("skipped: {why}");
-    false
-}
-
 /// `wpg sim --scenario SCENARIO --ik` into `out`: the offline run, with its recording
 /// `walk.mcap` (the name `wpg up --walk --record` gives its own).
 pub fn offline(scenario: &str, out: &Path) {

@@ -530,29 +530,35 @@ fn an_observer_that_stops_reading_does_not_slow_the_walk() {
     drop(holder);
 }
 
-#[test]
-fn a_poisoned_cached_joint_state_makes_the_restarted_ik_hold_not_jump_nor_crash_loop() {
-    // Mid-walk, the cache's last joint state is replaced by an implausible one (a knee beyond
-    // its limit), published under the pipeline's own user while the pipeline is stopped;
-    // then the pipeline dies and the launcher restarts it, resuming from that cache.
-    let endpoint = free_endpoint();
-    let up = up(&endpoint);
-    let _holder = hold_walk(&endpoint);
+/// A walk whose router cache was poisoned: mid-walk the cache's last message on `key` is
+/// replaced by the newest one after `poison` (and one tick on), published under the
+/// pipeline's own user while the pipeline is stopped; then the pipeline dies and the launcher
+/// restarts it, resuming from that cache. The launcher, the operator holding the walk, an
+/// observer's session and the forged message.
+fn poisoned_restart<M: Message>(
+    endpoint: &str,
+    key: &str,
+    poison: impl FnOnce(&mut M),
+) -> (Proc, Proc, zenoh::Session, M) {
+    let up = up(endpoint);
+    let holder = hold_walk(endpoint);
     up.wait_for("step 2 landed", Duration::from_secs(30));
-    let watcher = session(&endpoint, auth::OBSERVER);
-    let mut poisoned: JointState = newest(&watcher, &keys::JOINTS.key(ROBOT));
+    let watcher = session(endpoint, auth::OBSERVER);
+    let mut poisoned: M = newest(&watcher, key);
     let pid = nix::unistd::Pid::from_raw(service_pid(&up, "pipeline").expect("pid"));
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
-    poisoned.header.tick += 1;
-    poisoned.q[3] = 7.0;
-    let forger = impostor(&endpoint, &auth::service_user("pipeline"));
-    forger.put(keys::JOINTS.key(ROBOT), wire::encode(&poisoned)).wait().unwrap();
+    poison(&mut poisoned);
+    let forger = impostor(endpoint, &auth::service_user("pipeline"));
+    forger.put(key, wire::encode(&poisoned)).wait().unwrap();
     std::thread::sleep(Duration::from_millis(300));
-    let joints = watcher.declare_subscriber(keys::JOINTS.key(ROBOT)).wait().unwrap();
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
-    up.wait_for("[wbik] degraded: not resuming from the cache", Duration::from_secs(30));
-    up.wait_for("from the posture the IK starts from", Duration::from_secs(10));
-    // It stays up, holding: one restart and no joints published for 3 s.
+    (up, holder, watcher, poisoned)
+}
+
+/// The restarted pipeline stays up and holds: one restart, and no joints published for 3 s
+/// from now on. Its log.
+fn holds_without_joints(up: &Proc, watcher: &zenoh::Session) -> String {
+    let joints = watcher.declare_subscriber(keys::JOINTS.key(ROBOT)).wait().unwrap();
     std::thread::sleep(Duration::from_secs(3));
     let log = up.output();
     assert_eq!(log.matches("pipeline │ restarting").count(), 1, "{log}");
@@ -561,7 +567,22 @@ fn a_poisoned_cached_joint_state_makes_the_restarted_ik_hold_not_jump_nor_crash_
         let j: JointState = wire::decode(&s.payload().to_bytes()).unwrap();
         moved.push(j.header.tick);
     }
-    assert!(moved.is_empty(), "joints published after the refused resume: ticks {moved:?}\n{log}");
+    assert!(moved.is_empty(), "joints published while holding: ticks {moved:?}\n{log}");
+    log
+}
+
+#[test]
+fn a_poisoned_cached_joint_state_makes_the_restarted_ik_hold_not_jump_nor_crash_loop() {
+    // The poison: a knee beyond its limit.
+    let endpoint = free_endpoint();
+    let (up, _holder, watcher, _) =
+        poisoned_restart(&endpoint, &keys::JOINTS.key(ROBOT), |j: &mut JointState| {
+            j.header.tick += 1;
+            j.q[3] = 7.0;
+        });
+    up.wait_for("[wbik] degraded: not resuming from the cache", Duration::from_secs(30));
+    up.wait_for("from the posture the IK starts from", Duration::from_secs(10));
+    holds_without_joints(&up, &watcher);
     let table = status_table(&endpoint);
     let wbik = table.lines().find(|l| l.trim_start().starts_with("wbik")).expect(&table);
     assert!(wbik.contains("yes"), "the IK is not alive:\n{table}");
@@ -569,23 +590,14 @@ fn a_poisoned_cached_joint_state_makes_the_restarted_ik_hold_not_jump_nor_crash_
 
 #[test]
 fn a_corrupt_cached_snapshot_makes_the_restarted_generator_start_afresh_and_the_ik_hold() {
-    // Mid-walk, the cache's walking-state snapshot is replaced by a truncated one (what a bug
-    // or a compromised stage could leave), published under the pipeline's own user while the
-    // pipeline is stopped; then the pipeline dies and the launcher restarts it.
+    // The poison: the walking-state snapshot truncated (what a bug or a compromised stage
+    // could leave).
     let endpoint = free_endpoint();
-    let up = up(&endpoint);
-    let _holder = hold_walk(&endpoint);
-    up.wait_for("step 2 landed", Duration::from_secs(30));
-    let watcher = session(&endpoint, auth::OBSERVER);
-    let mut poisoned: Snapshot = newest(&watcher, &keys::SNAPSHOT.key(ROBOT));
-    let pid = nix::unistd::Pid::from_raw(service_pid(&up, "pipeline").expect("pid"));
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
-    poisoned.header.tick += 1;
-    poisoned.state.truncate(poisoned.state.len() / 2);
-    let forger = impostor(&endpoint, &auth::service_user("pipeline"));
-    forger.put(keys::SNAPSHOT.key(ROBOT), wire::encode(&poisoned)).wait().unwrap();
-    std::thread::sleep(Duration::from_millis(300));
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
+    let (up, _holder, watcher, poisoned) =
+        poisoned_restart(&endpoint, &keys::SNAPSHOT.key(ROBOT), |s: &mut Snapshot| {
+            s.header.tick += 1;
+            s.state.truncate(s.state.len() / 2);
+        });
     up.wait_for("[footstep] degraded: not resuming from the cache", Duration::from_secs(30));
     // The generator starts afresh, standing at its home pose, numbering its ticks after the
     // cached ones; the IK, resumed mid-walk from its own cache, refuses a reference that
@@ -597,19 +609,7 @@ fn a_corrupt_cached_snapshot_makes_the_restarted_generator_start_afresh_and_the_
     );
     up.wait_for(&format!("reference of tick {}", last + 1), Duration::from_secs(10));
     up.wait_for("m/s): refused", Duration::from_secs(10));
-    let joints = watcher.declare_subscriber(keys::JOINTS.key(ROBOT)).wait().unwrap();
-    std::thread::sleep(Duration::from_secs(3));
-    let log = up.output();
-    assert_eq!(log.matches("pipeline │ restarting").count(), 1, "{log}");
-    let mut moved = Vec::new();
-    while let Ok(Some(s)) = joints.try_recv() {
-        let j: JointState = wire::decode(&s.payload().to_bytes()).unwrap();
-        moved.push(j.header.tick);
-    }
-    assert!(
-        moved.is_empty(),
-        "joints published after the refused snapshot: ticks {moved:?}\n{log}"
-    );
+    let log = holds_without_joints(&up, &watcher);
     assert!(!log.contains("input tick 0:"), "the pipeline's ticks went back:\n{log}");
     // The stalled chain's re-sends (every 200 ms) log a line a second, not one each.
     let refusals = log.matches("m/s): refused").count();

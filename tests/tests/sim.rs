@@ -148,9 +148,8 @@ fn straight_32_steps_in_physics_through_the_network_equal_the_offline_replay() {
 /// measured, against 0.08 m), hence a 0.2 m bound.
 #[test]
 fn talos_walks_the_paper_walk_in_physics_through_the_network() {
-    if !wpg_tests::package_installed(
-        "package://example-robot-data/robots/talos_data/robots/talos_reduced.urdf",
-    ) {
+    use wpg_model::test_support::{installed, talos_uri};
+    if !installed(&talos_uri("talos_reduced.urdf")) {
         return;
     }
     network_equals_offline_replay("paper_fig10", Some("config/robots/talos.toml"), 0.2);

@@ -17,7 +17,8 @@ use wpg_model::RobotModel;
 use wpg_model::resources::{SearchPath, resolve};
 
 mod common;
-use common::{installed, root, talos_uri};
+use common::root;
+use wpg_model::test_support::{installed, talos_uri};
 
 /// The paper walk with the robot config at `robot`, through the IK.
 fn paper_walk(robot: &Path) -> (Scenario, ScenarioRun) {

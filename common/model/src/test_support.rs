@@ -1,7 +1,7 @@
 //! Helpers shared by the integration tests and benchmarks of this crate and of `wpg-wbik`:
 //! robot loading (the fixtures of `common/model/tests/fixtures`, the shipped robots), a
-//! deterministic random generator with random postures and base poses, and the Jacobians
-//! against central differences. Not part of the API.
+//! deterministic random generator with random postures and base poses, the Jacobians
+//! against central differences, and whether an installed package's robot is there. Not part of the API.
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -21,6 +21,25 @@ pub fn fixture(name: &str) -> PathBuf {
 /// `config/robots/<name>.toml` of the workspace.
 pub fn robot_config_path(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/robots").join(format!("{name}.toml"))
+}
+
+/// `package://` URI of a Talos URDF of the example-robot-data package.
+pub fn talos_uri(file: &str) -> String {
+    format!("package://example-robot-data/robots/talos_data/robots/{file}")
+}
+
+/// Whether the package URI `uri` resolves through the environment's package search path
+/// (`WPG_PACKAGE_PATH`, …): if not, a failure under `WPG_REQUIRE_LIVE=1` (as tests/run sets
+/// it), else a skip that says why.
+pub fn installed(uri: &str) -> bool {
+    use crate::resources::{SearchPath, resolve};
+    let Err(e) = resolve(uri, Path::new("."), &SearchPath::from_env(Vec::new())) else {
+        return true;
+    };
+    let why = format!("{e} (tests/run installs example-robot-data and sets WPG_PACKAGE_PATH)");
+    assert!(std::env::var("WPG_REQUIRE_LIVE").as_deref() != Ok("1"), "{why}");
+    eprintln!("skipped: {why}");
+    false
 }
 
 /// Load a robot config and its model, panicking with the error's message.

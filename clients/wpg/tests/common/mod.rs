@@ -5,32 +5,10 @@ use std::path::{Path, PathBuf};
 
 use wpg::calibrate::calibrate;
 use wpg_common::config::Stack;
-use wpg_model::resources::{SearchPath, resolve};
 
 /// The repository's root.
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-/// `package://` URI of a Talos URDF of example-robot-data.
-pub fn talos_uri(file: &str) -> String {
-    format!("package://example-robot-data/robots/talos_data/robots/{file}")
-}
-
-/// Whether `uri` resolves; if not, fail under `WPG_REQUIRE_LIVE=1`, else say why and skip.
-pub fn installed(uri: &str) -> bool {
-    match resolve(uri, Path::new("."), &SearchPath::from_env(Vec::new())) {
-        Ok(_) => true,
-        Err(e) => {
-            let why =
-                format!("{e} (tests/run installs example-robot-data and sets WPG_PACKAGE_PATH)");
-            if std::env::var("WPG_REQUIRE_LIVE").as_deref() == Ok("1") {
-                panic!("{why}");
-            }
-            eprintln!("skipped: {why}");
-            false
-        }
-    }
 }
 
 /// The `[multibody]` section of the shipped `config/robots/{robot}.toml` is what `wpg robot
