@@ -341,6 +341,16 @@ fn teleop_status_echo_and_bad_commands() {
         "{}",
         lines[0]
     );
+    // Into a pipe whose reader has gone (`wpg echo … | head`): a clean exit, no panic.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let echo = std::process::Command::new(bin("wpg"))
+        .args(["echo", "wpg/humanoid28/footstep/state", "--connect", &endpoint])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&echo.stderr);
+    assert!(echo.status.success() && !stderr.contains("panicked"), "{}: {stderr}", echo.status);
     // Stop, then a clean shutdown on SIGTERM.
     let (s, out) = wpg(&["teleop", "--stop"]);
     assert!(s.success() && out.contains("stop accepted"), "{out}");

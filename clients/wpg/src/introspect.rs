@@ -137,7 +137,7 @@ pub async fn echo(session: &zenoh::Session, key_expr: &str, count: Option<u64>) 
             }
             Err(e) => serde_json::json!({ "key": key, "error": e.to_string() }).to_string(),
         };
-        println!("{line}");
+        writeln!(crate::stdout::Out, "{line}")?;
         n += 1;
     }
     Ok(())

@@ -587,12 +587,12 @@ async fn teleop(
             // Let the acknowledgement subscription reach the footstep service first.
             tokio::time::sleep(std::time::Duration::from_millis(200)).await;
             let ack = t.request(kind).await?;
-            println!("{}", wpg::teleop::describe(&ack));
+            writeln!(Out, "{}", wpg::teleop::describe(&ack))?;
             if matches!(ack.outcome, AckOutcome::Refused { .. }) {
                 ExitCode::from(1)
             } else {
                 if kind == CommandKind::Start {
-                    println!("holding the walk: Ctrl-C stops it (deadman)");
+                    writeln!(Out, "holding the walk: Ctrl-C stops it (deadman)")?;
                     tokio::select! {
                         r = wpg::teleop::until_standing(&session, &robot) => r?,
                         _ = wpg_node::shutdown_signal() => {},
@@ -660,7 +660,7 @@ async fn run(cli: Cli) -> Result<ExitCode> {
                 std::time::Duration::from_secs_f64(window),
             )
             .await?;
-            print!("{}", wpg::introspect::format_status(&all));
+            write!(Out, "{}", wpg::introspect::format_status(&all))?;
             session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
             Ok(ExitCode::SUCCESS)
         }

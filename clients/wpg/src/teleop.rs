@@ -64,7 +64,7 @@ pub async fn until_standing(session: &zenoh::Session, robot: &str) -> Result<()>
         match s {
             Ok(s) if s.sagittal.state == wpg_common::msgs::WalkState::Idle => {
                 if walked {
-                    println!("the walk ended at tick {}", s.header.tick);
+                    writeln!(crate::stdout::Out, "the walk ended at tick {}", s.header.tick)?;
                     return Ok(());
                 }
             }
