@@ -417,22 +417,47 @@ pub struct Health {
     publisher: Pub<ServiceStatus>,
 }
 
-/// Holds repeating log messages to one line a second each: a stalled chain re-sends its
-/// ticks every few hundred milliseconds, and each re-send would otherwise log a line per
-/// stage, burying the first, telling one. Messages that differ other than in their numbers
-/// are apart: a new one is printed at once.
+/// How often one source of repeating log lines prints at most (a line, then the count of
+/// those held back).
+pub const LOG_PERIOD: Duration = Duration::from_secs(1);
+
+/// One source of repeating log lines held to a line per [`LOG_PERIOD`].
+#[derive(Debug, Default)]
+pub struct Throttle {
+    /// When the last line was printed.
+    last: Option<Instant>,
+    /// Lines held back since.
+    held: u64,
+}
+
+impl Throttle {
+    /// One more line at `now`: `Some(n)` when it is due, `n` the lines held back since the
+    /// last one printed; `None` when it is held back.
+    pub fn due(&mut self, now: Instant) -> Option<u64> {
+        if self.last.is_some_and(|t| now.duration_since(t) < LOG_PERIOD) {
+            self.held += 1;
+            return None;
+        }
+        self.last = Some(now);
+        Some(std::mem::take(&mut self.held))
+    }
+}
+
+/// Holds repeating log messages to one line per [`LOG_PERIOD`] each: a stalled chain
+/// re-sends its ticks every few hundred milliseconds, and each re-send would otherwise log a
+/// line per stage, burying the first, telling one. Messages that differ other than in their
+/// numbers are apart: a new one is printed at once.
 #[derive(Default)]
 struct LogLimit {
-    /// The last few messages printed, without their digits: when, and how many like each
-    /// were held back since.
-    recent: Vec<(String, Instant, u64)>,
+    /// The last few messages printed, without their digits, each with its throttle.
+    recent: Vec<(String, Throttle)>,
 }
 
 impl LogLimit {
     /// Messages remembered.
     const KINDS: usize = 8;
 
-    /// Print `line` on stderr unless one like it was printed less than a second ago.
+    /// Print `line` on stderr unless one like it was printed less than a period ago.
     fn print(&mut self, line: &str) {
         if let Some(l) = self.admit(line, Instant::now()) {
             eprintln!("{l}");
@@ -443,26 +468,20 @@ impl LogLimit {
     /// held back since the last one printed).
     fn admit(&mut self, line: &str, now: Instant) -> Option<String> {
         let shape: String = line.chars().filter(|c| !c.is_ascii_digit()).collect();
-        match self.recent.iter_mut().find(|(s, _, _)| *s == shape) {
-            Some((_, at, held)) if now.duration_since(*at) < Duration::from_secs(1) => {
-                *held += 1;
-                None
-            }
-            Some((_, at, held)) => {
-                *at = now;
-                Some(match std::mem::take(held) {
-                    0 => line.to_owned(),
-                    n => format!("{line} ({n} more like it held back)"),
-                })
-            }
+        let i = match self.recent.iter().position(|(s, _)| *s == shape) {
+            Some(i) => i,
             None => {
                 if self.recent.len() == Self::KINDS {
                     self.recent.remove(0);
                 }
-                self.recent.push((shape, now, 0));
-                Some(line.to_owned())
+                self.recent.push((shape, Throttle::default()));
+                self.recent.len() - 1
             }
-        }
+        };
+        self.recent[i].1.due(now).map(|held| match held {
+            0 => line.to_owned(),
+            n => format!("{line} ({n} more like it held back)"),
+        })
     }
 }
 

@@ -465,42 +465,34 @@ pub async fn feed<M: Message + Send + 'static>(
         .map_err(|e| anyhow!("subscribing to {key}: {e}"))
 }
 
-/// How often [`BadInput`] reports at most.
-pub const BAD_INPUT_REPORT: Duration = Duration::from_secs(1);
-
 /// The log of bad input on one key (undecodable bytes, a refused tick, a dropped command):
-/// the first at once, then at most one line per [`BAD_INPUT_REPORT`] with how many came and
+/// the first at once, then at most one line per [`crate::LOG_PERIOD`] with how many came and
 /// the last reason, so a peer flooding garbage cannot flood the log (nor spend the receiving
 /// thread on it).
 pub struct BadInput {
     service: Service,
     key: String,
-    /// When the last line was written, and how many came since.
-    state: Mutex<(Option<Instant>, u64)>,
+    throttle: Mutex<crate::Throttle>,
 }
 
 impl BadInput {
     pub fn new(service: Service, key: String) -> Self {
-        BadInput { service, key, state: Mutex::new((None, 0)) }
+        BadInput { service, key, throttle: Mutex::default() }
     }
 
     /// One more bad sample; `reason` is formatted only when a line is due.
     pub fn report(&self, reason: impl FnOnce() -> String) {
-        let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
-        st.1 += 1;
-        let due = st.0.is_none_or(|t| t.elapsed() >= BAD_INPUT_REPORT);
-        if !due {
-            return;
-        }
-        let (service, key, n) = (self.service, &self.key, st.1);
-        match n {
-            1 => eprintln!("[{service}] {key}: {}", reason()),
-            _ => eprintln!(
-                "[{service}] {key}: {n} bad inputs refused since the last report; the last: {}",
+        let held = self.throttle.lock().unwrap_or_else(|p| p.into_inner()).due(Instant::now());
+        let (service, key) = (self.service, &self.key);
+        match held {
+            None => {}
+            Some(0) => eprintln!("[{service}] {key}: {}", reason()),
+            Some(n) => eprintln!(
+                "[{service}] {key}: {} bad inputs refused since the last report; the last: {}",
+                n + 1,
                 reason()
             ),
         }
-        *st = (Some(Instant::now()), 0);
     }
 }
 
