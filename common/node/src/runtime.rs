@@ -171,6 +171,7 @@ impl<S: Stage> Runner<S> {
         let mut ring = VecDeque::with_capacity(options.depth + 1);
         let mut last = None;
         let mut afresh = None;
+        let mut resumed = false;
         // Resume: the last output from the cache (and the snapshot, if the stage keeps one).
         let snapshot_key = S::SNAPSHOT.map(|t| t.key(robot));
         if S::RESUMES {
@@ -186,6 +187,7 @@ impl<S: Stage> Runner<S> {
                     Ok(t) => {
                         eprintln!("[{service}] resuming after tick {t} from the router's cache");
                         last = Some(t);
+                        resumed = true;
                         if out.header().tick == t {
                             ring.push_back(out);
                         }
@@ -282,7 +284,7 @@ impl<S: Stage> Runner<S> {
             ring,
             depth: options.depth.max(1),
             spare,
-            resumed: last.is_some() && afresh.is_none(),
+            resumed,
             last,
             afresh,
             max_jump: (MAX_TICK_JUMP_S / dt).ceil() as u64,
