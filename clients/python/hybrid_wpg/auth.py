@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import pwd
 import stat
 from pathlib import Path
 
@@ -39,22 +40,34 @@ def service_user(process: str) -> str:
 
 def session_id(user: str, secret: str) -> str | None:
     """The Zenoh session id of a service's session, ``None`` for anyone else: as
-    ``wpg_node::auth::session_id``, 32 hex digits of SHA3-256 over a label, the user and its
-    password. The router blocks (never drops) only toward these ids."""
+    ``wpg_node::auth::session_id``, the first 16 bytes of SHA3-256 over a label, the user and
+    its password, as a big-endian number in lowercase hex without leading zeros (Zenoh refuses
+    an id that starts with ``0``, and the id 0). The router blocks (never drops) only toward
+    these ids."""
     if not user.startswith(SERVICE_PREFIX):
         return None
-    return hashlib.sha3_256(f"hybrid-wpg session id\0{user}\0{secret}".encode()).hexdigest()[:32]
+    digest = hashlib.sha3_256(f"hybrid-wpg session id\0{user}\0{secret}".encode()).digest()
+    return format(max(int.from_bytes(digest[:16], "big"), 1), "x")
 
 
 def secrets_dir() -> Path:
-    """The credentials directory."""
+    """The credentials directory, as ``wpg_node::auth::secrets_dir``: ``~`` is ``$HOME`` or,
+    where ``HOME`` is unset, the user's entry in the password database."""
     for var, sub in ((SECRETS_ENV, ""), ("XDG_CONFIG_HOME", "hybrid-wpg")):
         value = os.environ.get(var)
         if value:
             return Path(value) / sub if sub else Path(value)
     home = os.environ.get("HOME")
     if not home:
-        raise CredentialsError(f"neither {SECRETS_ENV}, XDG_CONFIG_HOME nor HOME is set")
+        try:
+            home = pwd.getpwuid(os.getuid()).pw_dir
+        except KeyError:
+            home = ""
+    if not home:
+        raise CredentialsError(
+            f"neither {SECRETS_ENV}, XDG_CONFIG_HOME nor HOME is set, and user {os.getuid()} has "
+            f"no home directory in the password database: set {SECRETS_ENV} to a directory for "
+            "the credentials")
     return Path(home) / ".config" / "hybrid-wpg"
 
 

@@ -89,6 +89,41 @@ def test_credentials_come_from_the_users_file_and_a_shared_file_is_refused(
         session_config(user="operator")
 
 
+def test_every_secret_gives_a_session_id_zenoh_accepts(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Zenoh refuses an id that begins with 0 ("Leading 0s are not valid"): one service
+    secret in sixteen drew such a digest. Every id of 10 000 random secrets goes through
+    Zenoh's own parser (the Python binding's config, which refuses a bad id), and the secret
+    whose digest begins with 000 gives the same digits as the Rust side's unit test."""
+    import secrets as random_secrets
+    leading_zeros = 0
+    for _ in range(10_000):
+        secret = random_secrets.token_hex(16)
+        sid = auth.session_id("svc-pipeline", secret)
+        assert sid is not None and not sid.startswith("0") and len(sid) <= 32
+        zenoh.Config().insert_json5("id", json.dumps(sid))  # raises on an id Zenoh refuses
+        leading_zeros += auth.session_id("svc-pipeline", secret) != hashlib_digest(secret)
+    assert 450 < leading_zeros < 800  # 1/16 of 10 000 = 625: the failing case was drawn
+    with pytest.raises(zenoh.ZError):
+        zenoh.Config().insert_json5("id", json.dumps("000f8eb0de44d5115d0f6f6ce106ea5e"))
+    monkeypatch.setenv(auth.SECRETS_ENV, str(tmp_path))
+    users = tmp_path / auth.USERS_FILE
+    users.write_text("svc-pipeline:000000000000000000000000000006bc\n")
+    users.chmod(0o600)
+    c = session_config(user=auth.service_user("pipeline"))
+    assert json.loads(c.get_json("id")) == "f8eb0de44d5115d0f6f6ce106ea5e"
+    node_rs = (REPO / "common" / "node" / "src" / "auth.rs").read_text()
+    assert '"f8eb0de44d5115d0f6f6ce106ea5e"' in node_rs
+
+
+def hashlib_digest(secret: str) -> str:
+    """The first 32 hex digits of a service id's digest, leading zeros kept (the ids before
+    they were made valid)."""
+    import hashlib
+    return hashlib.sha3_256(
+        f"hybrid-wpg session id\0svc-pipeline\0{secret}".encode()).hexdigest()[:32]
+
+
 @pytest.fixture
 def endpoint() -> Iterator[str]:
     """A Zenoh router on a free loopback port, as `wpg up` runs one."""

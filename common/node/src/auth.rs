@@ -43,9 +43,17 @@ pub fn service_user(process: &str) -> String {
 }
 
 /// The Zenoh session id of a service's session (`user` begins with [`SERVICE_PREFIX`]),
-/// `None` for anyone else (a random id, Zenoh's default): 32 lowercase hex digits, the first
-/// 16 bytes of SHA3-256 over a fixed label, the user and its password. Every host holding the
-/// credentials file computes the same ids, and nobody without the password can predict them.
+/// `None` for anyone else (a random id, Zenoh's default): the first 16 bytes of SHA3-256 over
+/// a fixed label, the user and its password, read as one big-endian 128-bit number and written
+/// as Zenoh writes ids, lowercase hex without leading zeros (Zenoh refuses an id that starts
+/// with `0`, and the id 0). Every host holding the credentials file computes the same ids, and
+/// nobody without the password can predict them.
+///
+/// Ids taken from older versions, the digest's 32 hex digits as they are, are the same string
+/// whenever Zenoh accepted them; a secret whose digest began with `0` (about one in sixteen per
+/// service user), which Zenoh refused, now gives the same digits without their leading zeros,
+/// so an existing credentials file keeps working unchanged.
+///
 /// The router keeps blocking congestion control toward these ids only (`wpg up`'s QoS
 /// rules), so a session that stops reading loses its own messages but never holds the walk.
 pub fn session_id(user: &str, password: &str) -> Option<String> {
@@ -54,21 +62,45 @@ pub fn session_id(user: &str, password: &str) -> Option<String> {
         return None;
     }
     let digest = sha3::Sha3_256::digest(format!("hybrid-wpg session id\0{user}\0{password}"));
-    Some(digest[..16].iter().map(|b| format!("{b:02x}")).collect())
+    let mut first = [0u8; 16];
+    first.copy_from_slice(&digest[..16]);
+    // `{:x}` writes no leading zeros; an all-zero digest prefix (2^-128) takes the id 1.
+    Some(format!("{:x}", u128::from_be_bytes(first).max(1)))
 }
 
-/// The credentials directory.
+/// The credentials directory: `$WPG_SECRETS_DIR`, else `$XDG_CONFIG_HOME/hybrid-wpg`, else
+/// `~/.config/hybrid-wpg` with `~` from `$HOME` or, where `HOME` is unset (a service manager's
+/// or a container's environment), from the user's entry in the password database.
 pub fn secrets_dir() -> Result<PathBuf> {
-    if let Some(d) = std::env::var_os(SECRETS_ENV).filter(|d| !d.is_empty()) {
-        return Ok(PathBuf::from(d));
+    secrets_dir_from(|name| std::env::var_os(name), passwd_home)
+}
+
+/// This user's home directory in the password database.
+fn passwd_home() -> Option<PathBuf> {
+    let user = nix::unistd::User::from_uid(nix::unistd::getuid()).ok().flatten()?;
+    Some(user.dir).filter(|d| !d.as_os_str().is_empty())
+}
+
+/// [`secrets_dir`] from the environment `var` and the password database's `home`.
+fn secrets_dir_from(
+    var: impl Fn(&str) -> Option<std::ffi::OsString>,
+    home: impl FnOnce() -> Option<PathBuf>,
+) -> Result<PathBuf> {
+    let set = |name: &str| var(name).filter(|d| !d.is_empty()).map(PathBuf::from);
+    if let Some(d) = set(SECRETS_ENV) {
+        return Ok(d);
     }
-    if let Some(d) = std::env::var_os("XDG_CONFIG_HOME").filter(|d| !d.is_empty()) {
-        return Ok(PathBuf::from(d).join("hybrid-wpg"));
+    if let Some(d) = set("XDG_CONFIG_HOME") {
+        return Ok(d.join("hybrid-wpg"));
     }
-    let home = std::env::var_os("HOME")
-        .filter(|d| !d.is_empty())
-        .ok_or_else(|| anyhow!("neither {SECRETS_ENV}, XDG_CONFIG_HOME nor HOME is set"))?;
-    Ok(PathBuf::from(home).join(".config").join("hybrid-wpg"))
+    let home = set("HOME").or_else(home).ok_or_else(|| {
+        anyhow!(
+            "neither {SECRETS_ENV}, XDG_CONFIG_HOME nor HOME is set, and this user has no home \
+             directory in the password database: set {SECRETS_ENV} to a directory for the \
+             credentials"
+        )
+    })?;
+    Ok(home.join(".config").join("hybrid-wpg"))
 }
 
 /// The dictionary file.
@@ -78,7 +110,13 @@ pub fn users_file() -> Result<PathBuf> {
 
 /// Create `dir` (0700) if needed and hold its lock file `lock` (concurrent launchers wait).
 fn private_dir_locked(dir: &Path, lock: &str) -> Result<nix::fcntl::Flock<File>> {
-    fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    fs::create_dir_all(dir).with_context(|| {
+        format!(
+            "creating the credentials directory {}: set {SECRETS_ENV} to a directory this user \
+             may write (a read-only or missing home directory)",
+            dir.display()
+        )
+    })?;
     fs::set_permissions(dir, fs::Permissions::from_mode(0o700))
         .with_context(|| format!("restricting {} to its owner", dir.display()))?;
     let lock_path = dir.join(lock);
@@ -312,6 +350,26 @@ mod tests {
         assert_ne!(new_password(), new_password());
     }
 
+    #[test]
+    fn the_credentials_directory_falls_back_to_the_password_database_without_home() {
+        let env = |pairs: &'static [(&'static str, &'static str)]| {
+            move |name: &str| pairs.iter().find(|(n, _)| *n == name).map(|(_, v)| v.into())
+        };
+        let passwd = || Some(PathBuf::from("/home/robot"));
+        let dir = |pairs, home| secrets_dir_from(env(pairs), home).unwrap();
+        assert_eq!(dir(&[(SECRETS_ENV, "/s"), ("HOME", "/h")], passwd), PathBuf::from("/s"));
+        assert_eq!(dir(&[("XDG_CONFIG_HOME", "/x")], passwd), PathBuf::from("/x/hybrid-wpg"));
+        assert_eq!(dir(&[("HOME", "/h")], passwd), PathBuf::from("/h/.config/hybrid-wpg"));
+        // HOME unset or empty, as under a service manager: the password database's home.
+        let from_passwd = PathBuf::from("/home/robot/.config/hybrid-wpg");
+        assert_eq!(dir(&[], passwd), from_passwd);
+        assert_eq!(dir(&[("HOME", ""), (SECRETS_ENV, "")], passwd), from_passwd);
+        let e = secrets_dir_from(env(&[]), || None).unwrap_err().to_string();
+        assert!(e.contains("set WPG_SECRETS_DIR"), "{e}");
+        // This machine's user has an entry (the tests run as a user with a home).
+        assert!(passwd_home().is_some_and(|h| h.is_absolute()));
+    }
+
     /// `hashlib.sha3_256(b"hybrid-wpg session id\0svc-pipeline\0" + password).hexdigest()[:32]`
     /// by Python's standard library (an independent implementation of SHA3).
     const SVC_PIPELINE_ID: &str = "ca9c4e2adb9babb9b55d3469d6a44233";
@@ -325,5 +383,38 @@ mod tests {
         assert_ne!(session_id("svc-pipeline", "another password"), Some(id.clone()));
         assert_ne!(session_id("svc-sim", "00112233445566778899aabbccddeeff"), Some(id));
         assert_eq!(session_id(OPERATOR, "00112233445566778899aabbccddeeff"), None);
+    }
+
+    /// A secret whose digest begins with three zero digits, found with Python's hashlib:
+    /// `hexdigest()[:32]` is `000f8eb0de44d5115d0f6f6ce106ea5e`, which Zenoh refuses ("Leading
+    /// 0s are not valid"). The id keeps its digits and drops the zeros.
+    #[test]
+    fn a_digest_with_leading_zeros_gives_the_same_digits_without_them() {
+        let id = session_id("svc-pipeline", "000000000000000000000000000006bc").unwrap();
+        assert_eq!(id, "f8eb0de44d5115d0f6f6ce106ea5e");
+        assert!("000f8eb0de44d5115d0f6f6ce106ea5e".parse::<zenoh::session::ZenohId>().is_err());
+        assert!(id.parse::<zenoh::session::ZenohId>().is_ok());
+    }
+
+    /// Every secret gives an id that Zenoh's own parser takes, and that Zenoh writes back
+    /// as the same string (the router's QoS rules and the robot-info replies compare ids as
+    /// Zenoh prints them). 20 000 random secrets: about 1250 of them begin with a 0 digit.
+    #[test]
+    fn every_secret_gives_an_id_zenoh_accepts_and_prints_back_unchanged() {
+        let mut leading_zero_digests = 0;
+        for _ in 0..20_000 {
+            let password = new_password();
+            let id = session_id("svc-pipeline", &password).unwrap();
+            let parsed: zenoh::session::ZenohId =
+                id.parse().unwrap_or_else(|e| panic!("{password}: id {id} refused: {e}"));
+            assert_eq!(parsed.to_string(), id, "{password}");
+            assert!(id.len() <= 32 && !id.starts_with('0'), "{password}: {id}");
+            use sha3::Digest;
+            let digest =
+                sha3::Sha3_256::digest(format!("hybrid-wpg session id\0svc-pipeline\0{password}"));
+            leading_zero_digests += usize::from(digest[0] < 0x10);
+        }
+        // The case the old ids failed on was drawn: 1/16 of 20 000 is 1250 (3 sigma ≈ 100).
+        assert!((1000..1500).contains(&leading_zero_digests), "{leading_zero_digests}");
     }
 }
