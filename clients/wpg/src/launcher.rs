@@ -195,9 +195,9 @@ impl Up {
             // ≈ 1 MB, over a second of every message at 1 kHz) of the priority per-tick data
             // use, instead of Zenoh's 2.
             set(&mut config, "transport/link/tx/queue/size/real_time", "16".into())?;
-            let session = zenoh::open(config).await.map_err(|e| {
-                anyhow!("starting the router on {:?}: {e}", compose.file.router.listen)
-            })?;
+            let session = zenoh::open(config)
+                .await
+                .map_err(|e| router_start_error(&compose.file.router.listen, &e.to_string()))?;
             eprintln!("{:>9} │ listening on {}", "router", compose.file.router.listen.join(", "));
             let cache = LastValueCache::start(&session).await?;
             (session, Some(cache))
@@ -315,6 +315,22 @@ impl Up {
         }
         self.session.close().await.map_err(|e| anyhow!("closing the session: {e}"))?;
         Ok(())
+    }
+}
+
+/// Why the router did not start on `listen`, with what to do when its port is taken (a
+/// second `wpg up` on the same machine, or another Zenoh router).
+fn router_start_error(listen: &[String], error: &str) -> anyhow::Error {
+    if error.contains("Address already in use") {
+        anyhow!(
+            "the router's endpoint {} is in use: another `wpg up` or Zenoh router is running on \
+             this machine. Stop it (Ctrl-C where it runs; `wpg status` shows a running \
+             pipeline), or start this one on another port: `wpg up … --router \
+             tcp/127.0.0.1:7557` (clients then take `--connect tcp/127.0.0.1:7557`).\n({error})",
+            listen.join(", ")
+        )
+    } else {
+        anyhow!("starting the router on {listen:?}: {error}")
     }
 }
 

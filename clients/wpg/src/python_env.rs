@@ -28,18 +28,68 @@ fn manifest(compose: &Compose, env: &PythonEnv) -> Result<String> {
     Ok(m)
 }
 
+/// Run `cmd`; on failure, the error names `what`, the command and its output, and, where the
+/// output shows a cause a fresh machine commonly has, what to do about it ([`hint`]).
 fn run(what: &str, cmd: &mut Command) -> Result<()> {
     let out = cmd.output().with_context(|| format!("{what}: starting {cmd:?}"))?;
     if !out.status.success() {
-        bail!(
-            "{what} failed ({}): {:?}\n{}{}",
-            out.status,
-            cmd,
+        let output = format!(
+            "{}{}",
             String::from_utf8_lossy(&out.stdout),
             String::from_utf8_lossy(&out.stderr)
         );
+        let hint = hint(&output).map(|h| format!("\n{h}")).unwrap_or_default();
+        bail!("{what} failed ({}): {:?}\n{output}{hint}", out.status, cmd);
     }
     Ok(())
+}
+
+/// What to do about a failed `python -m venv` or `pip install`, from its output: the causes a
+/// fresh machine commonly has (Debian's Python without its venv module, no C compiler for a
+/// package built from source, no route to the package index).
+fn hint(output: &str) -> Option<&'static str> {
+    let has = |needles: &[&str]| needles.iter().any(|n| output.contains(n));
+    if has(&["ensurepip is not available", "No module named venv"]) {
+        Some(
+            "This Python has no venv module: install it (Debian/Ubuntu: `apt-get install \
+             python3-venv`), or name another interpreter with WPG_PYTHON.",
+        )
+    } else if has(&[
+        "command 'gcc' failed",
+        "command 'cc' failed",
+        "gcc: not found",
+        "cc: not found",
+        "No such file or directory: 'gcc'",
+        "No such file or directory: 'cc'",
+        "Unable to find a compiler",
+    ]) {
+        Some(
+            "A package was built from source and there is no C compiler: install one (Debian/\
+             Ubuntu: `apt-get install build-essential`), then run the command again.",
+        )
+    } else if has(&[
+        "Failed to establish a new connection",
+        "Temporary failure in name resolution",
+        "Network is unreachable",
+        "No matching distribution found",
+        "Could not find a version that satisfies",
+        "ProxyError",
+    ]) {
+        Some(
+            "pip could not reach the package index. On a machine that reaches it, collect the \
+             wheels from this repository: `pip wheel -w wheels setuptools wheel \
+             ./clients/python ./services/sim` (the compose file's [python] packages); copy `wheels/` here and run the \
+             command again with `PIP_NO_INDEX=1 PIP_FIND_LINKS=$PWD/wheels` set (pip reads both \
+             from the environment).",
+        )
+    } else if has(&["requires a different Python"]) {
+        Some(
+            "The packages need Python >= 3.11: name such an interpreter with WPG_PYTHON (e.g. \
+             WPG_PYTHON=python3.11) and delete the environment made with the older one.",
+        )
+    } else {
+        None
+    }
 }
 
 /// The environment's interpreter, after creating or updating the environment if needed.
@@ -77,7 +127,10 @@ pub fn ensure(compose: &Compose) -> Result<PathBuf> {
             env.packages.join(", ")
         );
         run(
-            "creating the Python environment (needs Python >= 3.11 with the venv module)",
+            &format!(
+                "creating the Python environment {} (needs Python >= 3.11 with the venv module)",
+                venv.display()
+            ),
             Command::new(&base).arg("-m").arg("venv").arg(&venv),
         )?;
     } else {
@@ -96,4 +149,28 @@ pub fn ensure(compose: &Compose) -> Result<PathBuf> {
         .with_context(|| format!("writing {}", venv.join(STAMP).display()))?;
     eprintln!("{:>9} │ ready: {}", "python", python.display());
     Ok(python)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::hint;
+
+    /// The messages are the tools' own: Debian's Python 3.11 without python3-venv, pip 23
+    /// without a route to the index, and setuptools without a compiler.
+    #[test]
+    fn a_failed_set_up_says_what_to_install() {
+        let no_venv = "The virtual environment was not created successfully because ensurepip \
+                       is not available.  On Debian/Ubuntu systems, you need to install the \
+                       python3-venv package using the following command.";
+        assert!(hint(no_venv).unwrap().contains("apt-get install python3-venv"));
+        let offline = "WARNING: Retrying (Retry(total=4, connect=None, read=None, redirect=None, \
+                       status=None)) after connection broken by 'NewConnectionError(...: Failed \
+                       to establish a new connection: [Errno -3] Temporary failure in name \
+                       resolution')': /simple/mujoco/\nERROR: Could not find a version that \
+                       satisfies the requirement mujoco==4.0.0";
+        assert!(hint(offline).unwrap().contains("PIP_NO_INDEX=1"));
+        let no_cc = "error: command 'gcc' failed: No such file or directory";
+        assert!(hint(no_cc).unwrap().contains("build-essential"));
+        assert_eq!(hint("ERROR: pyproject.toml: invalid table"), None);
+    }
 }
