@@ -58,7 +58,19 @@ pub struct Proc {
 impl Proc {
     /// Start `program args…` in the repository root.
     pub fn spawn(program: &Path, args: &[&str]) -> Proc {
-        let mut child = Command::new(program)
+        Proc::spawn_env(program, args, &[])
+    }
+
+    /// [`Proc::spawn`] with environment variables set (`Some`) or removed (`None`).
+    pub fn spawn_env(program: &Path, args: &[&str], env: &[(&str, Option<&Path>)]) -> Proc {
+        let mut command = Command::new(program);
+        for (name, value) in env {
+            match value {
+                Some(v) => command.env(name, v),
+                None => command.env_remove(name),
+            };
+        }
+        let mut child = command
             .args(args)
             .current_dir(root())
             .stdin(Stdio::null())
