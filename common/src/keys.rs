@@ -1,6 +1,6 @@
 //! Every Zenoh key expression of the project, built in one place.
 //!
-//! Layout: `wpg/{robot}/{service}/{topic}`. The README's table lists each key with its
+//! Layout: `wpg/{robot}/{service}/{topic}`. The table of `docs/keys.md` lists each key with its
 //! message type; `tests` checks that table against [`ALL_TOPICS`].
 
 use std::fmt;
