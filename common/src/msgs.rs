@@ -50,7 +50,8 @@ impl Header {
     }
 }
 
-/// The walking state machine (DESIGN §3): Idle → Starting → Walking → Stopping → LastStep → Idle.
+/// The walking state machine (docs/design.md §3): Idle → Starting → Walking → Stopping →
+/// LastStep → Idle.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub enum WalkState {
@@ -197,7 +198,7 @@ pub struct SagittalState {
     pub com_sag_vel: [f64; 2],
     /// Its acceleration, world xy \[m/s²\]; its component along the heading obeys eq. 19.
     pub com_sag_acc: [f64; 2],
-    /// CoM height above the world ground plane, held constant (DESIGN §3) \[m\].
+    /// CoM height above the world ground plane, held constant (docs/design.md §3) \[m\].
     pub com_z: f64,
     pub lfoot: FootPose,
     pub rfoot: FootPose,

@@ -1,7 +1,8 @@
 //! Is the reference dynamically feasible? Tick by tick, a ZMP against the support polygon: the
-//! stance sole in single support, the convex hull of both soles in double support (DESIGN §6,
-//! issue "References a robot can follow"). Used for the reference's cart-table ZMP and for the
-//! whole-body ZMP of the IK's joint motion, written to `zmp.csv` and summarised by step kind.
+//! stance sole in single support, the convex hull of both soles in double support
+//! (docs/design.md §6; docs/offline.md, "Feasibility"). Used for the reference's cart-table ZMP
+//! and for the whole-body ZMP of the IK's joint motion, written to `zmp.csv` and summarised by
+//! step kind.
 
 use nalgebra::Vector2;
 pub use wpg_common::geometry::{Polygon, sole_corners};

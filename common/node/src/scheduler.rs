@@ -3,7 +3,7 @@
 //! chain answering a tick, the set of missing peers changing) and asks it, at an instant it
 //! passes in, what to do. The tests drive it with made-up instants.
 //!
-//! Rules (DESIGN §2, "Ticks"):
+//! Rules (docs/design.md §2, "Ticks"):
 //! - **Source.** `Internal`: tick k is due at `start + (k − first)·period`, the schedule
 //!   anchored at the first tick issued (and again after every hold); a tick issued more than a
 //!   period after its due time counts as late, and the schedule restarts from it (a stall is

@@ -9,14 +9,14 @@
 //! both feet, the heading, α_sag with its per-step bounds, and the ZMP plan (footholds ahead)
 //! from which the sync service builds the lateral preview window.
 //!
-//! Where we differ from the paper and the authors' code (DESIGN §3): ticks are counted with
+//! Where we differ from the paper and the authors' code (docs/design.md §3): ticks are counted with
 //! integers (a 0.4 s step is exactly 40 ticks at 100 Hz); a command received during step k is
 //! applied to step k+1; the feet distance is applied; start, stop, stride changes and steering
-//! change the template's CoM velocity continuously within eq. 19; the heading turns smoothly
-//! over the steering step instead of jumping at the impact; every step begins with a short
-//! double support; and the ZMP plan is two-dimensional (world xy): on each stance sole's centre
-//! line, at the template CoM's progress along the sole, so that the preview controller can run
-//! on both horizontal axes and keep the ZMP on the soles in turns and speed changes too.
+//! change the template's CoM velocity continuously within eq. 19; the heading turns smoothly over
+//! the steering step instead of jumping at the impact; every step begins with a short double
+//! support; and the ZMP plan is two-dimensional (world xy): on each stance sole's centre line, at
+//! the template CoM's progress along the sole, so that the preview controller can run on both
+//! horizontal axes and keep the ZMP on the soles in turns and speed changes too.
 
 mod intake;
 pub mod limits;

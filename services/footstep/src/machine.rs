@@ -1,5 +1,5 @@
-//! The walking state machine (DESIGN §3): Idle → Starting → Walking → Stopping → LastStep →
-//! Idle, as pure transition functions.
+//! The walking state machine (docs/design.md §3): Idle → Starting → Walking → Stopping →
+//! LastStep → Idle, as pure transition functions.
 //!
 //! | state | impact | stop command |
 //! |---|---|---|

@@ -89,7 +89,7 @@ mod tests {
 
     #[test]
     fn paper_pairing_of_tilt_and_stride() {
-        // DESIGN §3: α_max = 0.08 rad, h = 0.8675 m → stride 2h·tan 0.16 = 0.279993 m.
+        // docs/design.md §3: α_max = 0.08 rad, h = 0.8675 m → stride 2h·tan 0.16 = 0.279993 m.
         assert!((stride_of_alpha_max(0.08, H) - 0.279_993).abs() < 1e-6);
         assert!((alpha_max_of_stride(0.28, H) - 0.08).abs() < 1e-4);
         // REFERENCE-CODE 11.4: stride 0.1 → 0.5 m is α_max 0.0288 → 0.1403 rad.

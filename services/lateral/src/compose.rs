@@ -1,4 +1,4 @@
-//! The lateral stage's output (DESIGN §2): after its preview-control update, the lateral
+//! The lateral stage's output (docs/design.md §2): after its preview-control update, the lateral
 //! service joins the controller's CoM with the sagittal reference the sync service forwarded
 //! into the full Cartesian reference (CoM, both feet 6-D, waist orientation) in the world frame,
 //! so one tick flows footstep → sync → lateral → wbik without a round trip.
@@ -10,9 +10,9 @@ fn foot_pose(f: &FootPose) -> Pose {
     Pose { position: [f.x, f.y, f.z], orientation: yaw_quaternion(f.yaw) }
 }
 
-/// Join the preview controller's CoM with the sagittal reference (DESIGN §2): the CoM is the
-/// cart-table CoM pattern plus the second stage's multibody compensation, on both axes, at the
-/// constant height `com_z`; feet and waist yaw come from the sagittal plane.
+/// Join the preview controller's CoM with the sagittal reference (docs/design.md §2): the CoM is
+/// the cart-table CoM pattern plus the second stage's multibody compensation, on both axes, at
+/// the constant height `com_z`; feet and waist yaw come from the sagittal plane.
 pub fn compose(
     input: &LateralInput,
     cart_table: &CartTableState,

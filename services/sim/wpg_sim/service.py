@@ -1,6 +1,6 @@
 """``python -m wpg_sim serve``: the simulated robot as a service of the pipeline.
 
-The robot stand-in of DESIGN §6, on the keys a real robot's driver would use:
+The robot stand-in of docs/design.md §6, on the keys a real robot's driver would use:
 
 - it takes the whole-body IK's joints of every tick (``wpg/{robot}/wbik/joints``), servos
   the MuJoCo model to them for one tick period by the rule of ``python -m wpg_sim play``

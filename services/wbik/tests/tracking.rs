@@ -1,4 +1,5 @@
-//! Tracking of a synthetic stepping trajectory (DESIGN §3 numbers) on the shipped robots.
+//! Tracking of a synthetic stepping trajectory (the numbers of docs/design.md §3) on the shipped
+//! robots.
 
 mod common;
 
