@@ -13,13 +13,15 @@ about z), velocities in m/s, accelerations in m/s², quaternions ``(x, y, z, w)`
 Only the standard library is used. Fixed-size arrays and sequences decode to tuples, byte
 sequences to ``bytes``; every message and nested type is a frozen dataclass.
 
-Schema 2 (this module): the ZMP reference is 2-D and piecewise linear in the world frame
-(:class:`ZmpSegment`), the preview controller's state is :class:`CartTableState` on both world
-axes (``CartesianRef.cart_table``), :class:`SagittalState` carries ``waist_yaw`` and
-``waist_yaw_rate`` instead of ``lateral_origin``, and :class:`SimState` is the measured state of
-the (simulated) robot. The multibody ZMP compensation (the whole-body ZMP error the swing leg
-will cause, predicted; the preview controller's second stage cancels it) travels as
-``ZmpPlan.compensation``, ``PreviewWindow.compensation`` and ``CartesianRef.compensation``.
+Schema 3 (this module, :data:`SCHEMA_VERSION`). Since schema 2, the ZMP reference is 2-D and
+piecewise linear in the world frame (:class:`ZmpSegment`), the preview controller's state is
+:class:`CartTableState` on both world axes (``CartesianRef.cart_table``), :class:`SagittalState`
+carries ``waist_yaw`` and ``waist_yaw_rate`` instead of ``lateral_origin``, and
+:class:`SimState` is the measured state of the (simulated) robot. The multibody ZMP compensation
+(the whole-body ZMP error the swing leg will cause, predicted; the preview controller's second
+stage cancels it) travels as ``ZmpPlan.compensation``, ``PreviewWindow.compensation`` and
+``CartesianRef.compensation``. New in schema 3: ``ZmpPlan.footholds``, the planned landings
+(:class:`Foothold`) of the steps the plan covers.
 """
 
 from __future__ import annotations
