@@ -13,7 +13,7 @@ use wpg_tests::{Proc, assert_same_file, bin, free_endpoint, root, scratch, servi
 /// Time for a walk, the first one included (it may create the Python environment).
 const WALK_TIMEOUT: Duration = Duration::from_secs(600);
 /// Horizontal CoM error and heading error at the end that count as following the
-/// reference (issue "References a robot can follow"): 10 cm, 3°.
+/// reference (docs/simulator.md, "How the shipped scenarios walk"): 10 cm, 3°.
 const COM_TOLERANCE_M: f64 = 0.10;
 const HEADING_TOLERANCE_DEG: f64 = 3.0;
 
