@@ -189,7 +189,7 @@ fn paper_fig10_lands_32_steps_and_returns_to_its_heading() {
         let stride = (b.x - a.x).hypot(b.y - a.y);
         assert!((stride - 0.28).abs() < 1e-3, "stride {stride} at step {}", k + 1);
     }
-    // Lateral CoM swing ≈ ±2 cm at 0.35 m/s (sec. 8; REFERENCE-CODE 11.4: 0.019 m).
+    // Lateral CoM swing ≈ ±2 cm at 0.35 m/s (sec. 8; docs/reference-code.md §12: 0.019 m).
     let swing = run
         .references
         .iter()
@@ -219,7 +219,7 @@ fn faster_gait_swings_less() {
     let (fast, slow) = (swing_at(40), swing_at(50));
     println!("lateral swing: D = 0.4 s {fast:.4} m, D = 0.5 s {slow:.4} m");
     assert!(fast < slow);
-    // REFERENCE-CODE 11.4: ≈ 0.019 m at 0.4 s, ≈ 0.027 m at 0.5 s.
+    // docs/reference-code.md §12: ≈ 0.019 m at 0.4 s, ≈ 0.027 m at 0.5 s.
     assert!((fast - 0.019).abs() < 0.003 && (slow - 0.027).abs() < 0.004, "{fast} {slow}");
 }
 

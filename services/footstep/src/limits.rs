@@ -33,7 +33,7 @@ mod tests {
 
     #[test]
     fn eq19_coman_value() {
-        // REFERENCE-CODE 11.4: l = 0.2105, h = 0.8675, g = 9.81 → 1.190 m/s².
+        // docs/reference-code.md §12: l = 0.2105, h = 0.8675, g = 9.81 → 1.190 m/s².
         assert!((eq19_max_accel(9.81, 0.2105, 0.8675) - 1.1902).abs() < 1e-4);
         // eq. 18 at the bound: the ZMP x − (h/g)·ẍ sits exactly on the heel, l/2 behind.
         let a = eq19_max_accel(9.81, 0.2105, 0.9);
@@ -52,7 +52,8 @@ mod tests {
 
     #[test]
     fn steering_geometry() {
-        // REFERENCE-CODE 5.8: 34.2° for s = 0.14, d = 0.206; 29.1° for s = 0.115.
+        // docs/reference-code.md §7: 34.2° for s = 0.14, d = 0.206; 29.2° for s = 0.115 (29.1° with
+        // d = 0.2063).
         assert!((steer_geometric_limit(0.14, 0.206).to_degrees() - 34.2).abs() < 0.05);
         assert!((steer_geometric_limit(0.115, 0.206).to_degrees() - 29.2).abs() < 0.1);
         assert_eq!(steer_geometric_limit(-0.1, 0.2), 0.0);

@@ -92,7 +92,7 @@ mod tests {
         // docs/design.md §3: α_max = 0.08 rad, h = 0.8675 m → stride 2h·tan 0.16 = 0.279993 m.
         assert!((stride_of_alpha_max(0.08, H) - 0.279_993).abs() < 1e-6);
         assert!((alpha_max_of_stride(0.28, H) - 0.08).abs() < 1e-4);
-        // REFERENCE-CODE 11.4: stride 0.1 → 0.5 m is α_max 0.0288 → 0.1403 rad.
+        // docs/reference-code.md §12: stride 0.1 → 0.5 m is α_max 0.0288 → 0.1403 rad.
         assert!((alpha_max_of_stride(0.1, H) - 0.0288).abs() < 1e-4);
         assert!((alpha_max_of_stride(0.5, H) - 0.1403).abs() < 1e-4);
         for a in [-0.1, -0.03, 0.0, 0.05, 0.1] {

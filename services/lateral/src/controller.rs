@@ -334,7 +334,7 @@ impl PreviewController {
 mod tests {
     use super::*;
 
-    /// The reference code's parameters (REFERENCE-CODE.md 3.1): Q = 1e5, R = 1, N = 200.
+    /// The reference code's parameters (docs/reference-code.md §2): Q = 1e5, R = 1, N = 200.
     pub(crate) fn params(horizon: u32) -> LateralParams {
         LateralParams { horizon, q_zmp: 1e5, r_jerk: 1.0, gravity: 9.8 }
     }

@@ -1,7 +1,7 @@
 //! The finite-horizon preview problem of eq. 11 and its constant gains (eq. 12), by two
 //! independent routes: the sparse KKT system (the paper's) and a backward Riccati recursion.
 //!
-//! Indexing (it reproduces the check values of REFERENCE-CODE.md 11.4): at tick t, with x_t the
+//! Indexing (it reproduces the check values of docs/reference-code.md §12): at tick t, with x_t the
 //! current state and Y the N-sample preview window,
 //!
 //! min Σ_{i=0}^{N−1} Q·(C·x_{t+1+i} − Y\[i\])² + R·u_{t+i}²   s.t. x_{k+1} = A·x_k + B·u_k,

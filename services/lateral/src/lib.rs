@@ -14,7 +14,7 @@
 //! - [`compose()`]: the lateral stage's output, the controller's CoM (cart-table pattern plus
 //!   compensation) with the sagittal feet and waist yaw as a `CartesianRef` for the IK.
 //!
-//! Indexing of eq. 11 (it reproduces REFERENCE-CODE.md 11.4): window sample Y\[i\] is compared
+//! Indexing of eq. 11 (it reproduces docs/reference-code.md §12): window sample Y\[i\] is compared
 //! with C·x_{t+1+i}, the ZMP of the state i+1 ticks after this tick's jerk u_t, so sample 0 is
 //! the reference for the state this tick produces.
 //!

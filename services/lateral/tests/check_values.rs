@@ -1,4 +1,4 @@
-//! Check values of REFERENCE-CODE.md 11.4 ("Preview LQR check"): Q = 1e5, R = 1, T = 0.01 s,
+//! Check values of docs/reference-code.md §12 ("Preview LQR check"): Q = 1e5, R = 1, T = 0.01 s,
 //! N = 200, g = 9.8 m/s², window sample i aligned with x_{t+1+i}. Tolerances are half a unit
 //! of the last printed digit.
 
@@ -82,7 +82,7 @@ fn preview_gains_shape_at_h_0_887() {
     // Decay after the peak, down to a minimum before the end of the horizon...
     assert!(k_ff[100] < 0.1 * peak && k_ff[100] > 0.0, "K_ff[100] = {}", k_ff[100]);
     // ... where the gains rise again: eq. 11 has no terminal cost, so the last samples are
-    // weighted without any consequence beyond the horizon (not in REFERENCE-CODE.md 11.4).
+    // weighted without any consequence beyond the horizon (not in docs/reference-code.md §12).
     assert!(k_ff[199] > k_ff[190] && k_ff[199] > 0.5, "K_ff[199] = {}", k_ff[199]);
 }
 
