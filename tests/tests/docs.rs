@@ -1,17 +1,44 @@
-//! The design the code cites lives in the repository: every citation of a section of
-//! `docs/design.md` in a source, config or documentation file names a section `## N. …` that
-//! the document has, and no citation of a design document outside the repository is left.
+//! The documents the code cites live in the repository: every citation of a section of
+//! `docs/design.md` (the design) or of `docs/reference-code.md` (what the authors' code does) in
+//! a source, config or documentation file names a section `## N. …` that the document has, and
+//! no citation of a document outside the repository is left.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use wpg_tests::root;
 
-/// How the code cites the design: `(docs/design.md §3)`.
-const CITATION: &str = concat!("design.md", " §");
+/// A document of `docs/` that the code cites by section.
+struct Cited {
+    /// Its path from the repository root.
+    path: &'static str,
+    /// How the code cites it: `(docs/design.md §3)`.
+    citation: &'static str,
+    /// The old form, which named a document that is not in the repository.
+    bare: &'static str,
+    /// Fewer citations than this means the search is broken.
+    min_citations: usize,
+    /// Fewer sections than this means the headings are not found.
+    min_sections: usize,
+}
 
-/// The old form, which named a document that is not in the repository.
-const BARE: &str = concat!("DESIGN", " §");
+/// The design, cited in a dozen places.
+const DESIGN: Cited = Cited {
+    path: "docs/design.md",
+    citation: concat!("design.md", " §"),
+    bare: concat!("DESIGN", " §"),
+    min_citations: 12,
+    min_sections: 10,
+};
+
+/// What the authors' reference code does, cited where the code relies on it.
+const REFERENCE_CODE: Cited = Cited {
+    path: "docs/reference-code.md",
+    citation: concat!("reference-code.md", " §"),
+    bare: concat!("REFERENCE", "-CODE"),
+    min_citations: 10,
+    min_sections: 10,
+};
 
 /// The repository's own text files: sources, configuration, scripts and documentation,
 /// without build outputs, environments and hidden directories.
@@ -64,48 +91,73 @@ fn cited(text: &str, marker: &str) -> Vec<(usize, Option<u32>)> {
     out
 }
 
-#[test]
-fn every_design_citation_resolves() {
+/// Every citation of `doc` in the repository's text files names one of its sections, there are
+/// at least `doc.min_citations` of them, and no file cites the old form `doc.bare`.
+fn check_citations(doc: &Cited) {
     let root = root();
-    let design = std::fs::read_to_string(root.join("docs/design.md")).unwrap();
-    let sections = sections(&design);
-    assert!(sections.len() >= 10, "docs/design.md has sections {sections:?}");
+    let text = std::fs::read_to_string(root.join(doc.path)).unwrap();
+    let sections = sections(&text);
+    assert!(sections.len() >= doc.min_sections, "{} has sections {sections:?}", doc.path);
     let mut files = Vec::new();
     text_files(&root, &mut files);
     let mut citations = 0;
     for file in &files {
         let Ok(text) = std::fs::read_to_string(file) else { continue };
         let shown = file.strip_prefix(&root).unwrap().display();
-        for (line, section) in cited(&text, CITATION) {
+        for (line, section) in cited(&text, doc.citation) {
             let section = section.unwrap_or_else(|| panic!("{shown}:{line}: a § without a number"));
             assert!(
                 sections.contains(&section),
-                "{shown}:{line} cites section {section} of docs/design.md, which has no `## {section}.`"
+                "{shown}:{line} cites section {section} of {}, which has no `## {section}.`",
+                doc.path
             );
             citations += 1;
         }
-        let bare = cited(&text, BARE);
+        let bare = cited(&text, doc.bare);
         assert!(
             bare.is_empty(),
-            "{shown}:{} cites `{BARE}…`, a document outside the repository: cite docs/design.md",
-            bare[0].0
+            "{shown}:{} cites `{}…`, a document outside the repository: cite {}",
+            bare[0].0,
+            doc.bare,
+            doc.path
         );
     }
-    // The code cites the design in a dozen places; finding none means the search is broken.
-    assert!(citations >= 12, "only {citations} citations of docs/design.md found");
+    assert!(citations >= doc.min_citations, "only {citations} citations of {} found", doc.path);
+}
+
+/// `doc`'s references to its own sections, `(§N)`, resolve, and its sections are numbered in
+/// order from 1.
+fn check_own_sections(doc: &Cited) {
+    let text = std::fs::read_to_string(root().join(doc.path)).unwrap();
+    let sections = sections(&text);
+    for (line, section) in cited(&text, "(§") {
+        let section = section.expect("a number after §");
+        assert!(sections.contains(&section), "{}:{line} cites §{section}", doc.path);
+    }
+    assert_eq!(
+        sections.iter().copied().collect::<Vec<_>>(),
+        (1..=sections.len() as u32).collect::<Vec<_>>(),
+        "the sections of {}",
+        doc.path
+    );
+}
+
+#[test]
+fn every_design_citation_resolves() {
+    check_citations(&DESIGN);
+}
+
+#[test]
+fn every_reference_code_citation_resolves() {
+    check_citations(&REFERENCE_CODE);
 }
 
 #[test]
 fn the_design_cites_its_own_sections() {
-    let design = std::fs::read_to_string(root().join("docs/design.md")).unwrap();
-    let sections = sections(&design);
-    for (line, section) in cited(&design, "(§") {
-        let section = section.expect("a number after §");
-        assert!(sections.contains(&section), "docs/design.md:{line} cites §{section}");
-    }
-    // Numbered in order, from 1.
-    assert_eq!(
-        sections.iter().copied().collect::<Vec<_>>(),
-        (1..=sections.len() as u32).collect::<Vec<_>>()
-    );
+    check_own_sections(&DESIGN);
+}
+
+#[test]
+fn the_reference_code_page_cites_its_own_sections() {
+    check_own_sections(&REFERENCE_CODE);
 }
