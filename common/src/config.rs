@@ -321,7 +321,7 @@ pub struct RobotConfig {
     /// `urdf` key and the URDF's mesh filenames. Empty when absent.
     #[serde(default)]
     pub package_path: Vec<PathBuf>,
-    pub frames: FrameNames,
+    pub frames: RobotFrames,
     pub sole: SoleConfig,
     /// Home (walking) posture: joint name → position \[rad\]; joints not listed are at 0.
     /// Both soles must be flat and level in it.
@@ -356,20 +356,117 @@ pub struct MultibodyConfig {
     pub zmp_error_y: [f64; 8],
 }
 
-/// URDF frames (links) the gait and the IK act on.
+/// The frames the gait and the IK act on, each a URDF link or a fixed offset from one
+/// ([`Frame`]).
 #[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
-pub struct FrameNames {
+pub struct RobotFrames {
     /// Sole frames: origin at the centre of the sole's contact rectangle, z up, x forward.
-    pub left_sole: String,
-    pub right_sole: String,
+    pub left_sole: Frame,
+    pub right_sole: Frame,
     /// Ankle frames: the stance point of the virtual leg (eq. 15).
-    pub left_ankle: String,
-    pub right_ankle: String,
+    pub left_ankle: Frame,
+    pub right_ankle: Frame,
     /// Waist (pelvis) frame: level-2 orientation task.
-    pub waist: String,
+    pub waist: Frame,
     /// Torso frame: level-3 roll task.
-    pub torso: String,
+    pub torso: Frame,
+}
+
+impl RobotFrames {
+    /// The six frames with their keys (`left_sole`, …), in the order of the struct.
+    pub fn roles(&self) -> [(&'static str, &Frame); 6] {
+        [
+            ("left_sole", &self.left_sole),
+            ("right_sole", &self.right_sole),
+            ("left_ankle", &self.left_ankle),
+            ("right_ankle", &self.right_ankle),
+            ("waist", &self.waist),
+            ("torso", &self.torso),
+        ]
+    }
+}
+
+/// Largest |xyz| component of a [`Frame`] offset \[m\]: a frame farther from its link is a typo.
+pub const FRAME_OFFSET_MAX_M: f64 = 2.0;
+
+/// A robot-config frame: a URDF link's frame, or a frame fixed to a link at an offset.
+///
+/// In TOML, a link's name, `left_sole = "l_sole"`, or a table, `left_sole = { link =
+/// "l_ankle_roll", xyz = [0.035, 0, -0.035], rpy = [0, 0, 0] }` (`xyz` and `rpy` default to
+/// zero). The offset is a URDF `<origin>`: the frame is at `xyz` in the link frame, turned by
+/// R = Rz(yaw)·Ry(pitch)·Rx(roll) from the link's axes. A frame with a zero offset is its link's
+/// and is written as the link's name.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// The URDF link the frame is fixed to.
+    pub link: String,
+    /// Origin of the frame in the link frame \[m\].
+    pub xyz: [f64; 3],
+    /// Roll, pitch, yaw of the frame about the link's fixed x, y, z axes \[rad\].
+    pub rpy: [f64; 3],
+}
+
+/// The table form of a [`Frame`].
+#[derive(Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+struct FrameTable {
+    link: String,
+    #[serde(default)]
+    xyz: [f64; 3],
+    #[serde(default)]
+    rpy: [f64; 3],
+}
+
+impl Frame {
+    /// The frame of URDF link `name` itself.
+    pub fn link(name: impl Into<String>) -> Frame {
+        Frame { link: name.into(), xyz: [0.0; 3], rpy: [0.0; 3] }
+    }
+
+    /// Whether the frame is its link's (a zero offset).
+    pub fn is_link(&self) -> bool {
+        self.xyz == [0.0; 3] && self.rpy == [0.0; 3]
+    }
+
+    /// Check the offset of the frame at key `key` (`frames.left_sole`) of the file `path`:
+    /// finite, |xyz| ≤ [`FRAME_OFFSET_MAX_M`] per axis, |rpy| ≤ 2π per angle.
+    pub fn validate(&self, path: &Path, key: &str) -> Result<(), ConfigError> {
+        check(path, &format!("{key}.link"), !self.link.is_empty(), || "is empty".into())?;
+        let m = FRAME_OFFSET_MAX_M;
+        for (i, &v) in self.xyz.iter().enumerate() {
+            finite_in(path, &format!("{key}.xyz[{i}]"), v, -m, m, "m")?;
+        }
+        let tau = std::f64::consts::TAU;
+        for (i, &v) in self.rpy.iter().enumerate() {
+            finite_in(path, &format!("{key}.rpy[{i}]"), v, -tau, tau, "rad")?;
+        }
+        Ok(())
+    }
+}
+
+impl<'de> Deserialize<'de> for Frame {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Frame, D::Error> {
+        serde_untagged::UntaggedEnumVisitor::new()
+            .expecting("a URDF link name, or a table { link, xyz = [x, y, z] (m), rpy = [roll, pitch, yaw] (rad) }")
+            .string(|name| Ok(Frame::link(name)))
+            .map(|map| {
+                let t: FrameTable = map.deserialize()?;
+                Ok(Frame { link: t.link, xyz: t.xyz, rpy: t.rpy })
+            })
+            .deserialize(d)
+    }
+}
+
+impl serde::Serialize for Frame {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        if self.is_link() {
+            s.serialize_str(&self.link)
+        } else {
+            let t = FrameTable { link: self.link.clone(), xyz: self.xyz, rpy: self.rpy };
+            serde::Serialize::serialize(&t, s)
+        }
+    }
 }
 
 /// The sole's contact rectangle \[m\].
@@ -448,6 +545,9 @@ impl RobotConfig {
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         crate::keys::check_robot(&self.name)
             .map_err(|e| ConfigError::new(path, "name", e.to_string()))?;
+        for (role, frame) in self.frames.roles() {
+            frame.validate(path, &format!("frames.{role}"))?;
+        }
         finite_in(path, "sole.length_m", self.sole.length_m, 0.01, 1.0, "m")?;
         finite_in(path, "sole.width_m", self.sole.width_m, 0.01, 1.0, "m")?;
         for (k, v) in &self.home {
@@ -767,6 +867,64 @@ mod tests {
         assert_eq!(err.key, "step.duration_s");
         assert!(
             err.to_string().starts_with("g.toml: step.duration_s: 0.405 s is not a whole number")
+        );
+    }
+
+    /// A `[frames]` table with `left_sole` set to `sole` and links elsewhere.
+    fn frames(sole: &str) -> Result<RobotFrames, ConfigError> {
+        let text = format!(
+            "left_sole = {sole}\nright_sole = \"r_sole\"\nleft_ankle = \"l_ankle\"\n\
+             right_ankle = \"r_ankle\"\nwaist = \"pelvis\"\ntorso = \"torso\""
+        );
+        from_table(Path::new("r.toml"), text.parse().unwrap())
+    }
+
+    #[test]
+    fn a_frame_is_a_link_name_or_a_link_with_an_offset() {
+        let plain = frames("\"l_sole\"").unwrap();
+        assert_eq!(plain.left_sole, Frame::link("l_sole"));
+        assert!(plain.left_sole.is_link());
+        let offset =
+            frames("{ link = \"l_ankle_roll\", xyz = [0.035, 0, -0.035], rpy = [0, 0, 0.1] }")
+                .unwrap();
+        let f = &offset.left_sole;
+        assert_eq!(
+            (f.link.as_str(), f.xyz, f.rpy),
+            ("l_ankle_roll", [0.035, 0.0, -0.035], [0.0, 0.0, 0.1])
+        );
+        assert!(!f.is_link());
+        // xyz and rpy default to zero: the link's own frame.
+        assert_eq!(frames("{ link = \"l_sole\" }").unwrap(), plain);
+        // Written back: the link's name when the offset is zero, else the table.
+        let text = toml::to_string(&offset).unwrap();
+        assert!(text.contains("right_sole = \"r_sole\""), "{text}");
+        let back: RobotFrames = toml::from_str(&text).unwrap();
+        assert_eq!(back, offset);
+    }
+
+    #[test]
+    fn bad_frames_are_refused_by_key() {
+        let e = frames("{ link = \"l_foot\", xzy = [0, 0, -0.03] }").unwrap_err();
+        assert_eq!(e.key, "left_sole.xzy");
+        assert!(e.message.contains("unknown field `xzy`"), "{e}");
+        let e = frames("{ xyz = [0, 0, -0.03] }").unwrap_err();
+        assert!(e.message.contains("missing field `link`"), "{e}");
+        let e = frames("{ link = \"l_foot\", xyz = [0, 0] }").unwrap_err();
+        assert_eq!(e.key, "left_sole.xyz", "{e}");
+        eprintln!("{e}");
+        let e = frames("3").unwrap_err();
+        assert!(e.message.contains("a URDF link name, or a table"), "{e}");
+        let p = Path::new("r.toml");
+        let nan = frames("{ link = \"l_foot\", xyz = [0, 0, nan] }").unwrap();
+        let e = nan.left_sole.validate(p, "frames.left_sole").unwrap_err();
+        assert_eq!(e.to_string(), "r.toml: frames.left_sole.xyz[2]: NaN m is outside [-2, 2] m");
+        let degrees = frames("{ link = \"l_foot\", rpy = [0, 0, 90] }").unwrap();
+        let e = degrees.left_sole.validate(p, "frames.left_sole").unwrap_err();
+        assert_eq!(e.key, "frames.left_sole.rpy[2]");
+        let empty = frames("\"\"").unwrap();
+        assert_eq!(
+            empty.left_sole.validate(p, "frames.left_sole").unwrap_err().key,
+            "frames.left_sole.link"
         );
     }
 }

@@ -101,19 +101,14 @@ fn naming_problems(config: &RobotConfig, urdf: &urdf_rs::Robot) -> Vec<String> {
             .filter(|j| j.joint_type != urdf_rs::JointType::Fixed)
             .map(|j| j.name.as_str())
     };
-    let f = &config.frames;
     let mut problems = Vec::new();
-    for (role, name) in [
-        ("left_sole", &f.left_sole),
-        ("right_sole", &f.right_sole),
-        ("left_ankle", &f.left_ankle),
-        ("right_ankle", &f.right_ankle),
-        ("waist", &f.waist),
-        ("torso", &f.torso),
-    ] {
+    for (role, frame) in config.frames.roles() {
+        let name = &frame.link;
         if !links().any(|l| l == name) {
+            // A frame at an offset names its link in the table's `link` key.
+            let key = if frame.is_link() { role.to_owned() } else { format!("{role}.link") };
             problems.push(format!(
-                "frames.{role} = `{name}` is not a link of the URDF; close link names: {:?}",
+                "frames.{key} = `{name}` is not a link of the URDF; close link names: {:?}",
                 close_names(name, links())
             ));
         }

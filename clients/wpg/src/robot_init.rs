@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use nalgebra::{Isometry3, Point3, Vector3};
-use wpg_common::config::{FrameNames, IkConfig, IkSolver, RobotConfig, SoleConfig};
+use wpg_common::config::{Frame, IkConfig, IkSolver, RobotConfig, RobotFrames, SoleConfig};
 use wpg_common::msgs::{CartesianRef, Header, Pose, SagittalState};
 use wpg_common::robot::GaitGeometry;
 use wpg_model::resources::{self, SearchPath};
@@ -563,13 +563,13 @@ pub fn propose(urdf_path: &Path, urdf_key: &Path, options: &InitOptions) -> Resu
             seed.insert(urdf.joints[*j].name.clone(), bend / tree.axis_in_base(*j).y.signum());
         }
     }
-    let frames = FrameNames {
-        left_sole: tree.name(soles[0]).into(),
-        right_sole: tree.name(soles[1]).into(),
-        left_ankle: tree.name(ankles[0]).into(),
-        right_ankle: tree.name(ankles[1]).into(),
-        waist: tree.name(tree.base).into(),
-        torso: tree.name(torso).into(),
+    let frames = RobotFrames {
+        left_sole: Frame::link(tree.name(soles[0])),
+        right_sole: Frame::link(tree.name(soles[1])),
+        left_ankle: Frame::link(tree.name(ankles[0])),
+        right_ankle: Frame::link(tree.name(ankles[1])),
+        waist: Frame::link(tree.name(tree.base)),
+        torso: Frame::link(tree.name(torso)),
     };
     let name = options.name.clone().unwrap_or_else(|| robot_name(&urdf.name));
     let mut config = RobotConfig {
@@ -819,14 +819,14 @@ impl Proposal {
              # Torso frame (URDF link) whose roll the IK holds (level 3): the first body above the\n\
              # waist from which the upper limbs branch.\n\
              torso = {}\n",
-            q(&fr.left_sole),
-            q(&fr.right_sole),
+            q(&fr.left_sole.link),
+            q(&fr.right_sole.link),
             g.l_ankle_in_sole[2],
             signed(g.l_ankle_in_sole[0], 4),
-            q(&fr.left_ankle),
-            q(&fr.right_ankle),
-            q(&fr.waist),
-            q(&fr.torso)
+            q(&fr.left_ankle.link),
+            q(&fr.right_ankle.link),
+            q(&fr.waist.link),
+            q(&fr.torso.link)
         );
         comment(
             w,
@@ -1003,8 +1003,9 @@ mod tests {
         let urdf = write(&dir, "biped.urdf", &biped(foot, "sole"));
         let p = propose(&urdf, Path::new("biped.urdf"), &InitOptions::default()).unwrap();
         let f = &p.config.frames;
-        assert_eq!([&f.left_sole, &f.right_sole], ["l_sole", "r_sole"]);
-        assert_eq!([&f.left_ankle, &f.waist, &f.torso], ["l_ankle_roll_link", "pelvis", "pelvis"]);
+        assert_eq!([&f.left_sole, &f.right_sole], [&Frame::link("l_sole"), &Frame::link("r_sole")]);
+        let links = [&f.left_ankle, &f.waist, &f.torso].map(|f| f.link.as_str());
+        assert_eq!(links, ["l_ankle_roll_link", "pelvis", "pelvis"]);
         assert_eq!(p.footprint.x, [x0, x1].map(|v| v as f32 as f64));
         // Centred on the sole frame: cut at the heel, 0.08 m behind it.
         assert_eq!((p.config.sole.length_m, p.config.sole.width_m), (0.16, 0.1));

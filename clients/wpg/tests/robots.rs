@@ -151,7 +151,8 @@ fn init_and_walk_talos(file: &str) -> Option<(String, PathBuf, RobotConfig)> {
 fn init_on_talos_reduced_measures_its_mesh_sole_and_walks() {
     let Some((_, _, c)) = init_and_walk_talos("talos_reduced.urdf") else { return };
     assert_eq!(
-        [c.frames.left_sole.as_str(), &c.frames.left_ankle, &c.frames.waist, &c.frames.torso],
+        [&c.frames.left_sole, &c.frames.left_ankle, &c.frames.waist, &c.frames.torso]
+            .map(|f| f.link.as_str()),
         ["left_sole_link", "leg_left_6_link", "base_link", "torso_2_link"]
     );
     // The foot's collision mesh spans about 0.221 x 0.134 m (its box twin,
@@ -199,7 +200,9 @@ fn check_names_a_wrong_frame_and_close_link_names() {
     table.insert("urdf".into(), urdf.to_str().unwrap().into());
     let frames = table["frames"].as_table_mut().unwrap();
     frames.insert("left_sole".into(), "l_soel".into());
-    frames.insert("torso".into(), "Torso".into());
+    // A frame at an offset names its link in the table's `link`.
+    let torso: toml::Table = "link = \"Torso\"\nxyz = [0.0, 0.0, 0.1]".parse().unwrap();
+    frames.insert("torso".into(), torso.into());
     table["home"].as_table_mut().unwrap().insert("LKneeSagg".into(), 0.7.into());
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("robot-check");
     std::fs::create_dir_all(&dir).unwrap();
@@ -214,7 +217,7 @@ fn check_names_a_wrong_frame_and_close_link_names() {
     };
     let sole = line("frames.left_sole = `l_soel`");
     assert!(sole.contains("is not a link of the URDF") && sole.contains("\"l_sole\""), "{sole}");
-    assert!(line("frames.torso = `Torso`").contains("\"torso\""), "{err}");
+    assert!(line("frames.torso.link = `Torso`").contains("\"torso\""), "{err}");
     assert!(line("home.LKneeSagg").contains("\"LKneeSag\""), "{err}");
 
     // The shipped config passes, with its measured geometry.

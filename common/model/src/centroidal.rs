@@ -153,12 +153,12 @@ impl CentroidalModel {
         // The dropped `world` link (module `model`) has no mass and is no frame.
         let model_links =
             || urdf.links.iter().filter(|l| model.world_link.as_ref() != Some(&l.name));
-        if model_links().count() != model.frames.len() {
+        if model_links().count() != model.link_frame_count() {
             return Err(CentroidalError::ModelMismatch {
                 detail: format!(
-                    "the URDF has {} links, the model {} frames",
+                    "the URDF has {} links, the model {} link frames",
                     model_links().count(),
-                    model.frames.len()
+                    model.link_frame_count()
                 ),
             });
         }

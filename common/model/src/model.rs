@@ -24,6 +24,9 @@
 //!   the master's position range and velocity limit are narrowed to what the mimic's limits
 //!   allow through the relation, and the home posture of a mimic joint is its mimic value.
 //!   The tag of a fixed joint is ignored (with a [`Notice`]): a fixed joint does not move.
+//! - Task frames (`RobotConfig::frames`, [`TaskFrames`]): a link's frame, or a frame fixed
+//!   to a link at an offset (`{ link, xyz, rpy }`, a URDF `<origin>` in the link frame), which
+//!   becomes a frame of the link's body after the links' frames (no name to look up).
 //! - Geometry (`<visual>`, `<collision>`) is not read: the model is kinematics and inertias
 //!   only; meshes left out are counted in a [`Notice`].
 //!
@@ -171,7 +174,7 @@ pub struct Mimic {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct FrameId(pub(crate) usize);
 
-/// The six frames named in `RobotConfig::frames`.
+/// The six frames of `RobotConfig::frames` (links' frames or frames at an offset from one).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct TaskFrames {
     pub left_sole: FrameId,
@@ -180,6 +183,13 @@ pub struct TaskFrames {
     pub right_ankle: FrameId,
     pub waist: FrameId,
     pub torso: FrameId,
+}
+
+impl TaskFrames {
+    /// The six frames in the order of `RobotFrames::roles`.
+    pub fn all(&self) -> [FrameId; 6] {
+        [self.left_sole, self.right_sole, self.left_ankle, self.right_ankle, self.waist, self.torso]
+    }
 }
 
 /// How a movable joint moves its body, about / along a unit axis of the body frame.
@@ -208,7 +218,8 @@ pub(crate) struct Body {
     pub subtree_mass: f64,
 }
 
-/// A named frame: a URDF link, rigidly attached to a body.
+/// A named frame rigidly attached to a body: a URDF link, or a task frame at an offset from one
+/// (`RobotConfig::frames`, named after its key).
 #[derive(Clone, Debug)]
 pub(crate) struct Frame {
     pub name: String,
@@ -221,6 +232,8 @@ pub(crate) struct Frame {
 pub struct RobotModel {
     name: String,
     pub(crate) bodies: Vec<Body>,
+    /// The links' frames (depth-first, those of `frame_index`), then the task frames at an
+    /// offset from a link.
     pub(crate) frames: Vec<Frame>,
     frame_index: BTreeMap<String, FrameId>,
     joint_names: Vec<String>,
@@ -414,9 +427,9 @@ impl RobotModel {
         self.frame_index.get(link).copied()
     }
 
-    /// The link names of all frames.
+    /// The link names of all link frames (the frames [`RobotModel::frame_id`] finds).
     pub fn frame_names(&self) -> impl Iterator<Item = &str> {
-        self.frames.iter().map(|f| f.name.as_str())
+        self.frames[..self.link_frame_count()].iter().map(|f| f.name.as_str())
     }
 
     /// The soles, ankles, waist and torso frames of `RobotConfig::frames`.
@@ -647,19 +660,33 @@ impl RobotModel {
         Ok(())
     }
 
-    fn resolve_task_frames(&self, config: &RobotConfig) -> Result<TaskFrames, ModelError> {
-        let f = &config.frames;
-        let get = |role: &'static str, name: &String| {
-            self.frame_id(name).ok_or_else(|| ModelError::MissingFrame { role, name: name.clone() })
-        };
-        Ok(TaskFrames {
-            left_sole: get("left_sole", &f.left_sole)?,
-            right_sole: get("right_sole", &f.right_sole)?,
-            left_ankle: get("left_ankle", &f.left_ankle)?,
-            right_ankle: get("right_ankle", &f.right_ankle)?,
-            waist: get("waist", &f.waist)?,
-            torso: get("torso", &f.torso)?,
-        })
+    /// The frames of `RobotConfig::frames`: a link's own frame, or a frame at an offset from
+    /// one, added after the links' frames (a frame of its own, not a link: no name to look up).
+    fn resolve_task_frames(&mut self, config: &RobotConfig) -> Result<TaskFrames, ModelError> {
+        let mut ids = [FrameId(0); 6];
+        for (id, (role, frame)) in ids.iter_mut().zip(config.frames.roles()) {
+            let link = self
+                .frame_id(&frame.link)
+                .ok_or_else(|| ModelError::MissingFrame { role, name: frame.link.clone() })?;
+            *id = if frame.is_link() {
+                link
+            } else {
+                let pose =
+                    urdf_rs::Pose { xyz: urdf_rs::Vec3(frame.xyz), rpy: urdf_rs::Vec3(frame.rpy) };
+                let at = &self.frames[link.0];
+                let t_body_frame = at.t_body_frame * urdf_pose(&pose);
+                let body = at.body;
+                self.frames.push(Frame { name: format!("frames.{role}"), body, t_body_frame });
+                FrameId(self.frames.len() - 1)
+            };
+        }
+        let [left_sole, right_sole, left_ankle, right_ankle, waist, torso] = ids;
+        Ok(TaskFrames { left_sole, right_sole, left_ankle, right_ankle, waist, torso })
+    }
+
+    /// The number of link frames: the first frames, those [`RobotModel::frame_id`] finds.
+    pub(crate) fn link_frame_count(&self) -> usize {
+        self.frame_index.len()
     }
 }
 

@@ -217,7 +217,7 @@ pub fn random_base(rng: &mut Rng) -> Isometry3<f64> {
 }
 
 /// The largest difference between the Jacobians at (`base`, `q`) — the CoM's and every
-/// frame's, linear and angular rows — and central differences with step `h` of the forward
+/// link's and task frame's, linear and angular rows — and central differences with step `h` of the forward
 /// kinematics, over the generalised coordinates `columns`. `displaced(i, h)` is the
 /// configuration moved by `h` along coordinate i in the Jacobians' convention (world-frame
 /// base translation, world-frame base rotation, then the joints) \[m or rad per unit\].
@@ -232,7 +232,8 @@ pub fn jacobians_vs_central_differences(
     data.update(model, base, q);
     let mut j3 = Matrix3xX::zeros(model.nv());
     data.com_jacobian(model, &mut j3);
-    let frames: Vec<_> = model.frame_names().map(|n| model.frame_id(n).unwrap()).collect();
+    let links = model.frame_names().map(|n| model.frame_id(n).unwrap());
+    let frames: Vec<_> = links.chain(model.task_frames().all()).collect();
     let j6: Vec<Matrix6xX<f64>> = frames
         .iter()
         .map(|&f| {

@@ -1,6 +1,7 @@
 //! Forward kinematics, Jacobians and CoM against independent computations.
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use wpg_common::config::{Frame, RobotConfig};
 use wpg_model::resources::urdf_file;
 use wpg_model::test_support::{
     Rng, biped, fixture, jacobians_vs_central_differences, load_robot, random_base, random_posture,
@@ -8,13 +9,62 @@ use wpg_model::test_support::{
 };
 use wpg_model::{KinematicsData, RobotModel};
 
-/// Models to test: the fixture biped and both shipped robots.
+/// Models to test: the fixture biped, the same with frames at offsets from links
+/// ([`offset_frames`]) and both shipped robots.
 fn models() -> Vec<(String, RobotModel)> {
     let mut v = vec![("biped".to_owned(), biped().1)];
+    let (config, path) = offset_frames();
+    v.push(("biped, offset frames".to_owned(), RobotModel::load(&config, &path).unwrap()));
     for name in ["humanoid28", "strider31"] {
         v.push((name.to_owned(), shipped_robot(name).1));
     }
     v
+}
+
+/// The torso frame's offset from its link in [`offset_frames`]: xyz \[m\], rpy \[rad\].
+const TORSO_XYZ: [f64; 3] = [0.05, -0.02, 0.1];
+const TORSO_RPY: [f64; 3] = [0.1, -0.2, 0.3];
+
+/// The fixture biped's config with its soles given as the foot links at the offsets of the
+/// URDF's `l_sole_frame` / `r_sole_frame` joints (0.06 m down), and its torso turned and moved
+/// off its link; the config's path.
+fn offset_frames() -> (RobotConfig, std::path::PathBuf) {
+    let (mut config, _) = biped();
+    let sole = |foot: &str| Frame { link: foot.into(), xyz: [0.0, 0.0, -0.06], rpy: [0.0; 3] };
+    config.frames.left_sole = sole("l_foot");
+    config.frames.right_sole = sole("r_foot");
+    config.frames.torso = Frame { link: "torso".into(), xyz: TORSO_XYZ, rpy: TORSO_RPY };
+    (config, fixture("biped.toml"))
+}
+
+#[test]
+fn offset_frames_are_their_links_moved_by_the_offset() {
+    let (config, path) = offset_frames();
+    let model = RobotModel::load(&config, &path).unwrap();
+    let plain = biped().1;
+    let f = model.task_frames();
+    let [l_sole, torso] = ["l_sole", "torso"].map(|n| model.frame_id(n).unwrap());
+    assert!(f.left_sole != l_sole && f.torso != torso, "offset frames are frames of their own");
+    let t_torso_frame = Isometry3::from_parts(
+        Vector3::from(TORSO_XYZ).into(),
+        UnitQuaternion::from_euler_angles(TORSO_RPY[0], TORSO_RPY[1], TORSO_RPY[2]),
+    );
+    let mut rng = Rng::new(3);
+    let mut data = KinematicsData::new(&model);
+    for _ in 0..5 {
+        let (base, q) = (random_base(&mut rng), random_posture(&model, &mut rng));
+        data.update(&model, &base, &q);
+        let sole = data.t_world_frame(&model, f.left_sole);
+        let link = data.t_world_frame(&model, l_sole);
+        assert!((sole.to_homogeneous() - link.to_homogeneous()).amax() < 1e-12);
+        let frame = data.t_world_frame(&model, f.torso);
+        let expected = data.t_world_frame(&model, torso) * t_torso_frame;
+        assert!((frame.to_homogeneous() - expected.to_homogeneous()).amax() < 1e-12);
+    }
+    // The gait measures the same robot whichever way its soles are named.
+    assert_eq!(model.gait_geometry(), plain.gait_geometry());
+    // The frame names the links only; offset frames have no name to look up.
+    assert_eq!(model.frame_names().count(), plain.frame_names().count());
 }
 
 /// Configuration displaced by h along generalised coordinate i (the Jacobians' convention:

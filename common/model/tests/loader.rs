@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use wpg_common::config::{JointOverride, RobotConfig, load};
+use wpg_common::config::{Frame, JointOverride, RobotConfig, load};
 use wpg_model::resources::ResourceError;
 use wpg_model::test_support::fixture;
 use wpg_model::{ModelError, RobotModel};
@@ -34,13 +34,16 @@ fn the_fixture_loads_with_merged_frames() {
 
 #[test]
 fn missing_frame_is_named() {
-    let err = load_with(|c| c.frames.torso = "chest".into()).unwrap_err();
+    let err = load_with(|c| c.frames.torso = Frame::link("chest")).unwrap_err();
     assert!(
         matches!(&err, ModelError::MissingFrame { role: "torso", name } if name == "chest"),
         "{err}"
     );
     assert_eq!(err.to_string(), "frame `frames.torso` = `chest` is not a link of the URDF");
-    let err = load_with(|c| c.frames.left_sole = "l_toe".into()).unwrap_err();
+    let err = load_with(|c| {
+        c.frames.left_sole = Frame { link: "l_toe".into(), xyz: [0.0, 0.0, -0.05], rpy: [0.0; 3] }
+    })
+    .unwrap_err();
     assert!(
         matches!(&err, ModelError::MissingFrame { role: "left_sole", name } if name == "l_toe"),
         "{err}"

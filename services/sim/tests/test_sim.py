@@ -20,6 +20,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -363,6 +364,66 @@ def test_standing_at_home(robot):
     f = s.left
     r = np.array([f.cop[0], f.cop[1], 0.0]) - f.position
     assert np.allclose((f.torque - np.cross(r, f.force))[:2], 0.0, atol=1e-6)
+
+
+def offset_soles(tmp_path: Path, left: str, right: str) -> Path:
+    """humanoid28 with its `[frames]` sole entries replaced by `left` and `right`."""
+    path = robot_copy(tmp_path)
+    text = path.read_text()
+    for old, new in (('left_sole = "l_sole"', f"left_sole = {left}"),
+                     ('right_sole = "r_sole"', f"right_sole = {right}")):
+        assert old in text
+        text = text.replace(old, new)
+    path.write_text(text)
+    return path
+
+
+def test_sole_frames_at_an_offset_from_the_feet_are_the_sole_links(tmp_path):
+    """humanoid28 with its soles given as the foot links 0.069 m down (where its URDF's sole
+    links are): the same placement at home, foot poses, wrenches and CoPs while standing."""
+    path = offset_soles(tmp_path, '{ link = "LFoot", xyz = [0, 0, -0.069] }',
+                        '{ link = "RFoot", xyz = [0.0, 0.0, -0.069], rpy = [0, 0, 0] }')
+    cfg = config.load(path, SIM_TOML)
+    assert cfg.robot.left_sole == config.Frame("LFoot", (0.0, 0.0, -0.069))
+    offset, links = Simulator(cfg), Simulator(config.load(HUMANOID))
+    assert offset.sole_bodies == ("LFoot.left_sole", "RFoot.right_sole")
+    assert links.sole_bodies == ("l_sole", "r_sole")
+    assert np.allclose(offset.home_pose()[0], links.home_pose()[0], atol=1e-12)
+    for a, b in zip(stand(offset, 0.5), stand(links, 0.5)):
+        for fa, fb in ((a.left, b.left), (a.right, b.right)):
+            assert np.allclose(fa.position, fb.position, atol=1e-9)
+            assert np.allclose(fa.orientation, fb.orientation, atol=1e-9)
+            assert np.allclose(fa.force, fb.force, atol=1e-6)
+            assert np.allclose(fa.cop, fb.cop, atol=1e-9)
+
+
+def test_a_turned_sole_frame_is_its_link_turned(tmp_path):
+    """rpy is a URDF <origin rpy>: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    roll, pitch, yaw = 0.1, -0.2, 0.3
+    path = offset_soles(tmp_path, f'{{ link = "l_sole", rpy = [{roll}, {pitch}, {yaw}] }}',
+                        '"r_sole"')
+    frame = config.load_robot(path).left_sole
+    c, s = np.cos, np.sin
+    rz = np.array([[c(yaw), -s(yaw), 0], [s(yaw), c(yaw), 0], [0, 0, 1]])
+    ry = np.array([[c(pitch), 0, s(pitch)], [0, 1, 0], [-s(pitch), 0, c(pitch)]])
+    rx = np.array([[1, 0, 0], [0, c(roll), -s(roll)], [0, s(roll), c(roll)]])
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, frame.quat_wxyz())
+    assert np.allclose(mat.reshape(3, 3), rz @ ry @ rx, atol=1e-12)
+
+
+@pytest.mark.parametrize("left, key, words", [
+    ('{ link = "LFoot", xzy = [0, 0, -0.069] }', "frames.left_sole.xzy", "unknown key"),
+    ('{ link = "LFot" }', "frames.left_sole.link", "'LFot' is not a link"),
+    ('"l_sol"', "frames.left_sole", "'l_sol' is not a link"),
+    ('{ link = "LFoot", xyz = [0, 0, nan] }', "frames.left_sole.xyz[2]", "not finite"),
+    ('{ link = "LFoot", xyz = [0, -0.069] }', "frames.left_sole.xyz", "expected [x, y, z]"),
+    ('{ link = "LFoot", rpy = [0, 0, 90] }', "frames.left_sole.rpy[2]", "above"),
+    ("3", "frames.left_sole", "a URDF link name or a table"),
+])
+def test_bad_sole_frames_name_the_key(tmp_path, left, key, words):
+    e = config_error(config.load_robot, offset_soles(tmp_path, left, '"r_sole"'))
+    assert e.key == key and words in e.message, str(e)
 
 
 def push_config(force: float, body: str = "pelvis", at: float = 0.5) -> config.SimConfig:

@@ -56,6 +56,7 @@ __all__ = [
     "ContactSettings",
     "Disturbance",
     "FallCriteria",
+    "Frame",
     "JointServo",
     "RobotInfo",
     "SimConfig",
@@ -109,6 +110,45 @@ class JointServo:
     effort: float  # torque limit, the URDF `effort` [N·m]
 
 
+#: Largest |xyz| component of a frame's offset from its link [m] (as the Rust side).
+FRAME_OFFSET_MAX_M = 2.0
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A robot-config frame: a URDF link's frame, or a frame fixed to a link at an offset (the
+    Rust side's ``wpg_common::config::Frame``). In TOML a link's name, or a table ``{ link =
+    "...", xyz = [x, y, z], rpy = [roll, pitch, yaw] }`` (``xyz``, ``rpy`` default to zero): a
+    URDF ``<origin>`` in the link frame, R = Rz(yaw) Ry(pitch) Rx(roll)."""
+
+    link: str  # the URDF link the frame is fixed to
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)  # origin in the link frame [m]
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)  # roll, pitch, yaw about the link's
+    # fixed x, y, z axes [rad]
+
+    @property
+    def is_link(self) -> bool:
+        """Whether the frame is its link's own (a zero offset)."""
+        return self.xyz == (0.0, 0.0, 0.0) and self.rpy == (0.0, 0.0, 0.0)
+
+    def quat_wxyz(self) -> np.ndarray:
+        """The offset's rotation as a unit quaternion [w, x, y, z] (MuJoCo's order)."""
+        def half(angle: float, axis: int) -> np.ndarray:
+            q = np.zeros(4)
+            q[0], q[1 + axis] = math.cos(angle / 2), math.sin(angle / 2)
+            return q
+        roll, pitch, yaw = self.rpy
+        return _qmul(_qmul(half(yaw, 2), half(pitch, 1)), half(roll, 0))
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions [w, x, y, z]."""
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
 @dataclass(frozen=True)
 class RobotInfo:
     """What the simulator needs from the robot config and its URDF."""
@@ -119,8 +159,8 @@ class RobotInfo:
     root_link: str  # the free-floating base: the URDF's root link or its floating joint's child
     links: tuple[str, ...]  # every URDF link name
     joints: tuple[str, ...]  # revolute/continuous joints, URDF element order
-    left_sole: str  # sole frames (URDF links): centre of the sole's bottom face
-    right_sole: str
+    left_sole: Frame  # sole frames: centre of the sole's contact rectangle, z up, x forward
+    right_sole: Frame
     sole_length_m: float  # sole contact rectangle, heel to toe [m]
     sole_width_m: float  # sole contact rectangle width [m]
     home: dict[str, float]  # home posture [rad]; joints not listed are at 0; mimic joints at
@@ -481,10 +521,7 @@ def load_robot(path: Path | str) -> RobotInfo:
         except ResourceError as e:
             raise ConfigError(urdf, key, str(e)) from None
     frames = top.sub("frames")
-    sole_frames = {k: frames.string(k) for k in ("left_sole", "right_sole")}
-    for k, link in sole_frames.items():
-        if link not in info.links:
-            raise frames.error(k, f"{link!r} is not a link of {_show(urdf)}")
+    sole_frames = {k: _frame(frames, k, info.links, urdf) for k in ("left_sole", "right_sole")}
     sole = top.sub("sole")
     length = sole.number("length_m", lo=0.01, hi=1.0, unit="m")
     width = sole.number("width_m", lo=0.01, hi=1.0, unit="m")
@@ -503,6 +540,32 @@ def load_robot(path: Path | str) -> RobotInfo:
         sole_width_m=width, home=home, servos=servos, search_path=search, meshes=meshes,
         floating_joint=info.floating_joint, mimic=info.mimic,
         unbalanced_inertia=info.unbalanced_inertia)
+
+
+def _frame(frames: _Table, k: str, links: tuple[str, ...], urdf: Path) -> Frame:
+    """The frame at key `k` of ``[frames]``: a link's name or a ``{ link, xyz, rpy }`` table."""
+    v = frames.raw(k)
+    if isinstance(v, str):
+        t, link, xyz, rpy = None, v, (0.0,) * 3, (0.0,) * 3
+    elif isinstance(v, dict):
+        t = frames.sub(k)
+        link = t.string("link")
+
+        def vector(key: str, bound: float, unit: str) -> tuple[float, float, float]:
+            x = t.raw(key, [0.0, 0.0, 0.0])
+            if not isinstance(x, list) or len(x) != 3:
+                raise t.error(key, f"expected [x, y, z] in {unit}, got {_kind(x)}")
+            return tuple(_number(t, f"{key}[{i}]", c, lo=-bound, hi=bound, unit=unit)
+                         for i, c in enumerate(x))  # type: ignore[return-value]
+        xyz, rpy = vector("xyz", FRAME_OFFSET_MAX_M, "m"), vector("rpy", 2 * math.pi, "rad")
+        t.finish()
+    else:
+        raise frames.error(k, f"expected a URDF link name or a table {{ link, xyz, rpy }}, got "
+                              f"{_kind(v)}")
+    if link not in links:
+        raise (t.error("link", f"{link!r} is not a link of {_show(urdf)}") if t is not None else
+               frames.error(k, f"{link!r} is not a link of {_show(urdf)}"))
+    return Frame(link=link, xyz=xyz, rpy=rpy)
 
 
 #: How far ``home.<joint>`` of a mimic joint may be from its mimic value [rad] (as in Rust).

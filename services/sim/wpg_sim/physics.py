@@ -1,7 +1,10 @@
 """The simulated robot: MuJoCo physics of a URDF humanoid with position servos on its joints.
 
 Model: the robot config's URDF loaded through ``mujoco.MjSpec`` (static links kept as bodies,
-so the sole frames can be read), its mesh URIs pointed at the files they resolve to
+so the sole frames can be read; a sole frame at an offset from its link, ``{ link, xyz, rpy }``
+in ``[frames]``, is a massless body ``<link>.left_sole`` / ``<link>.right_sole`` added on that
+link, so the contacts' CoP, the foot poses and the placement at home use the frames the Rust
+side uses), its mesh URIs pointed at the files they resolve to
 (:mod:`wpg_sim.resources`), a free joint on the root link (or the URDF's own floating joint,
 which MuJoCo's importer makes free), a floor plane at z = 0, the URDF's collision shapes (self
 collisions as configured; MuJoCo never collides a link with its parent), one servo per revolute
@@ -37,7 +40,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from .config import ConfigError, SimConfig
+from .config import ConfigError, Frame, SimConfig
 from .resources import ResourceError, resolve
 
 __all__ = ["FootState", "MeasuredState", "Simulator"]
@@ -133,6 +136,10 @@ class Simulator:
         spec.compiler.balanceinertia = bool(robot.unbalanced_inertia)
         spec.modelname = robot.name
         self._resolve_meshes(spec)
+        #: The bodies of the sole frames: a sole link's own, or a massless body added on its
+        #: link at the configured offset.
+        self.sole_bodies = (self._sole_body(spec, "left_sole", robot.left_sole),
+                            self._sole_body(spec, "right_sole", robot.right_sole))
         root = spec.worldbody.first_body()
         if root is None or root.name != robot.root_link:
             raise ConfigError(robot.path, "urdf", f"MuJoCo did not load {robot.root_link!r} as "
@@ -211,6 +218,18 @@ class Simulator:
                 pairs.add(tuple(sorted((int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])))))
         return tuple((m.body(a).name, m.body(b).name) for a, b in sorted(pairs))
 
+    def _sole_body(self, spec: mujoco.MjSpec, key: str, frame: Frame) -> str:
+        """The name of the body whose frame is the sole frame `frame` (``frames.<key>``)."""
+        if frame.is_link:
+            return frame.link
+        name = f"{frame.link}.{key}"
+        if spec.body(name) is not None:
+            raise ConfigError(self.cfg.robot.path, f"frames.{key}",
+                              f"the URDF has a link {name!r}, the name of the frame's body")
+        spec.body(frame.link).add_body(name=name, pos=list(frame.xyz),
+                                       quat=list(frame.quat_wxyz()))
+        return name
+
     def _resolve_meshes(self, spec: mujoco.MjSpec) -> None:
         """Point MuJoCo's meshes at the files their URIs name (MuJoCo's importer reads
         ``package://`` as a relative path): those the config resolved, any other (a visual
@@ -269,7 +288,7 @@ class Simulator:
         self.kd = np.array([s.kd if s else 0.0 for s in servos])
         self.effort = np.array([s.effort if s else 0.0 for s in servos])
         self._root = m.body(robot.root_link).id
-        self._soles = (m.body(robot.left_sole).id, m.body(robot.right_sole).id)
+        self._soles = tuple(m.body(b).id for b in self.sole_bodies)
         self._floor = m.geom("floor").id
         # Feet: the body carrying each sole frame rigidly (up through joint-less bodies to the
         # first body with a joint) and every joint-less body under it.
