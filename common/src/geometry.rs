@@ -100,6 +100,66 @@ impl Polygon {
     }
 }
 
+impl Polygon {
+    /// The x range the polygon covers on the horizontal line at `y` \[m\]; empty (lo > hi)
+    /// off the polygon.
+    fn x_range_at(&self, y: f64) -> [f64; 2] {
+        let n = self.vertices.len();
+        let mut range = [f64::INFINITY, f64::NEG_INFINITY];
+        for i in 0..n {
+            let (a, b) = (self.vertices[i], self.vertices[(i + 1) % n]);
+            if y < a.y.min(b.y) || y > a.y.max(b.y) {
+                continue;
+            }
+            let xs = if a.y == b.y {
+                [a.x, b.x]
+            } else {
+                let x = a.x + (y - a.y) / (b.y - a.y) * (b.x - a.x);
+                [x, x]
+            };
+            range = [range[0].min(xs[0]).min(xs[1]), range[1].max(xs[0]).max(xs[1])];
+        }
+        range
+    }
+
+    /// The largest-area rectangle with sides along x and y inside the (convex) polygon, as its
+    /// lower and upper corners \[m\]; `None` when the polygon has no area. Its y sides are
+    /// searched on a grid of `step` \[m\] over the polygon's y span (ends included): the
+    /// rectangle is at most `step` short of the best one in y. On a convex polygon the x range
+    /// common to a band of lines y0..y1 is that common to the band's two edges (the left
+    /// boundary is convex in y, the right one concave), which makes each band O(1).
+    pub fn largest_axis_aligned_rectangle(
+        &self,
+        step: f64,
+    ) -> Option<(Vector2<f64>, Vector2<f64>)> {
+        let (lo, hi) = self
+            .vertices
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v.y), h.max(v.y)));
+        let spans = hi > lo && step > 0.0;
+        if self.vertices.len() < 3 || !spans {
+            return None;
+        }
+        let n = ((hi - lo) / step).ceil().max(1.0) as usize + 1;
+        let ys: Vec<f64> = (0..n)
+            .map(|i| if i + 1 == n { hi } else { lo + (hi - lo) * i as f64 / (n - 1) as f64 })
+            .collect();
+        let ranges: Vec<[f64; 2]> = ys.iter().map(|&y| self.x_range_at(y)).collect();
+        let mut best: Option<(f64, Vector2<f64>, Vector2<f64>)> = None;
+        for i in 0..n {
+            for j in i + 1..n {
+                let x0 = ranges[i][0].max(ranges[j][0]);
+                let x1 = ranges[i][1].min(ranges[j][1]);
+                let area = (x1 - x0) * (ys[j] - ys[i]);
+                if x1 > x0 && best.is_none_or(|(a, _, _)| area > a) {
+                    best = Some((area, Vector2::new(x0, ys[i]), Vector2::new(x1, ys[j])));
+                }
+            }
+        }
+        best.map(|(_, a, b)| (a, b))
+    }
+}
+
 /// The sole's contact rectangle of length `length` and width `width` \[m\] at `pose`, corners
 /// counter-clockwise from the rear right, world xy \[m\].
 pub fn sole_corners(pose: &FootPose, length: f64, width: f64) -> [Vector2<f64>; 4] {
@@ -184,5 +244,33 @@ mod tests {
         for i in 0..4 {
             assert!((a[i] - b[i]).abs() < 1e-15);
         }
+    }
+
+    #[test]
+    fn largest_axis_aligned_rectangle_in_convex_polygons() {
+        let poly = |pts: &[(f64, f64)]| {
+            Polygon::hull(&pts.iter().map(|&(x, y)| Vector2::new(x, y)).collect::<Vec<_>>())
+        };
+        let close =
+            |r: Option<(Vector2<f64>, Vector2<f64>)>, lo: (f64, f64), hi: (f64, f64), tol| {
+                let (a, b) = r.expect("a rectangle");
+                assert!(
+                    (a - Vector2::new(lo.0, lo.1)).amax() <= tol
+                        && (b - Vector2::new(hi.0, hi.1)).amax() <= tol,
+                    "{a:?} {b:?}"
+                );
+            };
+        // A rectangle is its own.
+        let sole = poly(&[(-0.1, -0.05), (0.11, -0.05), (0.11, 0.055), (-0.1, 0.055)]);
+        close(sole.largest_axis_aligned_rectangle(1e-4), (-0.1, -0.05), (0.11, 0.055), 1e-15);
+        // The right triangle of legs 1: the square of side 1/2 in its corner (area 1/4).
+        let tri = poly(&[(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)]);
+        close(tri.largest_axis_aligned_rectangle(1e-3), (0.0, 0.0), (0.5, 0.5), 1e-3);
+        // Four contact points, the heel narrower than the toe (a trapezoid): the full length at
+        // the heel's width.
+        let feet = poly(&[(-0.05, 0.025), (-0.05, -0.025), (0.12, 0.03), (0.12, -0.03)]);
+        close(feet.largest_axis_aligned_rectangle(1e-4), (-0.05, -0.025), (0.12, 0.025), 1e-4);
+        // A segment (a lying cylinder's contact line) has no area.
+        assert_eq!(poly(&[(0.0, 0.0), (0.2, 0.0)]).largest_axis_aligned_rectangle(1e-3), None);
     }
 }

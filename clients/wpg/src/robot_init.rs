@@ -5,9 +5,17 @@
 //!   the sole's rigid body (the child of the last movable joint above the sole, whose origin
 //!   is on the ankle axes); the waist is the floating base; the torso is the first body above
 //!   the waist from which several limbs branch (arms, head), or the waist itself.
+//! - Sole frames where the URDF has no sole link on both sides (each leg ends at an ankle
+//!   link whose collision geometry is the foot): the ankle is the body of the lowest link on
+//!   each side; on that body's collision geometry below the ankle, the points within
+//!   [`CONTACT_BAND`] of the lowest one touch a flat floor, and the sole frame is the centre
+//!   of the largest rectangle inside them (along the floating base's x and y at the zero
+//!   posture), on the lowest point's height, with the base's axes (x forward, z up): a
+//!   `{ link, xyz, rpy }` offset from the ankle link.
 //! - Sole: the collision geometry of the foot's rigid body in the sole frame, below the
-//!   ankle: box corners and STL mesh vertices (binary or ASCII); other shapes are refused.
-//!   The rectangle is the largest one centred on the sole frame inside their bounding box.
+//!   ankle: boxes, spheres, cylinders, capsules and STL meshes (binary or ASCII); other
+//!   meshes are refused. With a sole link, the rectangle is the largest one centred on it
+//!   inside the geometry's bounding box; with a proposed sole frame, the one it is centred on.
 //! - Home: a bent-knee posture solved by the whole-body IK ([`WholeBodyIk`]) from a seed that
 //!   bends each leg's hip, knee and ankle pitch joints (-θ, 2θ, -θ about the lateral axis),
 //!   the soles held flat and level where they are, the CoM brought over the ankles' midpoint
@@ -22,8 +30,9 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use wpg_common::config::{Frame, IkConfig, IkSolver, RobotConfig, RobotFrames, SoleConfig};
+use wpg_common::geometry::Polygon;
 use wpg_common::msgs::{CartesianRef, Header, Pose, SagittalState};
 use wpg_common::robot::GaitGeometry;
 use wpg_model::resources::{self, SearchPath};
@@ -44,6 +53,20 @@ const SEED_LIMIT_MARGIN: f64 = 0.1;
 
 /// A joint axis counts as a pitch axis when its direction is within this of ±y (cosine).
 const PITCH_AXIS_COS: f64 = 0.99;
+
+/// The collision geometry of a foot within this height of its lowest point touches a flat
+/// floor: its contact points \[m\]. Round shapes touch at their exact lowest points; a mesh's
+/// flat bottom is flat only to a few mm (Talos' foot mesh: its vertices within 1 mm of the
+/// lowest one are a patch off to one side, within 3-5 mm the same whole sole).
+pub const CONTACT_BAND: f64 = 3e-3;
+
+/// Grid step of the contact rectangle's search across the foot \[m\]
+/// (`Polygon::largest_axis_aligned_rectangle`): the rectangle is at most this short of the
+/// best one in width.
+const RECTANGLE_STEP: f64 = 1e-4;
+
+/// Points on each rim of a cylinder's collision shape \[count\].
+const RIM_SAMPLES: usize = 32;
 
 /// Tick period of the IK's home solve \[s\].
 const SOLVE_DT: f64 = 0.01;
@@ -91,6 +114,9 @@ pub struct Footprint {
     pub y: [f64; 2],
     /// Lowest point, above the sole frame (≤ 0 when the sole frame is on the bottom) \[m\].
     pub z_min: f64,
+    /// The points within [`CONTACT_BAND`] of the lowest one, which touch a flat floor: x, y
+    /// in the sole frame \[m\].
+    pub contacts: Vec<Vector2<f64>>,
     /// What was measured: `link: box` / `link: mesh file`.
     pub sources: Vec<String>,
 }
@@ -107,6 +133,9 @@ pub struct Proposal {
     pub config: RobotConfig,
     /// The left foot's footprint (the right one is checked to be its mirror image).
     pub footprint: Footprint,
+    /// Whether init proposed the sole frames (the URDF has no sole links): offsets from the
+    /// ankle links.
+    pub soles_proposed: bool,
     pub legs: [Leg; 2],
     /// Hip pitch axis above the sole at the zero posture, mean of both legs \[m\].
     pub leg_length: f64,
@@ -279,13 +308,11 @@ impl<'a> Tree<'a> {
     }
 }
 
-/// The lowest link named `*sole*` on each side of the base: \[left, right\].
-fn find_soles(tree: &Tree) -> Result<[usize; 2]> {
-    let candidates: Vec<usize> = (0..tree.urdf.links.len())
-        .filter(|&l| tree.name(l).to_lowercase().contains("sole"))
-        .collect();
-    let lowest = |left: bool| {
-        candidates
+/// The link of each side of the base (left: +y at the zero posture) that `key` picks among
+/// `links`, the smallest: \[left, right\], `None` where a side has none.
+fn per_side(tree: &Tree, links: &[usize], key: impl Fn(usize) -> (f64, i64)) -> [Option<usize>; 2] {
+    [true, false].map(|left| {
+        links
             .iter()
             .copied()
             .filter(|&l| {
@@ -293,37 +320,50 @@ fn find_soles(tree: &Tree) -> Result<[usize; 2]> {
                 if left { y > 1e-3 } else { y < -1e-3 }
             })
             .min_by(|&a, &b| {
-                tree.t_base_link[a].translation.z.total_cmp(&tree.t_base_link[b].translation.z)
+                let (ka, kb) = (key(a), key(b));
+                ka.0.total_cmp(&kb.0).then(ka.1.cmp(&kb.1))
             })
-    };
-    match (lowest(true), lowest(false)) {
-        (Some(l), Some(r)) => Ok([l, r]),
-        _ => {
-            let feet: Vec<&str> = (0..tree.urdf.links.len())
-                .map(|l| tree.name(l))
-                .filter(|n| {
-                    let n = n.to_lowercase();
-                    n.contains("foot") || n.contains("ankle") || n.contains("sole")
-                })
-                .collect();
-            bail!(
-                "no sole link on both sides: a sole frame is a link whose name contains `sole` \
-                 (centre of the sole's contact rectangle, z up, x forward), one left (+y) and one \
-                 right of the base `{}`; links that look like feet: {feet:?}",
-                tree.name(tree.base)
-            )
-        }
+    })
+}
+
+/// The lowest link named `*sole*` on each side of the base, if both sides have one.
+fn find_sole_links(tree: &Tree) -> Option<[usize; 2]> {
+    let candidates: Vec<usize> = (0..tree.urdf.links.len())
+        .filter(|&l| tree.name(l).to_lowercase().contains("sole"))
+        .collect();
+    match per_side(tree, &candidates, |l| (tree.t_base_link[l].translation.z, 0)) {
+        [Some(l), Some(r)] => Some([l, r]),
+        _ => None,
     }
 }
 
-/// The first body above the waist from which several limbs branch.
-fn find_torso(tree: &Tree, soles: [usize; 2]) -> usize {
+/// The ankle of each leg of a URDF without sole links: the body of the lowest link origin on
+/// each side of the base (of ones as low to 1 nm, the farthest down the tree: the ankle roll
+/// link rather than the ankle pitch link on the same axes), the link that starts that body.
+fn find_ankles(tree: &Tree) -> Result<[usize; 2]> {
+    let links: Vec<usize> = (0..tree.urdf.links.len()).filter(|&l| l != tree.base).collect();
+    let key = |l: usize| {
+        let z_nm = (tree.t_base_link[l].translation.z * 1e9).round();
+        (z_nm, -(tree.chain(l).len() as i64))
+    };
+    match per_side(tree, &links, key) {
+        [Some(l), Some(r)] => Ok([l, r].map(|f| tree.body_link(f))),
+        _ => bail!(
+            "no link on both sides of the base `{}` (left +y, right -y at the zero posture): \
+             init finds a foot at the bottom of each leg",
+            tree.name(tree.base)
+        ),
+    }
+}
+
+/// The first body above the waist from which several limbs branch (the legs end at `ankles`).
+fn find_torso(tree: &Tree, ankles: [usize; 2]) -> usize {
     let mut body = tree.base;
     loop {
         let up: Vec<usize> = tree
             .body_children(body)
             .into_iter()
-            .filter(|&j| soles.iter().all(|&s| !tree.subtree_contains(j, s)))
+            .filter(|&j| ankles.iter().all(|&a| !tree.subtree_contains(j, a)))
             .collect();
         match up[..] {
             [j] => body = tree.child_of(j),
@@ -332,10 +372,10 @@ fn find_torso(tree: &Tree, soles: [usize; 2]) -> usize {
     }
 }
 
-/// The hip, knee and ankle pitch joints of the leg down to `sole`.
-fn find_leg(tree: &Tree, sole: usize) -> Result<(Leg, [usize; 3])> {
+/// The hip, knee and ankle pitch joints of the leg down to `ankle`.
+fn find_leg(tree: &Tree, ankle: usize) -> Result<(Leg, [usize; 3])> {
     let pitch: Vec<usize> = tree
-        .chain(sole)
+        .chain(ankle)
         .into_iter()
         .filter(|&j| {
             let joint = &tree.urdf.joints[j];
@@ -347,7 +387,7 @@ fn find_leg(tree: &Tree, sole: usize) -> Result<(Leg, [usize; 3])> {
         bail!(
             "the leg of `{}` has {} revolute joints about the lateral axis ({:?}); init needs \
              exactly three (hip, knee, ankle pitch) to bend the knee",
-            tree.name(sole),
+            tree.name(ankle),
             pitch.len(),
             pitch.iter().map(|&j| &tree.urdf.joints[j].name).collect::<Vec<_>>()
         );
@@ -401,73 +441,168 @@ fn stl_vertices(path: &Path) -> Result<Vec<Point3<f64>>> {
     Ok(mesh.vertices.iter().map(|v| Point3::new(v[0].into(), v[1].into(), v[2].into())).collect())
 }
 
-/// The collision geometry of the body of `ankle` below the ankle, in the frame of `sole`.
-fn footprint(
+/// Points of a collision shape in its own frame \[m\], `down` the floor's downward normal in
+/// that frame: `bounds`, which bound it below and sideways, and `support`, where it can touch a
+/// flat floor. A box's corners and a mesh's vertices are both; a sphere is bounded by its
+/// lowest point and four on its horizontal great circle and supported by its lowest point; a
+/// cylinder (axis z) is bounded by its two rims, [`RIM_SAMPLES`] points each with each rim's
+/// lowest point, and supported by those lowest points (a line), or by its rims' samples when
+/// it stands upright (a disc); a capsule is its two end spheres. The sides of round shapes are
+/// within 1 - cos(π / RIM_SAMPLES) of their radius.
+struct ShapePoints {
+    bounds: Vec<Point3<f64>>,
+    support: Vec<Point3<f64>>,
+}
+
+fn shape_points(
+    geometry: &urdf_rs::Geometry,
+    down: &Vector3<f64>,
+    mesh: impl FnOnce(&str) -> Result<Vec<Point3<f64>>>,
+) -> Result<ShapePoints> {
+    // Two horizontal directions (perpendicular to `down`).
+    let side =
+        down.cross(&if down.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() }).normalize();
+    let across = down.cross(&side);
+    let sphere = |c: Point3<f64>, r: f64| {
+        [c + r * down, c + r * side, c - r * side, c + r * across, c - r * across]
+    };
+    let both = |points: Vec<Point3<f64>>| ShapePoints { support: points.clone(), bounds: points };
+    Ok(match geometry {
+        urdf_rs::Geometry::Box { size } => {
+            let h = Vector3::from(size.0) / 2.0;
+            both(
+                (0..8)
+                    .map(|k| {
+                        let s = |b: usize| if k >> b & 1 == 1 { 1.0 } else { -1.0 };
+                        Point3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z)
+                    })
+                    .collect(),
+            )
+        }
+        urdf_rs::Geometry::Sphere { radius } => {
+            let bounds = sphere(Point3::origin(), *radius).to_vec();
+            ShapePoints { support: vec![bounds[0]], bounds }
+        }
+        urdf_rs::Geometry::Capsule { radius, length } => {
+            let bounds: Vec<Point3<f64>> = [1.0, -1.0]
+                .into_iter()
+                .flat_map(|s| sphere(Point3::new(0.0, 0.0, s * length / 2.0), *radius))
+                .collect();
+            ShapePoints { support: vec![bounds[0], bounds[5]], bounds }
+        }
+        urdf_rs::Geometry::Cylinder { radius, length } => {
+            let r = *radius;
+            // The rim point farthest along `down`: its direction in the rim's plane.
+            let low = Vector3::new(down.x, down.y, 0.0);
+            let upright = low.norm() <= 1e-9;
+            let (mut bounds, mut support) = (Vec::new(), Vec::new());
+            for s in [1.0, -1.0] {
+                let c = Point3::new(0.0, 0.0, s * length / 2.0);
+                let rim = (0..RIM_SAMPLES).map(|k| {
+                    let a = std::f64::consts::TAU * k as f64 / RIM_SAMPLES as f64;
+                    c + r * Vector3::new(a.cos(), a.sin(), 0.0)
+                });
+                bounds.extend(rim);
+                if upright {
+                    support.extend_from_slice(&bounds[bounds.len() - RIM_SAMPLES..]);
+                } else {
+                    let lowest = c + r * low.normalize();
+                    bounds.push(lowest);
+                    support.push(lowest);
+                }
+            }
+            ShapePoints { bounds, support }
+        }
+        urdf_rs::Geometry::Mesh { filename, scale } => {
+            let s = scale.as_ref().map_or(Vector3::repeat(1.0), |s| Vector3::from(s.0));
+            both(
+                mesh(filename)?
+                    .into_iter()
+                    .map(|v| Point3::from(v.coords.component_mul(&s)))
+                    .collect(),
+            )
+        }
+    })
+}
+
+/// The collision geometry of the rigid body started by `ankle`, as the points of
+/// [`shape_points`] in the base frame at the zero posture, and what it was measured from
+/// (`link box`, `link mesh file`, …).
+fn foot_points(
     tree: &Tree,
     urdf_path: &Path,
     search: &SearchPath,
-    sole: usize,
     ankle: usize,
-) -> Result<Footprint> {
-    let t_sole_base = tree.t_base_link[sole].inverse();
-    let ankle_z = (t_sole_base * tree.t_base_link[ankle]).translation.z;
-    let mut points = Vec::new();
+) -> Result<(ShapePoints, Vec<String>)> {
+    let mut points = ShapePoints { bounds: Vec::new(), support: Vec::new() };
     let mut sources = Vec::new();
     for l in tree.body_links(ankle) {
         let link = &tree.urdf.links[l];
         for c in &link.collision {
-            let t = t_sole_base * tree.t_base_link[l] * urdf_pose(&c.origin);
-            match &c.geometry {
-                urdf_rs::Geometry::Box { size } => {
-                    let h = Vector3::from(size.0) / 2.0;
-                    for k in 0..8 {
-                        let s = |b: usize| if k >> b & 1 == 1 { 1.0 } else { -1.0 };
-                        points.push(t * Point3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z));
-                    }
-                    sources.push(format!("{} box", link.name));
+            let t = tree.t_base_link[l] * urdf_pose(&c.origin);
+            let down = t.rotation.inverse() * -Vector3::z();
+            let mesh = |filename: &str| {
+                if !filename.to_lowercase().ends_with(".stl") {
+                    bail!(
+                        "link `{}`: collision mesh `{filename}` is not an STL file (boxes, \
+                         spheres, cylinders, capsules and STL meshes are measured): set [sole] \
+                         by hand",
+                        link.name
+                    );
                 }
-                urdf_rs::Geometry::Mesh { filename, scale } => {
-                    let lower = filename.to_lowercase();
-                    if !lower.ends_with(".stl") {
-                        bail!(
-                            "link `{}`: collision mesh `{filename}` is not an STL file (only \
-                             boxes and STL meshes are measured): set [sole] by hand",
-                            link.name
-                        );
-                    }
-                    let path = resources::resolve(filename, dir_of(urdf_path), search)
-                        .with_context(|| format!("link `{}`: collision mesh", link.name))?;
-                    let s = scale.as_ref().map_or(Vector3::repeat(1.0), |s| Vector3::from(s.0));
-                    for v in stl_vertices(&path)? {
-                        points.push(t * Point3::from(v.coords.component_mul(&s)));
-                    }
-                    sources.push(format!("{} mesh {filename}", link.name));
+                let path = resources::resolve(filename, dir_of(urdf_path), search)
+                    .with_context(|| format!("link `{}`: collision mesh", link.name))?;
+                stl_vertices(&path)
+            };
+            let shape = shape_points(&c.geometry, &down, mesh)?;
+            points.bounds.extend(shape.bounds.iter().map(|p| t * p));
+            points.support.extend(shape.support.iter().map(|p| t * p));
+            sources.push(match &c.geometry {
+                urdf_rs::Geometry::Mesh { filename, .. } => {
+                    format!("{} mesh {filename}", link.name)
                 }
-                other => bail!(
-                    "link `{}`: collision geometry {other:?} is not measured (only boxes and STL \
-                     meshes are): set [sole] by hand",
-                    link.name
-                ),
-            }
+                urdf_rs::Geometry::Box { .. } => format!("{} box", link.name),
+                urdf_rs::Geometry::Sphere { .. } => format!("{} sphere", link.name),
+                urdf_rs::Geometry::Cylinder { .. } => format!("{} cylinder", link.name),
+                urdf_rs::Geometry::Capsule { .. } => format!("{} capsule", link.name),
+            });
         }
     }
     sources.dedup();
-    let below: Vec<&Point3<f64>> = points.iter().filter(|p| p.z < ankle_z).collect();
-    if below.is_empty() {
+    Ok((points, sources))
+}
+
+/// The points of `points` (base frame) below the ankle `ankle`, in the sole frame
+/// `t_base_sole`, as a [`Footprint`] with its contact points.
+fn footprint(
+    tree: &Tree,
+    ankle: usize,
+    (points, sources): (&ShapePoints, Vec<String>),
+    t_base_sole: &Isometry3<f64>,
+) -> Result<Footprint> {
+    let t_sole_base = t_base_sole.inverse();
+    let ankle_z = (t_sole_base * tree.t_base_link[ankle]).translation.z;
+    let below = |points: &[Point3<f64>]| -> Vec<Point3<f64>> {
+        points.iter().map(|p| t_sole_base * p).filter(|p| p.z < ankle_z).collect()
+    };
+    let (bounds, support) = (below(&points.bounds), below(&points.support));
+    if support.is_empty() {
         bail!(
-            "the foot of `{}` ({:?}) has no collision geometry below the ankle `{}`: set [sole] \
-             by hand",
-            tree.name(sole),
+            "the foot of `{}` ({:?}) has no collision geometry below the ankle: init measures \
+             the sole on it (set [sole] and the sole frames by hand)",
+            tree.name(ankle),
             tree.body_links(ankle).iter().map(|&l| tree.name(l)).collect::<Vec<_>>(),
-            tree.name(ankle)
         );
     }
     let range = |f: fn(&Point3<f64>) -> f64| {
-        below
+        bounds
             .iter()
             .fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], p| [lo.min(f(p)), hi.max(f(p))])
     };
-    Ok(Footprint { x: range(|p| p.x), y: range(|p| p.y), z_min: range(|p| p.z)[0], sources })
+    let z_min = range(|p| p.z)[0];
+    let contacts =
+        support.iter().filter(|p| p.z <= z_min + CONTACT_BAND).map(|p| p.xy().coords).collect();
+    Ok(Footprint { x: range(|p| p.x), y: range(|p| p.y), z_min, contacts, sources })
 }
 
 impl Footprint {
@@ -475,6 +610,110 @@ impl Footprint {
     fn centred_rectangle(&self) -> [f64; 2] {
         [2.0 * (-self.x[0]).min(self.x[1]), 2.0 * (-self.y[0]).min(self.y[1])]
     }
+
+    /// The largest rectangle along the frame's axes inside the contact points' convex hull, as
+    /// its lower and upper corners \[m\].
+    fn contact_rectangle(&self) -> Option<(Vector2<f64>, Vector2<f64>)> {
+        Polygon::hull(&self.contacts).largest_axis_aligned_rectangle(RECTANGLE_STEP)
+    }
+}
+
+/// One foot at the zero posture: its ankle and its sole frame.
+struct Foot {
+    /// The link that starts the foot's rigid body: the ankle frame (module doc).
+    ankle: usize,
+    /// The URDF's sole link, or `None` where init proposes the sole frame.
+    sole_link: Option<usize>,
+    /// The sole frame in the base frame.
+    t_base_sole: Isometry3<f64>,
+    /// The foot's collision geometry below the ankle, in the sole frame.
+    footprint: Footprint,
+    /// The contact rectangle centred on the sole frame: \[length, width\] \[m\].
+    rectangle: [f64; 2],
+}
+
+impl Foot {
+    /// The foot of the sole link `sole`: the rectangle the largest one centred on it inside
+    /// the footprint's bounding box.
+    fn at_sole_link(
+        tree: &Tree,
+        urdf_path: &Path,
+        search: &SearchPath,
+        sole: usize,
+    ) -> Result<Foot> {
+        let ankle = tree.body_link(sole);
+        if ankle == tree.base {
+            bail!("sole `{}` is welded to the floating base: it is not on a leg", tree.name(sole));
+        }
+        let (points, sources) = foot_points(tree, urdf_path, search, ankle)?;
+        let t_base_sole = tree.t_base_link[sole];
+        let footprint = footprint(tree, ankle, (&points, sources), &t_base_sole)?;
+        let rectangle = footprint.centred_rectangle();
+        if rectangle.iter().any(|&v| v <= 0.0) {
+            bail!(
+                "sole `{}` is not inside its foot's footprint (x {:?}, y {:?} m in the sole frame)",
+                tree.name(sole),
+                footprint.x,
+                footprint.y
+            );
+        }
+        Ok(Foot { ankle, sole_link: Some(sole), t_base_sole, footprint, rectangle })
+    }
+
+    /// The foot of the body started by `ankle`, its sole frame proposed (module doc): at the
+    /// bottom of the collision geometry below the ankle, in the middle of the largest
+    /// rectangle inside its contact points, the base's axes.
+    fn proposed(tree: &Tree, urdf_path: &Path, search: &SearchPath, ankle: usize) -> Result<Foot> {
+        if ankle == tree.base {
+            bail!("the lowest link on a side, `{}`, is the floating base's", tree.name(ankle));
+        }
+        let (points, sources) = foot_points(tree, urdf_path, search, ankle)?;
+        let at_base = Isometry3::identity();
+        let measured = footprint(tree, ankle, (&points, sources.clone()), &at_base)?;
+        let Some((lo, hi)) = measured.contact_rectangle() else {
+            bail!(
+                "the foot of `{}` ({}) touches the floor in {} point(s) within {} m of its lowest \
+                 one, which span no area: set the sole frames and [sole] by hand",
+                tree.name(ankle),
+                sources.join(", "),
+                measured.contacts.len(),
+                CONTACT_BAND
+            );
+        };
+        let centre = 0.5 * (lo + hi);
+        let t_base_sole = Isometry3::translation(centre.x, centre.y, measured.z_min);
+        let footprint = footprint(tree, ankle, (&points, sources), &t_base_sole)?;
+        let rectangle = [hi.x - lo.x, hi.y - lo.y];
+        Ok(Foot { ankle, sole_link: None, t_base_sole, footprint, rectangle })
+    }
+
+    /// The robot config's frame of the sole: its link, or the proposed frame as an offset
+    /// from the ankle link (to 1 µm and 1 nrad: the printed value is the config's).
+    fn sole_frame(&self, tree: &Tree) -> Frame {
+        if let Some(sole) = self.sole_link {
+            return Frame::link(tree.name(sole));
+        }
+        let t = tree.t_base_link[self.ankle].inverse() * self.t_base_sole;
+        let (roll, pitch, yaw) = t.rotation.euler_angles();
+        // Divided by the power of ten: the nearest double to the decimal, which prints short.
+        let round = |v: f64, per_unit: f64| (v * per_unit).round() / per_unit + 0.0;
+        Frame {
+            link: tree.name(self.ankle).into(),
+            xyz: t.translation.vector.into_owned().map(|v| round(v, 1e6)).into(),
+            rpy: [roll, pitch, yaw].map(|v| round(v, 1e9)),
+        }
+    }
+}
+
+/// The feet: at the sole links where the URDF has them on both sides, else proposed at the
+/// ankles ([`find_ankles`]).
+fn find_feet(tree: &Tree, urdf_path: &Path) -> Result<[Foot; 2]> {
+    let search = SearchPath::from_env(Vec::new());
+    let [left, right] = match find_sole_links(tree) {
+        Some(soles) => soles.map(|s| Foot::at_sole_link(tree, urdf_path, &search, s)),
+        None => find_ankles(tree)?.map(|a| Foot::proposed(tree, urdf_path, &search, a)),
+    };
+    Ok([left?, right?])
 }
 
 /// The point of \[lower, upper\] closest to 0 that is `SEED_LIMIT_MARGIN` inside (the middle
@@ -502,36 +741,20 @@ pub fn propose(urdf_path: &Path, urdf_key: &Path, options: &InitOptions) -> Resu
     let urdf = urdf_rs::read_file(urdf_path)
         .map_err(|e| anyhow::anyhow!("{}: cannot read the URDF: {e}", urdf_path.display()))?;
     let tree = Tree::new(&urdf)?;
-    let soles = find_soles(&tree)?;
-    let ankles = soles.map(|s| tree.body_link(s));
-    for (s, a) in soles.iter().zip(&ankles) {
-        if *a == tree.base {
-            bail!("sole `{}` is welded to the floating base: it is not on a leg", tree.name(*s));
-        }
-    }
-    let torso = find_torso(&tree, soles);
-    let (left, left_joints) = find_leg(&tree, soles[0])?;
-    let (right, right_joints) = find_leg(&tree, soles[1])?;
-    let search = SearchPath::from_env(Vec::new());
-    let foot = footprint(&tree, urdf_path, &search, soles[0], ankles[0])?;
-    let right_foot = footprint(&tree, urdf_path, &search, soles[1], ankles[1])?;
-    let [length, width] = foot.centred_rectangle();
-    let [r_length, r_width] = right_foot.centred_rectangle();
-    if length <= 0.0 || width <= 0.0 {
-        bail!(
-            "sole `{}` is not inside its foot's footprint (x {:?}, y {:?} m in the sole frame)",
-            tree.name(soles[0]),
-            foot.x,
-            foot.y
-        );
-    }
+    let feet = find_feet(&tree, urdf_path)?;
+    let ankles = feet.each_ref().map(|f| f.ankle);
+    let torso = find_torso(&tree, ankles);
+    let (left, left_joints) = find_leg(&tree, ankles[0])?;
+    let (right, right_joints) = find_leg(&tree, ankles[1])?;
+    let [length, width] = feet[0].rectangle;
+    let [r_length, r_width] = feet[1].rectangle;
     // To 0.1 mm, so that the printed value is the config's.
     let mm10 = |v: f64| (v * 1e4).round() / 1e4;
     let (length, width) = (mm10(length.min(r_length)), mm10(width.min(r_width)));
 
     // The seed: legs bent a little, everything else at 0 or just inside its limits.
     let leg_joints: Vec<usize> =
-        tree.chain(soles[0]).into_iter().chain(tree.chain(soles[1])).collect();
+        tree.chain(ankles[0]).into_iter().chain(tree.chain(ankles[1])).collect();
     let mut straight = BTreeMap::new();
     for (j, joint) in urdf.joints.iter().enumerate() {
         if !is_dof(joint) {
@@ -564,8 +787,8 @@ pub fn propose(urdf_path: &Path, urdf_key: &Path, options: &InitOptions) -> Resu
         }
     }
     let frames = RobotFrames {
-        left_sole: Frame::link(tree.name(soles[0])),
-        right_sole: Frame::link(tree.name(soles[1])),
+        left_sole: feet[0].sole_frame(&tree),
+        right_sole: feet[1].sole_frame(&tree),
         left_ankle: Frame::link(tree.name(ankles[0])),
         right_ankle: Frame::link(tree.name(ankles[1])),
         waist: Frame::link(tree.name(tree.base)),
@@ -593,12 +816,12 @@ pub fn propose(urdf_path: &Path, urdf_key: &Path, options: &InitOptions) -> Resu
     let straight_com_height = straight_model.gait_geometry().h_com();
     let leg_length = [left_joints[0], right_joints[0]]
         .iter()
-        .zip(&soles)
-        .map(|(&hip, &sole)| {
+        .zip(&feet)
+        .map(|(&hip, foot)| {
             let joint = &urdf.joints[hip];
             let parent = tree.link_index[joint.parent.link.as_str()];
             let p_hip = tree.t_base_link[parent] * urdf_pose(&joint.origin);
-            (tree.t_base_link[sole].inverse() * p_hip).translation.z
+            (foot.t_base_sole.inverse() * p_hip).translation.z
         })
         .sum::<f64>()
         / 2.0;
@@ -627,8 +850,8 @@ pub fn propose(urdf_path: &Path, urdf_key: &Path, options: &InitOptions) -> Resu
         .collect();
     let mut home_roles = BTreeMap::new();
     for (side, leg, joints) in [
-        ("Left", &left_joints, tree.chain(soles[0])),
-        ("Right", &right_joints, tree.chain(soles[1])),
+        ("Left", &left_joints, tree.chain(ankles[0])),
+        ("Right", &right_joints, tree.chain(ankles[1])),
     ] {
         for j in joints {
             let role = match leg.iter().position(|&p| p == j) {
@@ -646,12 +869,14 @@ pub fn propose(urdf_path: &Path, urdf_key: &Path, options: &InitOptions) -> Resu
         home_roles.insert(joint.name.clone(), format!("{role} [{unit}]"));
     }
     let model = model_at(&config)?;
+    let [left_foot, _] = feet;
     Ok(Proposal {
         geometry: model.gait_geometry(),
         mass: model.mass(),
         joint_count: model.nq(),
         config,
-        footprint: foot,
+        soles_proposed: left_foot.sole_link.is_none(),
+        footprint: left_foot.footprint,
         legs: [left, right],
         leg_length,
         straight_com_height,
@@ -802,14 +1027,21 @@ impl Proposal {
             q(&c.urdf.to_string_lossy())
         );
         let fr = &c.frames;
+        let _ = writeln!(w, "[frames]");
+        if !self.soles_proposed {
+            let _ = writeln!(
+                w,
+                "# Left / right sole frame (URDF link): centre of the sole's contact rectangle, z \
+                 up, x\n# forward (the lowest link named `*sole*` on each side).\n\
+                 left_sole = {}\n\
+                 right_sole = {}",
+                q(&fr.left_sole.link),
+                q(&fr.right_sole.link)
+            );
+        }
         let _ = writeln!(
             w,
-            "[frames]\n\
-             # Left / right sole frame (URDF link): centre of the sole's contact rectangle, z up, x\n\
-             # forward (the lowest link named `*sole*` on each side).\n\
-             left_sole = {}\n\
-             right_sole = {}\n\
-             # Left / right ankle frame (URDF link): the foot's rigid body, its origin on the ankle\n\
+            "# Left / right ankle frame (URDF link): the foot's rigid body, its origin on the ankle\n\
              # axes, {:.4} m above the sole and {} m ahead of its centre; the stance point of\n\
              # the virtual leg (eq. 15).\n\
              left_ankle = {}\n\
@@ -819,8 +1051,6 @@ impl Proposal {
              # Torso frame (URDF link) whose roll the IK holds (level 3): the first body above the\n\
              # waist from which the upper limbs branch.\n\
              torso = {}\n",
-            q(&fr.left_sole.link),
-            q(&fr.right_sole.link),
             g.l_ankle_in_sole[2],
             signed(g.l_ankle_in_sole[0], 4),
             q(&fr.left_ankle.link),
@@ -828,13 +1058,50 @@ impl Proposal {
             q(&fr.waist.link),
             q(&fr.torso.link)
         );
+        if self.soles_proposed {
+            comment(
+                w,
+                &format!(
+                    "Left / right sole frame: centre of the sole's contact rectangle, z up, x \
+                     forward. The URDF has no sole link, so init proposes them on the bottom \
+                     face of the foot's collision geometry under the ankle ({}): the {} points \
+                     within {} mm of its lowest point touch the floor, and the frame is the \
+                     centre of the largest rectangle inside them along the floating base's axes \
+                     at the zero posture (x forward, z up), fixed to the ankle link.",
+                    f.sources.join(", "),
+                    f.contacts.len(),
+                    CONTACT_BAND * 1e3
+                ),
+            );
+            for (key, frame) in [("left_sole", &fr.left_sole), ("right_sole", &fr.right_sole)] {
+                let v = |x: &[f64; 3]| x.map(|c| toml::Value::Float(c).to_string()).join(", ");
+                let _ = writeln!(
+                    w,
+                    "[frames.{key}]\n\
+                     # URDF link the frame is fixed to: the ankle.\n\
+                     link = {}\n\
+                     # Origin of the frame in the link frame [m].\n\
+                     xyz = [{}]\n\
+                     # Orientation in the link frame: roll, pitch, yaw about its x, y, z axes [rad].\n\
+                     rpy = [{}]\n",
+                    q(&frame.link),
+                    v(&frame.xyz),
+                    v(&frame.rpy)
+                );
+            }
+        }
+        let rectangle = if self.soles_proposed {
+            "the rectangle is the largest one inside the contact points, centred on the sole \
+             frame (both feet)"
+        } else {
+            "the rectangle is the largest one centred on the sole frame inside that box (both \
+             feet)"
+        };
         comment(
             w,
             &format!(
                 "Measured on the foot's collision geometry below the ankle ({}): x {} .. {} m, \
-                 y {} .. {} m in the sole frame, lowest point {} m; the \
-                 rectangle is the largest one centred on the sole frame inside that box (both \
-                 feet).",
+                 y {} .. {} m in the sole frame, lowest point {} m; {rectangle}.",
                 f.sources.join(", "),
                 signed(f.x[0], 4),
                 signed(f.x[1], 4),
@@ -1022,22 +1289,118 @@ mod tests {
         assert_eq!([signed(0.0178, 4), signed(-0.1052, 4)], ["+0.0178", "-0.1052"]);
     }
 
+    /// `init` on the test biped with `foot` and no sole link, written to `dir/name`: the
+    /// proposal, after checking that its TOML loads as the proposal.
+    fn propose_soleless(dir: &Path, name: &str, foot: &str) -> Proposal {
+        let urdf = write(dir, name, &biped(foot, "contact"));
+        let p = propose(&urdf, &urdf, &InitOptions::default()).unwrap_or_else(|e| panic!("{e:#}"));
+        let text = p.to_toml();
+        let config: RobotConfig = toml::from_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+        assert_eq!(config, p.config, "{text}");
+        let comments = text.replace("\n# ", " ");
+        assert!(p.soles_proposed && comments.contains("The URDF has no sole link"), "{text}");
+        p
+    }
+
+    /// The proposed left sole frame (an offset from the ankle roll link, no rotation) and the
+    /// sole: xyz \[m\], \[length, width\] \[m\].
+    fn proposed_sole(p: &Proposal) -> ([f64; 3], [f64; 2]) {
+        let f = &p.config.frames.left_sole;
+        assert_eq!((f.link.as_str(), f.rpy), ("l_ankle_roll_link", [0.0; 3]));
+        assert_eq!(p.config.frames.left_ankle, Frame::link("l_ankle_roll_link"));
+        (f.xyz, [p.config.sole.length_m, p.config.sole.width_m])
+    }
+
+    fn near(a: &[f64], b: &[f64], tol: f64) -> bool {
+        a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
+    }
+
+    /// Without sole links, the sole frames are proposed on the bottom of the foot's collision
+    /// shapes (the ankle 0.8 m below the hips), centred on the largest rectangle inside their
+    /// contact points.
     #[test]
-    fn unmeasurable_feet_and_missing_soles_are_refused_by_name() {
+    fn sole_frames_proposed_on_boxes_spheres_cylinders_and_capsules() {
+        let dir = scratch("proposed");
+        let shape = |xyz: &str, rpy: &str, geometry: &str| {
+            format!(
+                "<collision><origin xyz=\"{xyz}\" rpy=\"{rpy}\"/><geometry>{geometry}</geometry>\
+                 </collision>"
+            )
+        };
+        // A box 3 cm ahead of the ankle, its bottom 5 cm below it.
+        let bx = shape("0.03 0 -0.04", "0 0 0", "<box size=\"0.2 0.1 0.02\"/>");
+        let (xyz, sole) = proposed_sole(&propose_soleless(&dir, "box.urdf", &bx));
+        assert!(near(&xyz, &[0.03, 0.0, -0.05], 1e-9) && near(&sole, &[0.2, 0.1], 1e-9));
+        // Four contact spheres, the heel's 5 cm apart and the toe's 6 cm (a Unitree G1 foot):
+        // the rectangle takes the heel's width.
+        let spheres: String =
+            [("-0.05", "0.025"), ("-0.05", "-0.025"), ("0.12", "0.03"), ("0.12", "-0.03")]
+                .iter()
+                .map(|(x, y)| {
+                    shape(&format!("{x} {y} -0.03"), "0 0 0", "<sphere radius=\"0.005\"/>")
+                })
+                .collect();
+        let p = propose_soleless(&dir, "spheres.urdf", &spheres);
+        assert_eq!(p.footprint.contacts.len(), 4);
+        let (xyz, sole) = proposed_sole(&p);
+        assert!(near(&xyz, &[0.035, 0.0, -0.035], 1e-6), "{xyz:?}");
+        assert!(near(&sole, &[0.17, 0.05], 1e-4), "{sole:?}");
+        // Two cylinders lying across the foot at the heel and the toe: lines of contact.
+        let rolls: String = ["-0.06", "0.1"]
+            .iter()
+            .map(|x| {
+                let g = "<cylinder radius=\"0.01\" length=\"0.1\"/>";
+                shape(&format!("{x} 0 -0.04"), "1.5707963267948966 0 0", g)
+            })
+            .collect();
+        let (xyz, sole) = proposed_sole(&propose_soleless(&dir, "cylinders.urdf", &rolls));
+        assert!(
+            near(&xyz, &[0.02, 0.0, -0.05], 1e-6) && near(&sole, &[0.16, 0.1], 1e-4),
+            "{xyz:?} {sole:?}"
+        );
+        // Two capsules along the foot, 8 cm apart: their spheres' centres 0.2 m apart.
+        let skids: String = ["0.04", "-0.04"]
+            .iter()
+            .map(|y| {
+                let g = "<capsule radius=\"0.02\" length=\"0.2\"/>";
+                shape(&format!("0.01 {y} -0.03"), "0 1.5707963267948966 0", g)
+            })
+            .collect();
+        let (xyz, sole) = proposed_sole(&propose_soleless(&dir, "capsules.urdf", &skids));
+        assert!(
+            near(&xyz, &[0.01, 0.0, -0.05], 1e-6) && near(&sole, &[0.2, 0.08], 1e-4),
+            "{xyz:?} {sole:?}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn unmeasurable_feet_are_refused_by_name() {
         let dir = scratch("refused");
-        let cylinder = "<collision><geometry><cylinder radius=\"0.05\" length=\"0.1\"/>\
-                        </geometry></collision>";
-        let urdf = write(&dir, "cylinder.urdf", &biped(cylinder, "sole"));
-        let e = propose(&urdf, &urdf, &InitOptions::default()).unwrap_err().to_string();
-        assert!(e.contains("link `l_ankle_roll_link`") && e.contains("Cylinder"), "{e}");
+        let refused = |name: &str, foot: &str, sole: &str| {
+            let urdf = write(&dir, name, &biped(foot, sole));
+            propose(&urdf, &urdf, &InitOptions::default()).unwrap_err().to_string()
+        };
         let dae = "<collision><geometry><mesh filename=\"foot.dae\"/></geometry></collision>";
-        let urdf = write(&dir, "dae.urdf", &biped(dae, "sole"));
-        let e = propose(&urdf, &urdf, &InitOptions::default()).unwrap_err().to_string();
-        assert!(e.contains("`foot.dae` is not an STL file"), "{e}");
+        for sole in ["sole", "contact"] {
+            let e = refused("dae.urdf", dae, sole);
+            assert!(
+                e.contains("link `l_ankle_roll_link`: collision mesh `foot.dae` is not an STL"),
+                "{e}"
+            );
+        }
+        // A foot without collision geometry: no sole to find.
+        let e = refused("bare.urdf", "", "contact");
+        assert!(
+            e.contains("the foot of `l_ankle_roll_link`") && e.contains("no collision geometry"),
+            "{e}"
+        );
+        // A single lying cylinder touches the floor along a line.
+        let roll = "<collision><origin rpy=\"1.5707963267948966 0 0\"/><geometry><cylinder \
+                    radius=\"0.05\" length=\"0.1\"/></geometry></collision>";
+        let e = refused("roll.urdf", roll, "contact");
+        assert!(e.contains("span no area") && e.contains("l_ankle_roll_link cylinder"), "{e}");
         let bx = "<collision><geometry><box size=\"0.2 0.1 0.02\"/></geometry></collision>";
-        let urdf = write(&dir, "nosole.urdf", &biped(bx, "contact"));
-        let e = propose(&urdf, &urdf, &InitOptions::default()).unwrap_err().to_string();
-        assert!(e.contains("no sole link") && e.contains("l_ankle_roll_link"), "{e}");
         let options = InitOptions { com_height: Some(2.0), ..InitOptions::default() };
         let urdf = write(&dir, "box.urdf", &biped(bx, "sole"));
         let e = propose(&urdf, &urdf, &options).unwrap_err().to_string();

@@ -8,13 +8,14 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use nalgebra::Isometry3;
 use wpg::robot::swap_robot;
 use wpg::robot_check::check;
 use wpg::robot_init::{InitOptions, ankles_midpoint, propose, urdf_and_key};
 use wpg::sim::{ScenarioRun, simulate};
 use wpg_common::config::{RobotConfig, Scenario, load};
-use wpg_model::RobotModel;
 use wpg_model::resources::{SearchPath, resolve};
+use wpg_model::{KinematicsData, RobotModel};
 
 mod common;
 use common::root;
@@ -190,6 +191,150 @@ fn init_on_talos_full_v2_with_mimic_grippers_walks() {
         let name = &model.joint_names()[m.joint];
         assert!(name.starts_with("gripper_") && !c.home.contains_key(name), "{name}");
     }
+}
+
+/// `urdf` without the links `links` and the (fixed) joints whose child they are, cut from its
+/// text.
+fn without_links(urdf: &str, links: &[&str]) -> String {
+    let mut text = urdf.to_owned();
+    // The element starting at `at`: up to its `/>` if it closes itself, else its `</tag>`.
+    let cut = |text: &mut String, at: usize, tag: &str| {
+        let head = at + text[at..].find('>').unwrap();
+        let end = if text[..head].ends_with('/') {
+            head + 1
+        } else {
+            let close = format!("</{tag}>");
+            at + text[at..].find(&close).unwrap() + close.len()
+        };
+        text.replace_range(at..end, "");
+    };
+    for link in links {
+        let at = text.find(&format!("<link name=\"{link}\"")).unwrap_or_else(|| panic!("{link}"));
+        cut(&mut text, at, "link");
+        let child = text.find(&format!("<child link=\"{link}\"")).unwrap();
+        let at = text[..child].rfind("<joint ").unwrap();
+        assert!(text[at..child].contains("type=\"fixed\""), "{link}: not a fixed joint's child");
+        cut(&mut text, at, "joint");
+    }
+    text
+}
+
+/// What [`soleless_init`] measured: how far the proposed sole frames are from the shipped
+/// ones, and how far the paper walk through the IK moves the joints from the shipped
+/// config's walk.
+#[derive(Debug)]
+struct Soleless {
+    /// The proposed sole frames' origins in the shipped sole frames, left and right \[m\], and
+    /// their largest turn from them \[rad\].
+    offset: [[f64; 3]; 2],
+    angle: f64,
+    /// The largest difference of the sole's length and width \[m\].
+    sole: f64,
+    /// The largest joint difference over the walk \[rad\].
+    joints: f64,
+}
+
+/// The shipped config `robot` (a file of config/robots) on its URDF (at `urdf`, resolved) with
+/// the sole links `soles` and their fixed joints removed: `init` proposes the sole frames, the
+/// shipped config with them in place of its sole links passes `robot check` and walks the
+/// paper walk through the IK, compared with the shipped config's.
+fn soleless_init(robot: &str, urdf: &Path, soles: [&str; 2]) -> Soleless {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("robot-init-soleless");
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = without_links(&std::fs::read_to_string(urdf).unwrap(), &soles);
+    let cut = dir.join(format!("{robot}.urdf"));
+    std::fs::write(&cut, &text).unwrap();
+    // The mesh files of a package:// URI resolve anywhere; relative ones next to the URDF.
+    assert!(!text.contains("filename=\"meshes/") && !text.contains("filename=\"../"));
+    let proposal = propose(&cut, &cut, &InitOptions::default()).unwrap_or_else(|e| panic!("{e:#}"));
+    assert!(proposal.soles_proposed);
+
+    let shipped_path = root().join(format!("config/robots/{robot}.toml"));
+    let shipped: RobotConfig = load(&shipped_path).unwrap();
+    let mut config = shipped.clone();
+    config.urdf = cut.clone();
+    config.frames.left_sole = proposal.config.frames.left_sole.clone();
+    config.frames.right_sole = proposal.config.frames.right_sole.clone();
+    let path = dir.join(format!("{robot}.toml"));
+    std::fs::write(&path, toml::to_string(&config).unwrap()).unwrap();
+    let scenario = root().join("config/scenarios/paper_fig10.toml");
+    let report = check(&path, &scenario, 0.05).unwrap_or_else(|e| panic!("{e:#}"));
+    let shipped_report = check(&shipped_path, &scenario, 0.05).unwrap();
+    assert_eq!(report.walk.landings, 32, "{robot}");
+    // No more ticks at a limit than the shipped config's walk (Talos' hip yaw velocity).
+    assert!(report.walk.not_ok <= shipped_report.walk.not_ok, "{robot}: {:?}", report.walk);
+
+    let (a, b) = (
+        RobotModel::load(&shipped, &shipped_path).unwrap(),
+        RobotModel::load(&config, &path).unwrap(),
+    );
+    let at_zero = |m: &RobotModel| {
+        let mut data = KinematicsData::new(m);
+        data.update(m, &Isometry3::identity(), &vec![0.0; m.nq()]);
+        let f = m.task_frames();
+        [f.left_sole, f.right_sole].map(|s| data.t_world_frame(m, s))
+    };
+    let (shipped_soles, proposed_soles) = (at_zero(&a), at_zero(&b));
+    let offset =
+        [0, 1].map(|i| (shipped_soles[i].inverse() * proposed_soles[i]).translation.vector.into());
+    let angle = (0..2)
+        .map(|i| shipped_soles[i].rotation.angle_to(&proposed_soles[i].rotation))
+        .fold(0.0, f64::max);
+    let p = &proposal.config.sole;
+    let sole =
+        (p.length_m - shipped.sole.length_m).abs().max((p.width_m - shipped.sole.width_m).abs());
+    let ((_, walk_a), (_, walk_b)) = (paper_walk(&shipped_path), paper_walk(&path));
+    assert_eq!(walk_a.joints.len(), walk_b.joints.len(), "{robot}");
+    let joints = walk_a
+        .joints
+        .iter()
+        .zip(&walk_b.joints)
+        .flat_map(|(x, y)| x.q.iter().zip(&y.q).map(|(u, v)| (u - v).abs()))
+        .fold(0.0, f64::max);
+    let measured = Soleless { offset, angle, sole, joints };
+    println!(
+        "{robot} without its sole links: {measured:?}; {} ticks not Ok ({} shipped)",
+        report.walk.not_ok, shipped_report.walk.not_ok
+    );
+    measured
+}
+
+/// The sole links of the models the project writes are the centres of their foot boxes'
+/// bottom faces (strider31's ankle 15 mm behind it): the proposal is them, and the walk is
+/// the same.
+#[test]
+fn init_without_sole_links_proposes_the_shipped_models_soles() {
+    for (robot, soles) in
+        [("humanoid28", ["l_sole", "r_sole"]), ("strider31", ["left_sole_link", "right_sole_link"])]
+    {
+        let urdf = root().join(format!("models/{robot}/{robot}.urdf"));
+        let m = soleless_init(robot, &urdf, soles);
+        assert!(m.offset.iter().flatten().all(|d| d.abs() < 1e-9), "{robot}: {m:?}");
+        assert!(m.angle < 1e-9 && m.sole < 1e-9, "{robot}: {m:?}");
+        assert!(m.joints < 1e-9, "{robot}: {m:?}");
+    }
+}
+
+/// Talos' sole links are under its ankle axes, which are not above the middle of its feet:
+/// the flat bottom of its foot mesh runs from 106 mm behind the sole link to 95 mm ahead
+/// (x; ±60 mm across), so the proposal is 5.7 mm behind the sole link, as level and as low
+/// (the mesh's bottom is 0.4 mm below the link) and its rectangle 0.2007 × 0.1192 m (the
+/// shipped config's, centred on the sole link in the bounding box of the whole foot below the
+/// ankle, is 0.2091 × 0.1344 m). The walk through the IK is as good (the same 20 ticks at the
+/// hip yaw velocity limit), its joints up to 0.03 rad from the shipped one's: the stance
+/// point moved by 5.7 mm and the CoM with it.
+#[test]
+fn init_without_sole_links_proposes_taloss_soles_on_its_foot_mesh() {
+    let uri = talos_uri("talos_reduced.urdf");
+    if !installed(&uri) {
+        return;
+    }
+    let urdf = resolve(&uri, Path::new("."), &SearchPath::from_env(Vec::new())).unwrap();
+    let m = soleless_init("talos", &urdf, ["left_sole_link", "right_sole_link"]);
+    for [dx, dy, dz] in m.offset {
+        assert!((dx + 0.0057).abs() < 3e-4 && dy.abs() < 1e-3 && dz.abs() < 1e-3, "{m:?}");
+    }
+    assert!(m.angle < 1e-9 && m.joints < 0.05, "{m:?}");
 }
 
 #[test]
