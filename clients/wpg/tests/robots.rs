@@ -13,7 +13,7 @@ use wpg::robot::swap_robot;
 use wpg::robot_check::check;
 use wpg::robot_init::{InitOptions, ankles_midpoint, propose, urdf_and_key};
 use wpg::sim::{ScenarioRun, simulate};
-use wpg_common::config::{RobotConfig, Scenario, load};
+use wpg_common::config::{Frame, RobotConfig, Scenario, load};
 use wpg_model::resources::{SearchPath, resolve};
 use wpg_model::{KinematicsData, RobotModel};
 
@@ -335,6 +335,43 @@ fn init_without_sole_links_proposes_taloss_soles_on_its_foot_mesh() {
         assert!((dx + 0.0057).abs() < 3e-4 && dy.abs() < 1e-3 && dz.abs() < 1e-3, "{m:?}");
     }
     assert!(m.angle < 1e-9 && m.joints < 0.05, "{m:?}");
+}
+
+/// Unitree's G1 as its maker publishes it (the `moviz` wheel, config/robots/g1.toml), whose
+/// legs end at ankle roll links carrying four 5 mm contact spheres, no sole link: `init`
+/// proposes the sole frames 35 mm ahead of and 35 mm under the ankle roll link, on the
+/// spheres' bottom, and a 0.17 × 0.05 m sole (the heel spheres' width), as the shipped config
+/// has them; its paper walk through the IK tracks the feet at every tick, and `check` passes.
+#[test]
+fn init_on_the_g1_without_sole_links_proposes_its_shipped_config() {
+    let path = root().join("config/robots/g1.toml");
+    let shipped: RobotConfig = load(&path).unwrap();
+    let uri = shipped.urdf.to_str().unwrap().to_owned();
+    if !installed(&uri) {
+        return;
+    }
+    let proposed: RobotConfig = load(&init_and_walk(&uri, "g1")).unwrap();
+    let sole = |link: &str| Frame { link: link.into(), xyz: [0.035, 0.0, -0.035], rpy: [0.0; 3] };
+    assert_eq!(shipped.frames.left_sole, sole("left_ankle_roll_link"));
+    assert_eq!(shipped.frames.right_sole, sole("right_ankle_roll_link"));
+    assert_eq!((proposed.frames, proposed.sole), (shipped.frames, shipped.sole.clone()));
+    assert_eq!((shipped.sole.length_m, shipped.sole.width_m), (0.17, 0.05));
+    for (joint, q) in &shipped.home {
+        assert!((proposed.home[joint] - q).abs() < 1e-9, "{joint}: {q} shipped");
+    }
+    let report = check(&path, &root().join("config/scenarios/paper_fig10.toml"), 0.05)
+        .unwrap_or_else(|e| panic!("{e:#}"));
+    assert_eq!((report.walk.landings, report.walk.not_ok), (32, 0));
+    assert!(report.walk.feet_position < 1e-6 && report.walk.com < 1e-6, "{:?}", report.walk);
+}
+
+/// The shipped G1 config's `[multibody]` section is a fresh identification on the URDF.
+#[test]
+fn shipped_g1_multibody_section_is_a_fresh_calibration() {
+    let shipped: RobotConfig = load(&root().join("config/robots/g1.toml")).unwrap();
+    if installed(shipped.urdf.to_str().unwrap()) {
+        common::assert_fresh_calibration("g1");
+    }
 }
 
 #[test]

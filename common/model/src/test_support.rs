@@ -36,7 +36,10 @@ pub fn installed(uri: &str) -> bool {
     let Err(e) = resolve(uri, Path::new("."), &SearchPath::from_env(Vec::new())) else {
         return true;
     };
-    let why = format!("{e} (tests/run installs example-robot-data and sets WPG_PACKAGE_PATH)");
+    let why = format!(
+        "{e} (tests/run installs the Python test extra's robot packages, example-robot-data and \
+         moviz, and sets WPG_PACKAGE_PATH)"
+    );
     assert!(std::env::var("WPG_REQUIRE_LIVE").as_deref() != Ok("1"), "{why}");
     eprintln!("skipped: {why}");
     false

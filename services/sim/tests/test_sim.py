@@ -29,7 +29,7 @@ from wpg_sim.config import ConfigError, Disturbance
 from wpg_sim.physics import Simulator
 from wpg_sim import playback
 
-from generated_walks import generated
+from generated_walks import generated, stand
 
 ROOT = Path(__file__).resolve().parents[3]
 CONFIG = ROOT / "config"
@@ -78,15 +78,6 @@ def config_error(fn, *args) -> ConfigError:
     with pytest.raises(ConfigError) as e:
         fn(*args)
     return e.value
-
-
-def stand(sim: Simulator, seconds: float):
-    """Hold the home posture for `seconds`; the states of every tick."""
-    pose, q = sim.home_pose()
-    states = [sim.reset(pose, q)]
-    for _ in range(round(seconds / DT)):
-        states.append(sim.step(q, np.zeros_like(q), DT))
-    return states
 
 
 def in_sole(sim: Simulator, foot, cop: np.ndarray) -> bool:

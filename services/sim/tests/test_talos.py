@@ -9,7 +9,6 @@ failure. The walk takes about 2 s on an idle core (0.5 s to generate it, 1.5 s t
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import os
 from pathlib import Path
@@ -20,11 +19,10 @@ import pytest
 from wpg_sim import config, playback
 from wpg_sim.physics import Simulator
 
-from generated_walks import ROOT, generated, require_live
+from generated_walks import ROOT, generated, package_search_path, stand
 
 TALOS = ROOT / "config" / "robots" / "talos.toml"
 SCENARIO = ROOT / "config" / "scenarios" / "paper_fig10.toml"
-DT = 0.01
 
 
 @pytest.fixture(scope="module")
@@ -32,17 +30,10 @@ def package_env():
     """The environment with the example-robot-data wheel's package root first on
     WPG_PACKAGE_PATH (the wheel installs its files under <site-packages>/cmeel.prefix/share,
     its module under cmeel.prefix/lib/pythonX.Y/site-packages)."""
-    spec = importlib.util.find_spec("example_robot_data")  # found, not imported (Pinocchio)
-    if spec is None or spec.origin is None:
-        require_live("example-robot-data is not installed: pip install "
-                     "example-robot-data==4.3.0")
-    share = Path(spec.origin).resolve().parents[4] / "share"
-    assert (share / "example-robot-data" / "robots" / "talos_data").is_dir(), share
-    env = dict(os.environ)
-    env["WPG_PACKAGE_PATH"] = os.pathsep.join(
-        p for p in (str(share), os.environ.get("WPG_PACKAGE_PATH", "")) if p)
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("WPG_PACKAGE_PATH", env["WPG_PACKAGE_PATH"])
+    with package_search_path("example_robot_data", "example-robot-data==4.3.0",
+                             lambda origin: origin.parents[4] / "share") as env:
+        share = Path(env["WPG_PACKAGE_PATH"].split(os.pathsep)[0])
+        assert (share / "example-robot-data" / "robots" / "talos_data").is_dir(), share
         yield env
 
 
@@ -66,10 +57,8 @@ def test_talos_loads_from_its_package(talos, package_env):
 
 
 def test_talos_stands_at_home(talos):
-    pose, q = talos.home_pose()
-    talos.reset(pose, q)
-    for _ in range(100):
-        s = talos.step(q, np.zeros_like(q), DT)
+    s = stand(talos, 1.0)[-1]
+    q = talos.home_pose()[1]
     assert not s.fallen, s.fall_reason
     load = s.left.normal_force + s.right.normal_force
     assert abs(load - talos.weight) < 0.02 * talos.weight
