@@ -1345,32 +1345,39 @@ mod tests {
         let (xyz, sole) = proposed_sole(&p);
         assert!(near(&xyz, &[0.035, 0.0, -0.035], 1e-6), "{xyz:?}");
         assert!(near(&sole, &[0.17, 0.05], 1e-4), "{sole:?}");
-        // Two cylinders lying across the foot at the heel and the toe: lines of contact.
-        let rolls: String = ["-0.06", "0.1"]
-            .iter()
-            .map(|x| {
-                let g = "<cylinder radius=\"0.01\" length=\"0.1\"/>";
-                shape(&format!("{x} 0 -0.04"), "1.5707963267948966 0 0", g)
-            })
-            .collect();
-        let (xyz, sole) = proposed_sole(&propose_soleless(&dir, "cylinders.urdf", &rolls));
-        assert!(
-            near(&xyz, &[0.02, 0.0, -0.05], 1e-6) && near(&sole, &[0.16, 0.1], 1e-4),
-            "{xyz:?} {sole:?}"
-        );
-        // Two capsules along the foot, 8 cm apart: their spheres' centres 0.2 m apart.
-        let skids: String = ["0.04", "-0.04"]
-            .iter()
-            .map(|y| {
-                let g = "<capsule radius=\"0.02\" length=\"0.2\"/>";
-                shape(&format!("0.01 {y} -0.03"), "0 1.5707963267948966 0", g)
-            })
-            .collect();
-        let (xyz, sole) = proposed_sole(&propose_soleless(&dir, "capsules.urdf", &skids));
-        assert!(
-            near(&xyz, &[0.01, 0.0, -0.05], 1e-6) && near(&sole, &[0.2, 0.08], 1e-4),
-            "{xyz:?} {sole:?}"
-        );
+        // Two cylinders lying across the foot at the heel and the toe: lines of contact; two
+        // capsules along it, 8 cm apart, their spheres' centres 0.2 m apart.
+        let pair = |origins: [&str; 2], rpy: &str, geometry: &str| -> String {
+            origins.iter().map(|xyz| shape(xyz, rpy, geometry)).collect()
+        };
+        let quarter = std::f64::consts::FRAC_PI_2;
+        let cases = [
+            (
+                "cylinders",
+                pair(
+                    ["-0.06 0 -0.04", "0.1 0 -0.04"],
+                    &format!("{quarter} 0 0"),
+                    "<cylinder radius=\"0.01\" length=\"0.1\"/>",
+                ),
+                [0.02, 0.0, -0.05],
+                [0.16, 0.1],
+            ),
+            (
+                "capsules",
+                pair(
+                    ["0.01 0.04 -0.03", "0.01 -0.04 -0.03"],
+                    &format!("0 {quarter} 0"),
+                    "<capsule radius=\"0.02\" length=\"0.2\"/>",
+                ),
+                [0.01, 0.0, -0.05],
+                [0.2, 0.08],
+            ),
+        ];
+        for (name, foot, at, size) in cases {
+            let (xyz, sole) =
+                proposed_sole(&propose_soleless(&dir, &format!("{name}.urdf"), &foot));
+            assert!(near(&xyz, &at, 1e-6) && near(&sole, &size, 1e-4), "{name}: {xyz:?} {sole:?}");
+        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 
