@@ -374,16 +374,21 @@ pub struct RobotFrames {
 }
 
 impl RobotFrames {
-    /// The six frames with their keys (`left_sole`, …), in the order of the struct.
+    /// The keys of the six frames, in the order of the struct.
+    pub const ROLES: [&'static str; 6] =
+        ["left_sole", "right_sole", "left_ankle", "right_ankle", "waist", "torso"];
+
+    /// The six frames with their keys ([`RobotFrames::ROLES`]).
     pub fn roles(&self) -> [(&'static str, &Frame); 6] {
-        [
-            ("left_sole", &self.left_sole),
-            ("right_sole", &self.right_sole),
-            ("left_ankle", &self.left_ankle),
-            ("right_ankle", &self.right_ankle),
-            ("waist", &self.waist),
-            ("torso", &self.torso),
-        ]
+        let frames = [
+            &self.left_sole,
+            &self.right_sole,
+            &self.left_ankle,
+            &self.right_ankle,
+            &self.waist,
+            &self.torso,
+        ];
+        std::array::from_fn(|i| (Self::ROLES[i], frames[i]))
     }
 }
 

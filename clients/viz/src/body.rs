@@ -7,7 +7,7 @@ use foxglove::messages::{
     Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Vector3,
 };
 use nalgebra::{Isometry3, Translation3};
-use wpg_common::config::RobotConfig;
+use wpg_common::config::{RobotConfig, RobotFrames};
 use wpg_common::msgs::{self, JointState};
 use wpg_model::resources::{self, SearchPath};
 use wpg_model::{FrameId, KinematicsData, RobotModel, quat_from_xyzw, urdf_pose};
@@ -17,6 +17,10 @@ use crate::{VizError, timestamp};
 /// Name of the world frame, the parent of every frame of the scene.
 pub const WORLD_FRAME: &str = "world";
 
+/// The name of a robot config frame at an offset from a link is this and its key
+/// (`frames/left_sole`): a frame of the scene of its own, there being no link for it.
+pub const TASK_FRAME_PREFIX: &str = "frames/";
+
 /// The colour of a visual without a material colour (RGBA, 0-1).
 const DEFAULT_COLOR: [f64; 4] = [0.6, 0.6, 0.65, 1.0];
 
@@ -24,7 +28,8 @@ const DEFAULT_COLOR: [f64; 4] = [0.6, 0.6, 0.65, 1.0];
 pub struct Body {
     model: RobotModel,
     kinematics: KinematicsData,
-    /// Every URDF link with its frame.
+    /// Every URDF link with its frame, then the robot config's frames at an offset from a link
+    /// (`frames/left_sole`, …).
     links: Vec<(String, FrameId)>,
     /// One entity per link with visual geometry, attached to the link's frame.
     entities: Vec<SceneEntity>,
@@ -52,11 +57,17 @@ impl Body {
         search: &SearchPath,
     ) -> Body {
         let dir = urdf_path.parent().unwrap_or(Path::new("."));
-        let links = urdf
+        let mut links: Vec<(String, FrameId)> = urdf
             .links
             .iter()
             .filter_map(|l| model.frame_id(&l.name).map(|f| (l.name.clone(), f)))
             .collect();
+        // The robot config's frames at an offset from a link (no link to show them).
+        for (role, f) in RobotFrames::ROLES.iter().zip(model.task_frames().all()) {
+            if !model.is_link_frame(f) {
+                links.push((format!("{TASK_FRAME_PREFIX}{role}"), f));
+            }
+        }
         let mut skipped = Vec::new();
         let entities = urdf
             .links
@@ -70,7 +81,8 @@ impl Body {
         &self.model
     }
 
-    /// Names of the links whose frames [`Body::link_transforms`] gives, URDF order.
+    /// Names of the frames [`Body::link_transforms`] gives: the links, URDF order, then the
+    /// robot config's frames at an offset from a link ([`TASK_FRAME_PREFIX`]`left_sole`, …).
     pub fn link_names(&self) -> impl Iterator<Item = &str> {
         self.links.iter().map(|(n, _)| n.as_str())
     }

@@ -5,7 +5,10 @@
 //!
 //! - [`Body`]: the robot's links as frames (the world → link transform of every URDF link at
 //!   every tick, from the `JointState`'s floating base and joints through `wpg_model`'s forward
-//!   kinematics) and its visual geometry as scene entities attached to those frames, logged
+//!   kinematics), the robot config's frames at an offset from a link as frames of their own
+//!   ([`TASK_FRAME_PREFIX`]: a proposed sole frame where the URDF has no sole link, where the
+//!   gait, the IK and the simulator have it), and its visual geometry as scene entities
+//!   attached to the links' frames, logged
 //!   once (with the mesh bytes) and sent again only to a viewer that subscribes later
 //!   ([`GeometryRequests`]); a Foxglove app seeking in a recording gets it as the latest
 //!   message on its topic.
@@ -24,7 +27,7 @@ mod gait;
 mod scene;
 mod schema;
 
-pub use body::{Body, WORLD_FRAME};
+pub use body::{Body, TASK_FRAME_PREFIX, WORLD_FRAME};
 pub use gait::{GaitScene, REF_COM_FRAME, REF_LSOLE_FRAME, REF_RSOLE_FRAME};
 pub use scene::{
     GeometryRequests, MAX_JSON_CHANNELS, Scene, TOPIC_GAIT, TOPIC_ROBOT, TOPIC_TRANSFORMS,

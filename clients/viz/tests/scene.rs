@@ -3,7 +3,7 @@
 //! and the JSON channels' schemas against the messages.
 
 use foxglove::messages::{FrameTransform, SceneEntity, line_primitive};
-use wpg_common::config::{RobotConfig, load};
+use wpg_common::config::{Frame, RobotConfig, load};
 use wpg_common::msgs::{
     CartesianRef, FootPose, Header, IkStatus, JointState, Pose, SagittalState, Side, Support,
     TaskErrors,
@@ -38,6 +38,33 @@ fn joints_at_home(body: &Body) -> JointState {
 
 fn find<'a>(t: &'a [FrameTransform], child: &str) -> &'a FrameTransform {
     t.iter().find(|f| f.child_frame_id == child).unwrap_or_else(|| panic!("no frame {child}"))
+}
+
+/// humanoid28 with its soles given as its foot links at the offsets of its sole links (0.069 m
+/// down), and its torso frame moved off its link: the offset frames are frames of the scene,
+/// the soles where the sole links are.
+#[test]
+fn robot_config_frames_at_an_offset_are_frames_of_their_own() {
+    let path = robot_config_path("humanoid28");
+    let mut config: RobotConfig = load(&path).unwrap();
+    let at = |link: &str, xyz: [f64; 3]| Frame { link: link.into(), xyz, rpy: [0.0; 3] };
+    config.frames.left_sole = at("LFoot", [0.0, 0.0, -0.069]);
+    config.frames.right_sole = at("RFoot", [0.0, 0.0, -0.069]);
+    config.frames.torso = at("torso", [0.0, 0.0, 0.25]);
+    let mut body = Body::load(&config, &path).unwrap();
+    let names: Vec<&str> = body.link_names().skip(33).collect();
+    assert_eq!(names, ["frames/left_sole", "frames/right_sole", "frames/torso"]);
+    let joints = joints_at_home(&body);
+    let tf = body.link_transforms("k", &joints, 0).unwrap().transforms;
+    assert_eq!(tf.len(), 36);
+    for (frame, link) in [("frames/left_sole", "l_sole"), ("frames/right_sole", "r_sole")] {
+        let (a, b) = (find(&tf, frame), find(&tf, link));
+        assert_eq!((a.translation, a.rotation), (b.translation, b.rotation), "{frame}");
+    }
+    let (torso, link) = (find(&tf, "frames/torso"), find(&tf, "torso"));
+    let (p, q) = (torso.translation.unwrap(), link.translation.unwrap());
+    let d = ((p.x - q.x).powi(2) + (p.y - q.y).powi(2) + (p.z - q.z).powi(2)).sqrt();
+    assert!((d - 0.25).abs() < 1e-12 && torso.rotation == link.rotation, "{p:?} {q:?}");
 }
 
 #[test]

@@ -186,7 +186,7 @@ pub struct TaskFrames {
 }
 
 impl TaskFrames {
-    /// The six frames in the order of `RobotFrames::roles`.
+    /// The six frames in the order of `RobotFrames::ROLES`.
     pub fn all(&self) -> [FrameId; 6] {
         [self.left_sole, self.right_sole, self.left_ankle, self.right_ankle, self.waist, self.torso]
     }
@@ -687,6 +687,11 @@ impl RobotModel {
     /// The number of link frames: the first frames, those [`RobotModel::frame_id`] finds.
     pub(crate) fn link_frame_count(&self) -> usize {
         self.frame_index.len()
+    }
+
+    /// Whether `frame` is a link's (else a task frame at an offset from one).
+    pub fn is_link_frame(&self, frame: FrameId) -> bool {
+        frame.0 < self.link_frame_count()
     }
 }
 
