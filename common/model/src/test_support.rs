@@ -36,7 +36,10 @@ pub fn installed(uri: &str) -> bool {
     let Err(e) = resolve(uri, Path::new("."), &SearchPath::from_env(Vec::new())) else {
         return true;
     };
-    let why = format!("{e} (tests/run installs example-robot-data and sets WPG_PACKAGE_PATH)");
+    let why = format!(
+        "{e} (tests/run installs the Python test extra's robot packages, example-robot-data and \
+         moviz, and sets WPG_PACKAGE_PATH)"
+    );
     assert!(std::env::var("WPG_REQUIRE_LIVE").as_deref() != Ok("1"), "{why}");
     eprintln!("skipped: {why}");
     false
@@ -217,7 +220,7 @@ pub fn random_base(rng: &mut Rng) -> Isometry3<f64> {
 }
 
 /// The largest difference between the Jacobians at (`base`, `q`) — the CoM's and every
-/// frame's, linear and angular rows — and central differences with step `h` of the forward
+/// link's and task frame's, linear and angular rows — and central differences with step `h` of the forward
 /// kinematics, over the generalised coordinates `columns`. `displaced(i, h)` is the
 /// configuration moved by `h` along coordinate i in the Jacobians' convention (world-frame
 /// base translation, world-frame base rotation, then the joints) \[m or rad per unit\].
@@ -232,7 +235,8 @@ pub fn jacobians_vs_central_differences(
     data.update(model, base, q);
     let mut j3 = Matrix3xX::zeros(model.nv());
     data.com_jacobian(model, &mut j3);
-    let frames: Vec<_> = model.frame_names().map(|n| model.frame_id(n).unwrap()).collect();
+    let links = model.frame_names().map(|n| model.frame_id(n).unwrap());
+    let frames: Vec<_> = links.chain(model.task_frames().all()).collect();
     let j6: Vec<Matrix6xX<f64>> = frames
         .iter()
         .map(|&f| {
