@@ -37,8 +37,8 @@ pub fn installed(uri: &str) -> bool {
         return true;
     };
     let why = format!(
-        "{e} (tests/run installs the Python test extra's robot packages, example-robot-data and \
-         moviz, and sets WPG_PACKAGE_PATH)"
+        "{e} (tests/run installs the robot packages, example-robot-data and moviz, and sets \
+         WPG_PACKAGE_PATH)"
     );
     assert!(std::env::var("WPG_REQUIRE_LIVE").as_deref() != Ok("1"), "{why}");
     eprintln!("skipped: {why}");

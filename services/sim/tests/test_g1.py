@@ -3,8 +3,8 @@ the ``moviz`` wheel ships them, which have no sole link, so the robot config's s
 the ones ``wpg robot init`` proposed, offsets from the ankle roll links; and the paper walk
 (``paper_fig10``: 32 steps, ±30 deg turns) generated through the IK and played open loop.
 
-Needs ``moviz==0.4.5`` (the test extra of ``clients/python``) and, for the walk, the Rust
-binary: skipped without them, unless ``WPG_REQUIRE_LIVE=1``, which makes that a failure."""
+Needs ``moviz==0.4.5`` (``pip install --no-deps moviz==0.4.5``, as tests/run does) and, for
+the walk, the Rust binary: skipped without them, unless ``WPG_REQUIRE_LIVE=1``, which makes that a failure."""
 
 from __future__ import annotations
 
