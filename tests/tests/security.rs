@@ -2,7 +2,7 @@
 //! authentication at the router, services listening nowhere, the access-control list per
 //! key, the deadman, and services that do not outlive their launcher.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -18,6 +18,8 @@ use zenoh::Wait;
 
 const STARTUP: Duration = Duration::from_secs(90);
 const ROBOT: &str = "humanoid28";
+/// The tick period (config/gait.toml).
+const TICK: Duration = Duration::from_millis(10);
 /// The tick forged messages carry: far ahead of any real one.
 const FORGED_TICK: u64 = 1_000_000_000_000;
 
@@ -79,9 +81,64 @@ fn status_table(endpoint: &str) -> String {
     p.output()
 }
 
-/// Every tick seen on `wpg/**` by a watching session, for the forged ones.
-fn watch_ticks(s: &zenoh::Session) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<BTreeSet<u64>>>) {
-    let seen = Arc::new(Mutex::new(BTreeSet::new()));
+/// Put `command` as `session` every 250 ms (a put before the new session's routes are known
+/// is lost) until `acks` has its acknowledgement, for up to 30 s.
+fn request(
+    session: &zenoh::Session,
+    acks: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    command: &Command,
+) -> CommandAck {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline {
+        session.put(keys::COMMAND.key(ROBOT), wire::encode(command)).wait().unwrap();
+        while let Ok(Some(sample)) = acks.recv_timeout(Duration::from_millis(250)) {
+            let a: CommandAck = wire::decode(&sample.payload().to_bytes()).unwrap();
+            if a.id == command.id {
+                return a;
+            }
+        }
+    }
+    panic!("no acknowledgement of {command:?} within 30 s");
+}
+
+/// What a watching session saw on `wpg/**`.
+#[derive(Default)]
+struct Seen {
+    /// Every tick, on any of the keys watched: the forged ones too.
+    ticks: BTreeSet<u64>,
+    /// The gait states by tick: when the clock issued the tick (its origin stamp \[ns\]) and
+    /// the walking state.
+    gait: BTreeMap<u64, (u64, WalkState)>,
+    /// The joints (the end of the chain) by tick: the tick's origin stamp \[ns\].
+    joints: BTreeMap<u64, u64>,
+}
+
+impl Seen {
+    /// The tick the clock had issued last at wall-clock time `ns` (when a signal was sent),
+    /// by the gait states' origin stamps: the same tick whatever delays their delivery had.
+    fn tick_at(&self, ns: u64) -> u64 {
+        let issued = self.gait.iter().rev().find(|(_, (origin, _))| *origin <= ns);
+        issued.map(|(&tick, _)| tick).expect("gait states issued before the signal")
+    }
+
+    /// The newest joints seen: (tick, origin stamp \[ns\]).
+    fn newest_joints(&self) -> (u64, u64) {
+        self.joints.iter().next_back().map(|(&t, &o)| (t, o)).expect("joints seen")
+    }
+}
+
+/// The rate \[Hz\] the clock issued the ticks at from `from` to `to`, (tick, origin stamp
+/// \[ns\]) of one key: by the stamps the clock gave them, not by when they arrived here (a
+/// loaded machine delays and bunches deliveries, not the stamps).
+fn clock_rate(from: (u64, u64), to: (u64, u64)) -> f64 {
+    assert!(to.0 > from.0, "no tick issued after tick {}", from.0);
+    (to.0 - from.0) as f64 / ((to.1 - from.1) as f64 * 1e-9)
+}
+
+/// Every tick seen on `wpg/**` by a watching session (for the forged ones), and the gait
+/// states and joints with their stamps.
+fn watch_ticks(s: &zenoh::Session) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<Seen>>) {
+    let seen = Arc::new(Mutex::new(Seen::default()));
     let s2 = seen.clone();
     let key = format!("{}/{ROBOT}/**", keys::ROOT);
     let sub = s
@@ -89,24 +146,38 @@ fn watch_ticks(s: &zenoh::Session) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<
         .callback(move |sample| {
             let bytes = sample.payload().to_bytes();
             let key = sample.key_expr().as_str();
+            let mut seen = s2.lock().unwrap();
             let tick = if key == keys::REFERENCE.key(ROBOT) {
                 wire::decode::<CartesianRef>(&bytes).ok().map(|m| m.header().tick)
             } else if key == keys::JOINTS.key(ROBOT) {
-                wire::decode::<JointState>(&bytes).ok().map(|m| m.header().tick)
+                wire::decode::<JointState>(&bytes).ok().map(|m| {
+                    seen.joints.insert(m.header.tick, m.header.origin_ns);
+                    m.header.tick
+                })
             } else if key == keys::GAIT_STATE.key(ROBOT) {
-                wire::decode::<GaitState>(&bytes).ok().map(|m| m.header().tick)
+                wire::decode::<GaitState>(&bytes).ok().map(|m| {
+                    seen.gait.insert(m.header.tick, (m.header.origin_ns, m.sagittal.state));
+                    m.header.tick
+                })
             } else if key == keys::CLOCK.key(ROBOT) {
                 wire::decode::<Tick>(&bytes).ok().map(|m| m.header.tick)
             } else {
                 None
             };
             if let Some(t) = tick {
-                s2.lock().unwrap().insert(t);
+                seen.ticks.insert(t);
             }
         })
         .wait()
         .unwrap();
     (sub, seen)
+}
+
+/// The tick log line `line` names right after `before` ("... at tick 240 ...").
+fn tick_after(line: &str, before: &str) -> u64 {
+    let after = line.split(before).nth(1).unwrap_or_else(|| panic!("no {before:?} in {line:?}"));
+    let digits: String = after.chars().take_while(char::is_ascii_digit).collect();
+    digits.parse().unwrap_or_else(|_| panic!("no tick after {before:?} in {line:?}"))
 }
 
 #[test]
@@ -170,9 +241,9 @@ fn only_authenticated_users_connect_and_each_puts_only_its_own_keys() {
     std::thread::sleep(Duration::from_millis(500));
     // Nobody received any forgery, the start was never taken (no acknowledgement: the
     // footstep service never saw it), the robot stands and the clock goes on at its rate.
-    let seen_ticks = seen.lock().unwrap().clone();
+    let seen_ticks = seen.lock().unwrap().ticks.clone();
     assert!(seen_ticks.iter().all(|&t| t < FORGED_TICK), "a forged message got through");
-    let before = *seen_ticks.last().expect("ticks seen");
+    let before = seen.lock().unwrap().newest_joints();
     if let Ok(Some(sample)) = acks.try_recv() {
         let a: CommandAck = wire::decode(&sample.payload().to_bytes()).unwrap();
         panic!("an acknowledgement after forged commands only: {a:?}");
@@ -180,19 +251,14 @@ fn only_authenticated_users_connect_and_each_puts_only_its_own_keys() {
     let state: GaitState = newest(&watcher, &keys::GAIT_STATE.key(ROBOT));
     assert_eq!(state.sagittal.state, WalkState::Idle);
     std::thread::sleep(Duration::from_secs(1));
-    let after = *seen.lock().unwrap().last().unwrap();
-    let rate = (after - before) as f64 / 1.0;
-    assert!((80.0..=120.0).contains(&rate), "ticks advanced by {rate} in ~1 s");
+    let rate = clock_rate(before, seen.lock().unwrap().newest_joints());
+    assert!((80.0..=120.0).contains(&rate), "the clock ran at {rate:.1} Hz after the forgeries");
 
     // The operator's command is taken; without a lease on the walk (the deadman), its
     // start is refused with the reason.
     let operator = session(&endpoint, auth::OPERATOR);
-    std::thread::sleep(Duration::from_millis(300));
     let start = Command { robot: ROBOT.into(), id: 79, kind: CommandKind::Start };
-    operator.put(keys::COMMAND.key(ROBOT), wire::encode(&start)).wait().unwrap();
-    let sample = acks.recv_timeout(Duration::from_secs(5)).unwrap().expect("an acknowledgement");
-    let a: CommandAck = wire::decode(&sample.payload().to_bytes()).unwrap();
-    assert_eq!(a.id, 79);
+    let a = request(&operator, &acks, &start);
     assert!(
         matches!(&a.outcome, AckOutcome::Refused { reason } if reason.contains("deadman")),
         "{a:?}"
@@ -206,56 +272,57 @@ fn only_authenticated_users_connect_and_each_puts_only_its_own_keys() {
 fn the_walk_stops_when_its_operator_is_killed_and_services_do_not_outlive_the_launcher() {
     let endpoint = free_endpoint();
     let up = up(&endpoint);
-    let holder = hold_walk(&endpoint);
     let watcher = session(&endpoint, auth::OBSERVER);
+    let (_watch, seen) = watch_ticks(&watcher);
+    let holder = hold_walk(&endpoint);
     // Walk three steps, then SIGKILL the operator's teleop.
-    let states = watcher.declare_subscriber(keys::GAIT_STATE.key(ROBOT)).wait().unwrap();
-    let gait =
-        |s: zenoh::sample::Sample| -> GaitState { wire::decode(&s.payload().to_bytes()).unwrap() };
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        let g = gait(states.recv_timeout(Duration::from_secs(5)).unwrap().unwrap());
-        if g.sagittal.step >= 3 && g.sagittal.state == WalkState::Walking {
-            break;
-        }
-        assert!(Instant::now() < deadline, "not walking: {:?}", g.sagittal.state);
-    }
+    up.wait_for("step 3 landed", Duration::from_secs(30));
+    let killed_ns = wpg_node::now_ns();
     let pid = nix::unistd::Pid::from_raw(holder.child.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
-    let killed = Instant::now();
-    while states.try_recv().ok().flatten().is_some() {}
-    // Within one step (0.4 s of ticks) the footstep service is stopping; then it stands.
-    let mut stopping_after = None;
-    let mut idle_step = None;
-    while idle_step.is_none() {
-        let g = gait(states.recv_timeout(Duration::from_secs(5)).unwrap().unwrap());
-        match g.sagittal.state {
-            WalkState::Stopping | WalkState::LastStep if stopping_after.is_none() => {
-                stopping_after = Some(killed.elapsed());
-            }
-            WalkState::Idle => idle_step = Some(g.sagittal.step),
-            _ => {}
+    // The deadman stops the walk, which comes to rest.
+    let released = up.wait_for("no operator holds the walk any more (deadman)", STARTUP);
+    let deadline = Instant::now() + STARTUP;
+    let rest = loop {
+        let rest = seen.lock().unwrap().gait.iter().find_map(|(&tick, &(origin, state))| {
+            (origin > killed_ns && state == WalkState::Idle).then_some(tick)
+        });
+        if let Some(rest) = rest {
+            break rest;
         }
-        assert!(killed.elapsed() < Duration::from_secs(10), "still walking 10 s after the kill");
-    }
-    let stopping_after = stopping_after.expect("the walk went through its stopping steps");
-    eprintln!("killed operator: stopping {stopping_after:?} after the SIGKILL");
-    assert!(stopping_after < Duration::from_millis(400), "stopping after {stopping_after:?}");
-    up.wait_for("no operator holds the walk any more (deadman)", Duration::from_secs(5));
+        assert!(Instant::now() < deadline, "still walking long after the kill:\n{}", up.output());
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // Within one step (0.4 s of ticks) of the kill the footstep service is stopping: counted
+    // in the ticks the clock issued, from the one it had issued when the signal was sent.
+    let seen = seen.lock().unwrap();
+    let killed = seen.tick_at(killed_ns);
+    let stopping = seen
+        .gait
+        .range(killed..rest)
+        .find(|(_, (_, state))| matches!(state, WalkState::Stopping | WalkState::LastStep))
+        .map(|(&tick, _)| tick)
+        .expect("the walk went through its stopping steps");
+    eprintln!("killed operator at tick {killed}: stopping at tick {stopping}, at rest at {rest}");
+    let released = tick_after(&released, "] tick ");
+    assert!(killed < released && released <= stopping, "released at tick {released}");
+    assert!(stopping - killed <= 40, "stopping {} ticks after the kill", stopping - killed);
+    drop(seen);
     watcher.close().wait().unwrap();
 
     // The launcher SIGKILLed: its services get SIGTERM and exit; no orphan runs on.
     let pipeline = service_pid(&up, "pipeline").expect("pipeline pid");
     let pid = nix::unistd::Pid::from_raw(up.child.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
-    let deadline = Instant::now() + Duration::from_secs(10);
+    // (An orphan runs on for good: 30 s tells it from a shutdown slowed by a loaded machine.)
+    let deadline = Instant::now() + Duration::from_secs(30);
     while std::path::Path::new(&format!("/proc/{pipeline}")).exists() {
         // A zombie until its parent (init here) reaps it: gone as far as running goes.
         let stat = std::fs::read_to_string(format!("/proc/{pipeline}/stat")).unwrap_or_default();
         if stat.split_whitespace().nth(2) == Some("Z") {
             break;
         }
-        assert!(Instant::now() < deadline, "the pipeline outlived its launcher by 10 s");
+        assert!(Instant::now() < deadline, "the pipeline outlived its launcher by 30 s");
         std::thread::sleep(Duration::from_millis(50));
     }
 }
@@ -274,23 +341,23 @@ fn a_tick_far_ahead_from_an_authorised_peer_is_refused_and_the_walk_goes_on() {
     let (_watch, seen) = watch_ticks(&watcher);
     let real: wpg_common::msgs::LateralInput = newest(&watcher, &keys::PREVIEW.key(ROBOT));
     let forger = impostor(&endpoint, &auth::service_user("gait"));
-    std::thread::sleep(Duration::from_millis(300));
     let mut forged = real.clone();
     forged.header.tick = FORGED_TICK;
-    forger.put(keys::PREVIEW.key(ROBOT), wire::encode(&forged)).wait().unwrap();
-    up.wait_for("input tick 1000000000000 is", Duration::from_secs(5));
-    std::thread::sleep(Duration::from_millis(100));
-    let before = *seen.lock().unwrap().last().unwrap();
-    assert!(before < FORGED_TICK, "a stage took the forged tick");
+    // Put until the body process has seen it (a put before the new session's routes are
+    // known is lost).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !up.output().contains("input tick 1000000000000 is") {
+        assert!(Instant::now() < deadline, "the forged tick never arrived:\n{}", up.output());
+        forger.put(keys::PREVIEW.key(ROBOT), wire::encode(&forged)).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    let before = seen.lock().unwrap().newest_joints();
     std::thread::sleep(Duration::from_secs(1));
-    let after = *seen.lock().unwrap().last().unwrap();
-    assert!(
-        (80..=120).contains(&(after - before)),
-        "joints advanced {} ticks in 1 s",
-        after - before
-    );
+    assert!(seen.lock().unwrap().ticks.iter().all(|&t| t < FORGED_TICK), "a stage took it");
+    let rate = clock_rate(before, seen.lock().unwrap().newest_joints());
+    assert!((80.0..=120.0).contains(&rate), "the joints came at {rate:.1} Hz after the forgery");
     let joints: JointState = newest(&watcher, &keys::JOINTS.key(ROBOT));
-    assert!(joints.header.tick < FORGED_TICK && joints.header.tick > before);
+    assert!(joints.header.tick < FORGED_TICK && joints.header.tick > before.0);
     forger.close().wait().unwrap();
     watcher.close().wait().unwrap();
     assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
@@ -364,18 +431,23 @@ fn a_frozen_operator_loses_the_walk_within_the_link_lease() {
     // nothing, as on a lost network. Its session, and its lease, expire after the link lease.
     let endpoint = free_endpoint();
     let up = up(&endpoint);
+    let watcher = session(&endpoint, auth::OBSERVER);
+    let (_watch, seen) = watch_ticks(&watcher);
     let mut holder = hold_walk(&endpoint);
     up.wait_for("step 2 landed", Duration::from_secs(30));
+    let frozen_ns = wpg_node::now_ns();
     let pid = nix::unistd::Pid::from_raw(holder.child.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
-    let frozen = Instant::now();
-    up.wait_for("no operator holds the walk any more (deadman)", Duration::from_secs(10));
-    let after = frozen.elapsed();
+    let released = up.wait_for("no operator holds the walk any more (deadman)", STARTUP);
+    // In the ticks the clock issued from the freeze to the deadman's: the time the walk went
+    // on, whatever the delays of the log and of this test's threads.
+    let frozen = seen.lock().unwrap().tick_at(frozen_ns);
+    let after = TICK * (tick_after(&released, "] tick ") - frozen) as u32;
     eprintln!("frozen operator: the deadman stopped the walk {after:?} after the freeze");
     let lease = Duration::from_millis(wpg_node::LINK_LEASE_MS);
     assert!(
         after < lease + Duration::from_millis(800),
-        "the walk stopped {after:?} after the freeze"
+        "the walk stopped {after:?} after the freeze ({released})"
     );
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
     let _ = holder.wait(Duration::from_secs(5));
@@ -387,12 +459,21 @@ fn a_stopped_pipeline_is_reported_stalled_and_recovers_without_a_burst() {
     let up = up(&endpoint);
     let status = || status_table(&endpoint);
     let pipeline = nix::unistd::Pid::from_raw(service_pid(&up, "pipeline").expect("pid"));
+    // `wpg status`'s table, gathered from a session opened before the stop: its liveliness
+    // query then goes out at once, within the link lease that keeps the stopped process's
+    // session (and its services) alive; a `wpg status` started after the stop may ask only
+    // once that has expired on a loaded machine.
+    let watcher = session(&endpoint, auth::OBSERVER);
     nix::sys::signal::kill(pipeline, nix::sys::signal::Signal::SIGSTOP).unwrap();
-    let table = status();
+    let stopped = Instant::now();
+    let gather = wpg::introspect::gather(&watcher, Some(ROBOT), Duration::from_millis(1200));
+    let all = tokio::runtime::Runtime::new().unwrap().block_on(gather).unwrap();
+    let table = wpg::introspect::format_status(&all);
     for service in ["footstep", "sync", "lateral", "wbik"] {
         let row = table.lines().find(|l| l.trim_start().starts_with(service)).expect(&table);
-        assert!(row.contains("STALLED"), "{table}");
+        assert!(row.contains("STALLED"), "{:?} after the stop:\n{table}", stopped.elapsed());
     }
+    watcher.close().wait().unwrap();
     nix::sys::signal::kill(pipeline, nix::sys::signal::Signal::SIGCONT).unwrap();
     // Back: its session reconnects to the router, its reports come again, and its clock
     // issues ticks at the gait's rate, not the ones it missed at once.
@@ -433,17 +514,21 @@ fn a_command_flood_is_bounded_and_the_walk_still_starts_and_stops() {
     let endpoint = free_endpoint();
     let up = up(&endpoint);
     let status = || status_table(&endpoint);
-    // 10 000 valid commands as fast as an operator's session puts them.
+    // Valid commands as fast as an operator's session puts them: 10 000, and on until more
+    // than the queue's 256 have come within one tick (the pace of the puts and of the ticks
+    // is the machine's): the excess is dropped, and said so.
+    const DROPPED: &str = "command(s) dropped: more than 256 arrived within one tick";
     let flooder = session(&endpoint, auth::OPERATOR);
-    std::thread::sleep(Duration::from_millis(300));
     let started = Instant::now();
-    for id in 0..10_000u64 {
-        let c = Command {
-            robot: ROBOT.into(),
-            id: 1_000_000 + id,
-            kind: CommandKind::Steer { phi: 0.1 },
-        };
-        flooder.put(keys::COMMAND.key(ROBOT), wire::encode(&c)).wait().unwrap();
+    let mut sent = 0u64;
+    while sent < 10_000 || !up.output().contains(DROPPED) {
+        assert!(sent < 500_000, "no drop reported after {sent} commands:\n{}", up.output());
+        for id in sent..sent + 1000 {
+            let kind = CommandKind::Steer { phi: 0.1 };
+            let c = Command { robot: ROBOT.into(), id: 1_000_000 + id, kind };
+            flooder.put(keys::COMMAND.key(ROBOT), wire::encode(&c)).wait().unwrap();
+        }
+        sent += 1000;
     }
     let flood = started.elapsed();
     // The clock keeps its rate through and after it: no freeze, no catch-up burst.
@@ -458,10 +543,8 @@ fn a_command_flood_is_bounded_and_the_walk_still_starts_and_stops() {
     assert!(stop.wait(Duration::from_secs(30)).success(), "{}", stop.output());
     assert!(stop.output().contains("stop accepted"), "{}", stop.output());
     holder.wait_for("the walk ended at tick", Duration::from_secs(20));
-    eprintln!("10 000 commands put in {flood:?}; footstep at {rate} Hz after");
-    // More than the queue's 256 per tick came: the excess was dropped, and said so.
-    let dropped = up.wait_for("command(s) dropped: more than 256", Duration::from_secs(5));
-    eprintln!("{dropped}");
+    eprintln!("{sent} commands put in {flood:?}; footstep at {rate} Hz after");
+    eprintln!("{}", up.wait_for(DROPPED, Duration::ZERO));
 }
 
 #[test]
@@ -533,26 +616,50 @@ fn an_observer_that_stops_reading_does_not_slow_the_walk() {
 /// A walk whose router cache was poisoned: mid-walk the cache's last message on `key` is
 /// replaced by the newest one after `poison` (and one tick on), published under the
 /// pipeline's own user while the pipeline is stopped; then the pipeline dies and the launcher
-/// restarts it, resuming from that cache. The launcher, the operator holding the walk, an
-/// observer's session and the forged message.
-fn poisoned_restart<M: Message>(
-    endpoint: &str,
-    key: &str,
-    poison: impl FnOnce(&mut M),
-) -> (Proc, Proc, zenoh::Session, M) {
+/// restarts it, resuming from that cache.
+fn poisoned_restart<M: Message>(endpoint: &str, key: &str, poison: impl FnOnce(&mut M)) -> Restart {
     let up = up(endpoint);
+    let watcher = session(endpoint, auth::OBSERVER);
+    let (watch, seen) = watch_ticks(&watcher);
     let holder = hold_walk(endpoint);
     up.wait_for("step 2 landed", Duration::from_secs(30));
-    let watcher = session(endpoint, auth::OBSERVER);
     let mut poisoned: M = newest(&watcher, key);
     let pid = nix::unistd::Pid::from_raw(service_pid(&up, "pipeline").expect("pid"));
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
     poison(&mut poisoned);
     let forger = impostor(endpoint, &auth::service_user("pipeline"));
-    forger.put(key, wire::encode(&poisoned)).wait().unwrap();
-    std::thread::sleep(Duration::from_millis(300));
+    put_until_cached(&forger, key, &wire::encode(&poisoned));
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
-    (up, holder, watcher, poisoned)
+    Restart { up, _holder: holder, watcher, _watch: watch, seen }
+}
+
+/// A walk restarted from a poisoned cache: the launcher, the operator holding the walk, an
+/// observer's session and what it saw from before the stop on.
+struct Restart {
+    up: Proc,
+    _holder: Proc,
+    watcher: zenoh::Session,
+    _watch: zenoh::pubsub::Subscriber<()>,
+    seen: Arc<Mutex<Seen>>,
+}
+
+/// Put `bytes` on `key` as `session` until the router's last-value cache answers with them:
+/// a put before the new session's routes are known is lost.
+fn put_until_cached(session: &zenoh::Session, key: &str, bytes: &[u8]) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        session.put(key, bytes.to_vec()).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        let replies = session.get(key).timeout(Duration::from_secs(5)).wait().unwrap();
+        let cached = replies
+            .recv()
+            .ok()
+            .and_then(|r| r.result().ok().map(|s| s.payload().to_bytes().into_owned()));
+        if cached.as_deref() == Some(bytes) {
+            return;
+        }
+        assert!(Instant::now() < deadline, "the cache of {key} never took the forged message");
+    }
 }
 
 /// The restarted pipeline stays up and holds: one restart, and no joints published for 3 s
@@ -575,14 +682,13 @@ fn holds_without_joints(up: &Proc, watcher: &zenoh::Session) -> String {
 fn a_poisoned_cached_joint_state_makes_the_restarted_ik_hold_not_jump_nor_crash_loop() {
     // The poison: a knee beyond its limit.
     let endpoint = free_endpoint();
-    let (up, _holder, watcher, _) =
-        poisoned_restart(&endpoint, &keys::JOINTS.key(ROBOT), |j: &mut JointState| {
-            j.header.tick += 1;
-            j.q[3] = 7.0;
-        });
-    up.wait_for("[wbik] degraded: not resuming from the cache", Duration::from_secs(30));
-    up.wait_for("from the posture the IK starts from", Duration::from_secs(10));
-    holds_without_joints(&up, &watcher);
+    let r = poisoned_restart(&endpoint, &keys::JOINTS.key(ROBOT), |j: &mut JointState| {
+        j.header.tick += 1;
+        j.q[3] = 7.0;
+    });
+    r.up.wait_for("[wbik] degraded: not resuming from the cache", STARTUP);
+    r.up.wait_for("from the posture the IK starts from", Duration::from_secs(30));
+    holds_without_joints(&r.up, &r.watcher);
     let table = status_table(&endpoint);
     let wbik = table.lines().find(|l| l.trim_start().starts_with("wbik")).expect(&table);
     assert!(wbik.contains("yes"), "the IK is not alive:\n{table}");
@@ -593,27 +699,35 @@ fn a_corrupt_cached_snapshot_makes_the_restarted_generator_start_afresh_and_the_
     // The poison: the walking-state snapshot truncated (what a bug or a compromised stage
     // could leave).
     let endpoint = free_endpoint();
-    let (up, _holder, watcher, poisoned) =
-        poisoned_restart(&endpoint, &keys::SNAPSHOT.key(ROBOT), |s: &mut Snapshot| {
-            s.header.tick += 1;
-            s.state.truncate(s.state.len() / 2);
-        });
-    up.wait_for("[footstep] degraded: not resuming from the cache", Duration::from_secs(30));
+    let r = poisoned_restart(&endpoint, &keys::SNAPSHOT.key(ROBOT), |s: &mut Snapshot| {
+        s.header.tick += 1;
+        s.state.truncate(s.state.len() / 2);
+    });
+    let up = &r.up;
+    up.wait_for("[footstep] degraded: not resuming from the cache", STARTUP);
     // The generator starts afresh, standing at its home pose, numbering its ticks after the
-    // cached ones; the IK, resumed mid-walk from its own cache, refuses a reference that
-    // jumps there and holds the joints.
-    let last = poisoned.header.tick - 1;
-    up.wait_for(
-        &format!("started afresh: the walk under way at tick {last}"),
-        Duration::from_secs(10),
-    );
-    up.wait_for(&format!("reference of tick {}", last + 1), Duration::from_secs(10));
-    up.wait_for("m/s): refused", Duration::from_secs(10));
-    let log = holds_without_joints(&up, &watcher);
+    // cached ones: after the last gait state the pipeline published before it was stopped
+    // (however many ticks it made between the snapshot taken above and the stop). The IK,
+    // resumed mid-walk from its own cache, refuses a reference that jumps there and holds the
+    // joints.
+    const AFRESH: &str = "started afresh: the walk under way at tick ";
+    let last = tick_after(&up.wait_for(AFRESH, Duration::from_secs(30)), AFRESH);
+    up.wait_for(&format!("reference of tick {}", last + 1), Duration::from_secs(30));
+    let refused = up.wait_for("m/s): refused", Duration::from_secs(30));
+    let since = Instant::now();
+    let log = holds_without_joints(up, &r.watcher);
+    let walking: Vec<u64> = (r.seen.lock().unwrap().gait.iter())
+        .filter(|(_, (_, state))| *state != WalkState::Idle)
+        .map(|(&tick, _)| tick)
+        .collect();
+    assert_eq!(walking.last(), Some(&last), "the walk the pipeline published before the stop");
     assert!(!log.contains("input tick 0:"), "the pipeline's ticks went back:\n{log}");
-    // The stalled chain's re-sends (every 200 ms) log a line a second, not one each.
+    // The stalled chain's re-sends (every 200 ms) log a line a second, not one each: over the
+    // seconds since the first refusal was seen, and a second or two it may have come before.
     let refusals = log.matches("m/s): refused").count();
-    assert!(refusals <= 6, "{refusals} refusals logged in about 4 s:\n{log}");
+    let most = since.elapsed().as_secs() + 3;
+    assert!(refusals as u64 <= most, "{refusals} refusals logged in about {most} s:\n{log}");
+    eprintln!("{refusals} refusals logged, the first: {refused}");
     // Both say so for as long as it lasts.
     let table = status_table(&endpoint);
     for (service, why) in [("footstep", "started afresh"), ("wbik", "refused")] {
