@@ -53,6 +53,8 @@ pub fn scratch(name: &str) -> PathBuf {
 pub struct Proc {
     pub child: Child,
     pub lines: Arc<Mutex<Vec<String>>>,
+    /// Its output streams not yet read to their end.
+    open: Arc<std::sync::atomic::AtomicUsize>,
 }
 
 impl Proc {
@@ -67,6 +69,7 @@ impl Proc {
             .spawn()
             .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
         let lines = Arc::new(Mutex::new(Vec::new()));
+        let open = Arc::new(std::sync::atomic::AtomicUsize::new(2));
         for stream in [
             child.stdout.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
             child.stderr.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
@@ -74,26 +77,35 @@ impl Proc {
         .into_iter()
         .flatten()
         {
-            let lines = lines.clone();
+            let (lines, open) = (lines.clone(), open.clone());
             std::thread::spawn(move || {
                 for line in BufReader::new(stream).lines().map_while(Result::ok) {
                     lines.lock().unwrap().push(line);
                 }
+                open.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
             });
         }
-        Proc { child, lines }
+        Proc { child, lines, open }
     }
 
-    /// Wait until a line contains `needle`; panics with the output after `timeout`.
+    /// Wait until a line contains `needle`; panics with the output after `timeout`, or as
+    /// soon as the process has exited and its output is read to the end without one.
     pub fn wait_for(&self, needle: &str, timeout: Duration) -> String {
         let deadline = Instant::now() + timeout;
         loop {
+            // Whether everything it will ever print is in: checked before the lines are.
+            let ended = self.open.load(std::sync::atomic::Ordering::SeqCst) == 0;
             if let Some(l) = self.lines.lock().unwrap().iter().find(|l| l.contains(needle)) {
                 return l.clone();
             }
             assert!(
-                Instant::now() < deadline,
-                "no line with {needle:?} within {timeout:?}:\n{}",
+                Instant::now() < deadline && !ended,
+                "no line with {needle:?} {}:\n{}",
+                if ended {
+                    "before its output ended".to_owned()
+                } else {
+                    format!("within {timeout:?}")
+                },
                 self.output()
             );
             std::thread::sleep(Duration::from_millis(20));
