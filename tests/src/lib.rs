@@ -38,6 +38,26 @@ pub fn free_endpoint() -> String {
     format!("tcp/127.0.0.1:{port}")
 }
 
+/// A session as `user` with the router at `endpoint` (with Zenoh id `id`, if given), once
+/// the launcher starting it has written the user's credentials (on a fresh machine, the
+/// test's `wpg up` does) and its router listens: tried every 100 ms for up to 90 s.
+pub fn session_when_up(endpoint: &str, user: &str, id: Option<&str>) -> zenoh::Session {
+    use zenoh::Wait;
+    let deadline = Instant::now() + Duration::from_secs(90);
+    loop {
+        if let Ok(mut config) = wpg_node::NodeArgs::client_of(endpoint).config(user) {
+            if let Some(id) = id {
+                config.insert_json5("id", &format!("\"{id}\"")).expect("a Zenoh id");
+            }
+            if let Ok(s) = zenoh::open(config).wait() {
+                return s;
+            }
+        }
+        assert!(Instant::now() < deadline, "no router at {endpoint} within 90 s");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
 /// A fresh scratch directory, `<target>/<profile>/e2e/<name>`: kept after a failure for a
 /// look, replaced by the next run of the same test (never accumulating in the system's temp).
 pub fn scratch(name: &str) -> PathBuf {

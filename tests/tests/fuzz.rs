@@ -17,8 +17,10 @@ use wpg_common::msgs::{
 };
 use wpg_common::rng::Rng;
 use wpg_common::wire::{self, Message};
-use wpg_node::{NodeArgs, auth};
-use wpg_tests::{free_endpoint, offline, root, same_files, scratch, walk_recorded};
+use wpg_node::auth;
+use wpg_tests::{
+    free_endpoint, offline, root, same_files, scratch, session_when_up, walk_recorded,
+};
 use zenoh::Wait;
 
 const ROBOT: &str = "humanoid28";
@@ -28,20 +30,9 @@ const AT_LEAST: u64 = 100_000;
 /// the fuzz lasts the whole walk rather than drowning its first ticks.
 const BURST: u64 = 20;
 
-/// A session as `user` with an id of its own (the services hold theirs), once the launcher
-/// has written the user's credentials (on a fresh machine, this test's `wpg up` does) and
-/// its router listens.
+/// A session as `user` with an id of its own (the services hold theirs).
 fn session(endpoint: &str, user: &str, id: u8) -> zenoh::Session {
-    for _ in 0..600 {
-        if let Ok(mut config) = NodeArgs::client_of(endpoint).config(user) {
-            config.insert_json5("id", &format!("\"f022{id:028x}\"")).unwrap();
-            if let Ok(s) = zenoh::open(config).wait() {
-                return s;
-            }
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    panic!("no router at {endpoint}");
+    session_when_up(endpoint, user, Some(&format!("f022{id:028x}")))
 }
 
 /// Put mutations of `golden` that do not decode as `M` on `topic`, blocking on congestion

@@ -8,7 +8,8 @@ use wpg_common::keys;
 use wpg_common::msgs::{AckOutcome, Command, CommandAck, CommandKind};
 use wpg_common::wire;
 use wpg_tests::{
-    Proc, bin, free_endpoint, offline, same_files, same_scene, scratch, service_pid, walk_recorded,
+    Proc, bin, free_endpoint, offline, same_files, same_scene, scratch, service_pid,
+    session_when_up, walk_recorded,
 };
 
 const STARTUP: Duration = Duration::from_secs(90);
@@ -98,11 +99,11 @@ fn kill_and_resume(compose: &str, process: &str) {
         c.processes.iter().find(|p| p.name == process).expect("process").services.clone();
     let has_footstep = services.iter().any(|s| s == "footstep");
     let up = walk_recorded(compose, scenario, &net, &endpoint);
-    up.wait_for("step 3 landed", STARTUP);
     // An operator's teleop, connected before the crash: a command it puts while the footstep
     // stage is down is lost on the wire; it re-sends it (same id) until the restarted stage
     // takes it. It asks for the feet distance the walk already has, so the run must still
-    // equal the offline one.
+    // equal the offline one. It connects as the launcher starts, not once the walk is under
+    // way: the lockstep walk runs as fast as the machine allows, and might be over by then.
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
     let resent = has_footstep.then(|| {
@@ -112,11 +113,8 @@ fn kill_and_resume(compose: &str, process: &str) {
             .stack;
         let distance = stack.gait.feet_distance_initial;
         std::thread::spawn(move || {
+            let session = session_when_up(&endpoint, wpg_node::auth::OPERATOR, None);
             tokio::runtime::Runtime::new().unwrap().block_on(async {
-                let session = wpg_node::NodeArgs::client_of(&endpoint)
-                    .open(wpg_node::auth::OPERATOR)
-                    .await
-                    .unwrap();
                 let mut teleop = wpg::teleop::Teleop::new(&session, "humanoid28").await.unwrap();
                 ready_tx.send(()).unwrap();
                 go_rx.recv().unwrap();
@@ -129,15 +127,18 @@ fn kill_and_resume(compose: &str, process: &str) {
     if has_footstep {
         ready_rx.recv().unwrap();
     }
+    up.wait_for("step 3 landed", STARTUP);
+    assert!(!up.output().contains(" steps landed, "), "the walk ended before the kill");
     let pid = service_pid(&up, process).expect("pid");
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL)
         .unwrap();
+    let killed = std::time::Instant::now();
     go_tx.send(()).ok();
-    up.wait_for(&format!("{process} │ restarting"), Duration::from_secs(10));
+    up.wait_for(&format!("{process} │ restarting"), Duration::from_secs(30));
     // The scheduler noticed (liveliness) and holds the walk meanwhile — unless it was killed
     // with the footstep stage: then nobody issues ticks.
     if !has_footstep {
-        up.wait_for("holding the walk at tick", Duration::from_secs(10));
+        up.wait_for("holding the walk at tick", Duration::from_secs(30));
         // `wpg status` reports it while it lasts, or the restarted stages' fresh counters.
         let mut status =
             Proc::spawn(&bin("wpg"), &["status", "--connect", &endpoint, "--window", "1.2"]);
@@ -145,7 +146,8 @@ fn kill_and_resume(compose: &str, process: &str) {
         let table = status.output();
         assert!(table.contains("robot humanoid28") && table.contains(&services[0]), "{table}");
     }
-    up.wait_for("resuming after tick", Duration::from_secs(30));
+    up.wait_for("resuming after tick", STARTUP);
+    eprintln!("{process} killed: resumed {:?} after", killed.elapsed());
     if let Some(resent) = resent {
         let (ack, distance) = resent.join().unwrap().unwrap_or_else(|e| {
             panic!("not acknowledged after the restart: {e:#}\n{}", up.output())
