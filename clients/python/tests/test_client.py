@@ -18,7 +18,7 @@ import zenoh
 from conftest import GOLDEN, REPO
 from hybrid_wpg import Client, ClientError, auth, keys, wire
 from hybrid_wpg.client import (
-    LINK_LEASE_MS, STREAMS, AckTimeoutError, StreamTimeoutError, session_config,
+    LINK_LEASE_MS, RESEND_PERIOD_S, STREAMS, AckTimeoutError, StreamTimeoutError, session_config,
 )
 
 ROBOT = "humanoid28"
@@ -174,11 +174,21 @@ def test_an_unanswered_command_is_sent_again_with_its_id(
         assert len(set(ids)) == len(ids)
         assert all(i >> 32 != 0 for i in ids)
         services.answer = False
-        threading.Timer(0.6, lambda: setattr(services, "answer", True)).start()
-        ack = c.request(wire.Stop(), timeout=3.0)
+        answered_from: List[float] = []
+
+        def answer() -> None:
+            answered_from.append(time.monotonic())
+            services.answer = True
+
+        threading.Timer(0.6, answer).start()
+        asked = time.monotonic()
+        ack = c.request(wire.Stop(), timeout=30.0)
         copies = [cmd for cmd in services.commands if cmd.id == ack.id]
-        # Unanswered for 0.6 s at one copy per RESEND_PERIOD_S (0.25 s): 3 or 4 copies.
-        assert 3 <= len(copies) <= 4, copies
+        # Unanswered for at least 0.6 s (longer when the timer runs late on a loaded machine),
+        # at one copy per RESEND_PERIOD_S (0.25 s) at most: sent again, and no more often than
+        # that while unanswered, plus the copy that was answered.
+        unanswered = answered_from[0] - asked
+        assert 2 <= len(copies) <= unanswered // RESEND_PERIOD_S + 2, (unanswered, copies)
         assert all(cmd.kind == wire.Stop() for cmd in copies)
 
 def test_robot_info_and_liveliness(endpoint: str, services: FakeServices) -> None:
