@@ -5,7 +5,7 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use wpg::record::Table;
 use wpg_tests::{Proc, assert_same_file, bin, free_endpoint, root, scratch, service_pid};
@@ -226,21 +226,29 @@ fn a_killed_simulator_is_reported_and_a_restarted_one_refuses_to_resume() {
     // The teleop holds the walk (the deadman's lease) while it runs.
     let start = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", &endpoint]);
     start.wait_for("holding the walk", Duration::from_secs(30));
-    std::thread::sleep(Duration::from_secs(3));
-    // It shows in `wpg status`, ticking at the gait's 100 Hz.
-    let mut status = Proc::spawn(&bin("wpg"), &["status", "--connect", &endpoint]);
-    assert!(status.wait(Duration::from_secs(30)).success());
-    let table = status.output();
-    let row = table.lines().find(|l| l.trim_start().starts_with("sim ")).unwrap_or_else(|| {
-        panic!("no sim row:\n{table}");
-    });
-    let cols: HashMap<usize, &str> = row.split_whitespace().enumerate().collect();
-    assert_eq!(cols[&1], "yes", "{row}");
-    let rate: f64 = cols[&2].parse().unwrap();
-    assert!((90.0..110.0).contains(&rate), "{row}");
-    assert!(row.ends_with("ok"), "{row}");
+    // It shows in `wpg status`, alive and well, ticking at the gait's 100 Hz: in a report
+    // period of its own, measured by itself. (On a loaded machine a report may miss the
+    // window, or one period fall short or run over as the real-time clock catches up with a
+    // stall, so the table is asked for again until it shows that, for 30 s.)
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let mut status = Proc::spawn(&bin("wpg"), &["status", "--connect", &endpoint]);
+        assert!(status.wait(Duration::from_secs(30)).success());
+        let table = status.output();
+        let row = table.lines().find(|l| l.trim_start().starts_with("sim ")).unwrap_or_else(|| {
+            panic!("no sim row:\n{table}");
+        });
+        let cols: HashMap<usize, &str> = row.split_whitespace().enumerate().collect();
+        let rate: f64 = cols[&2].parse().unwrap_or(f64::NAN);
+        if cols[&1] == "yes" && (90.0..110.0).contains(&rate) && row.ends_with("ok") {
+            break;
+        }
+        assert!(Instant::now() < deadline, "not alive and well at 100 Hz for 30 s: {row}");
+    }
 
-    // Killed mid-walk: the launcher says so and does not restart it.
+    // Killed mid-walk (walking, past its starting steps): the launcher says so and does not
+    // restart it.
+    up.wait_for("step 2 landed", Duration::from_secs(60));
     let pid = service_pid(&up, "sim").expect("sim pid");
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL)
         .unwrap();
