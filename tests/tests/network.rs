@@ -304,31 +304,37 @@ fn teleop_status_echo_and_bad_commands() {
         let session =
             wpg_node::NodeArgs::client_of(&endpoint).open(wpg_node::auth::OPERATOR).await.unwrap();
         let acks = session.declare_subscriber(keys::ACK.key("humanoid28")).await.unwrap();
-        tokio::time::sleep(Duration::from_millis(300)).await;
         let key = keys::COMMAND.key("humanoid28");
-        session.put(&key, vec![1u8, 0, 2, 0, 9, 9]).await.unwrap();
         let nan = Command {
             robot: "humanoid28".into(),
             id: 4242,
             kind: CommandKind::Steer { phi: f64::NAN },
         };
-        session.put(&key, wire::encode(&nan)).await.unwrap();
+        // Both put again every 250 ms until both are answered: a put before the new
+        // session's routes are known is lost (the footstep service answers a copy of the
+        // command with its first answer).
         let mut seen = (false, false);
-        let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
         while seen != (true, true) {
-            let sample =
-                tokio::time::timeout_at(deadline, acks.recv_async()).await.expect("acks").unwrap();
-            let ack: CommandAck = wire::decode(&sample.payload().to_bytes()).unwrap();
-            match (&ack.requested, &ack.outcome) {
-                (None, AckOutcome::Refused { reason }) if reason.contains("malformed command") => {
-                    seen.0 = true
+            assert!(tokio::time::Instant::now() < deadline, "answers seen: {seen:?}");
+            session.put(&key, vec![1u8, 0, 2, 0, 9, 9]).await.unwrap();
+            session.put(&key, wire::encode(&nan)).await.unwrap();
+            let resend = tokio::time::Instant::now() + Duration::from_millis(250);
+            while let Ok(sample) = tokio::time::timeout_at(resend, acks.recv_async()).await {
+                let ack: CommandAck = wire::decode(&sample.unwrap().payload().to_bytes()).unwrap();
+                match (&ack.requested, &ack.outcome) {
+                    (None, AckOutcome::Refused { reason })
+                        if reason.contains("malformed command") =>
+                    {
+                        seen.0 = true
+                    }
+                    (Some(CommandKind::Steer { .. }), AckOutcome::Refused { reason })
+                        if ack.id == 4242 && reason.contains("not finite") =>
+                    {
+                        seen.1 = true
+                    }
+                    _ => {}
                 }
-                (Some(CommandKind::Steer { .. }), AckOutcome::Refused { reason })
-                    if ack.id == 4242 && reason.contains("not finite") =>
-                {
-                    seen.1 = true
-                }
-                _ => {}
             }
         }
         session.close().await.unwrap();
