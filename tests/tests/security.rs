@@ -121,18 +121,41 @@ impl Seen {
         issued.map(|(&tick, _)| tick).expect("gait states issued before the signal")
     }
 
-    /// The newest joints seen: (tick, origin stamp \[ns\]).
-    fn newest_joints(&self) -> (u64, u64) {
-        self.joints.iter().next_back().map(|(&t, &o)| (t, o)).expect("joints seen")
+    /// The newest tick of the joints seen.
+    fn newest_joints(&self) -> u64 {
+        *self.joints.keys().next_back().expect("joints seen")
     }
 }
 
-/// The rate \[Hz\] the clock issued the ticks at from `from` to `to`, (tick, origin stamp
-/// \[ns\]) of one key: by the stamps the clock gave them, not by when they arrived here (a
-/// loaded machine delays and bunches deliveries, not the stamps).
-fn clock_rate(from: (u64, u64), to: (u64, u64)) -> f64 {
-    assert!(to.0 > from.0, "no tick issued after tick {}", from.0);
-    (to.0 - from.0) as f64 / ((to.1 - from.1) as f64 * 1e-9)
+/// The first `n` joints after tick `after` (tick, origin stamp \[ns\]), once they have come
+/// (30 s at most: a frozen clock never gets there).
+fn joints_after(seen: &Mutex<Seen>, after: u64, n: usize) -> Vec<(u64, u64)> {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let joints: Vec<(u64, u64)> =
+            seen.lock().unwrap().joints.range(after + 1..).map(|(&t, &o)| (t, o)).take(n).collect();
+        if joints.len() == n {
+            return joints;
+        }
+        assert!(Instant::now() < deadline, "{} joints after tick {after} in 30 s", joints.len());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// The rates \[Hz\] the clock issued `ticks` (tick, origin stamp \[ns\]) at, by the stamps it
+/// gave them, not by when they arrived here: on average, and typically (the median period),
+/// which a stall of a loaded machine leaves alone (a tick issued late restarts the schedule
+/// from it, the ticks missed are not caught up with) while a clock frozen or slowed by the
+/// walk's inputs moves it. A burst of catching up moves both.
+fn clock_rates(ticks: &[(u64, u64)]) -> (f64, f64) {
+    let ((t0, o0), (t1, o1)) = (ticks[0], ticks[ticks.len() - 1]);
+    let average = (t1 - t0) as f64 / ((o1 - o0) as f64 * 1e-9);
+    let mut periods: Vec<f64> = ticks
+        .windows(2)
+        .map(|w| (w[1].1 - w[0].1) as f64 * 1e-9 / (w[1].0 - w[0].0) as f64)
+        .collect();
+    periods.sort_by(f64::total_cmp);
+    (average, 1.0 / periods[periods.len() / 2])
 }
 
 /// Every tick seen on `wpg/**` by a watching session (for the forged ones), and the gait
@@ -250,9 +273,12 @@ fn only_authenticated_users_connect_and_each_puts_only_its_own_keys() {
     }
     let state: GaitState = newest(&watcher, &keys::GAIT_STATE.key(ROBOT));
     assert_eq!(state.sagittal.state, WalkState::Idle);
-    std::thread::sleep(Duration::from_secs(1));
-    let rate = clock_rate(before, seen.lock().unwrap().newest_joints());
-    assert!((80.0..=120.0).contains(&rate), "the clock ran at {rate:.1} Hz after the forgeries");
+    let (average, typical) = clock_rates(&joints_after(&seen, before, 100));
+    eprintln!("after the forgeries: {typical:.1} Hz, {average:.1} Hz on average");
+    assert!(
+        average <= 120.0 && (80.0..=120.0).contains(&typical),
+        "the clock ran at {typical:.1} Hz ({average:.1} Hz on average) after the forgeries"
+    );
 
     // The operator's command is taken; without a lease on the walk (the deadman), its
     // start is refused with the reason.
@@ -352,12 +378,15 @@ fn a_tick_far_ahead_from_an_authorised_peer_is_refused_and_the_walk_goes_on() {
         std::thread::sleep(Duration::from_millis(250));
     }
     let before = seen.lock().unwrap().newest_joints();
-    std::thread::sleep(Duration::from_secs(1));
+    let (average, typical) = clock_rates(&joints_after(&seen, before, 100));
+    eprintln!("after the forged tick: {typical:.1} Hz, {average:.1} Hz on average");
     assert!(seen.lock().unwrap().ticks.iter().all(|&t| t < FORGED_TICK), "a stage took it");
-    let rate = clock_rate(before, seen.lock().unwrap().newest_joints());
-    assert!((80.0..=120.0).contains(&rate), "the joints came at {rate:.1} Hz after the forgery");
+    assert!(
+        average <= 120.0 && (80.0..=120.0).contains(&typical),
+        "the joints came at {typical:.1} Hz ({average:.1} Hz on average) after the forgery"
+    );
     let joints: JointState = newest(&watcher, &keys::JOINTS.key(ROBOT));
-    assert!(joints.header.tick < FORGED_TICK && joints.header.tick > before.0);
+    assert!(joints.header.tick < FORGED_TICK && joints.header.tick > before);
     forger.close().wait().unwrap();
     watcher.close().wait().unwrap();
     assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
@@ -599,14 +628,20 @@ fn an_observer_that_stops_reading_does_not_slow_the_walk() {
     let seen = arrivals.lock().unwrap().clone();
     let gaps: Vec<Duration> = seen.windows(2).map(|w| w[1].0 - w[0].0).collect();
     let longest = gaps.iter().max().copied().unwrap_or_default();
-    let span = seen.last().unwrap().1 - seen.first().unwrap().1;
+    let ((t0, k0), (t1, k1)) = (seen[0], seen[seen.len() - 1]);
+    let (span, elapsed) = (k1 - k0, t1 - t0);
     eprintln!(
-        "stuck observer: {} gait states in {window:?} (ticks {span}), longest gap {longest:?}",
+        "stuck observer: {} gait states in {elapsed:?} (ticks {span}), longest gap {longest:?}",
         seen.len()
     );
-    // 100 Hz throughout: the ticks of the whole window, none held back for long.
-    assert!(span as f64 >= 0.9 * 100.0 * window.as_secs_f64(), "ticks {span} in {window:?}");
-    assert!(longest < Duration::from_millis(300), "a {longest:?} gap in the walk");
+    // 100 Hz throughout, none held back for long. A router blocking toward the stuck session
+    // would hold the walk for its wait_before_close, 5 s (`wpg::acl::congestion`), again and
+    // again; a loaded machine holds it for a few hundred milliseconds at times (two tests
+    // running side by side have both seen the same 0.35 s stall), the ticks missed meanwhile
+    // not caught up with.
+    let rate = span as f64 / elapsed.as_secs_f64();
+    assert!(rate >= 75.0, "ticks {span} in {elapsed:?}: {rate:.1} Hz");
+    assert!(longest < Duration::from_secs(1), "a {longest:?} gap in the walk");
     let log = up.output();
     assert!(!log.contains("degraded"), "{log}");
     assert!(!holder.output().contains("ended"), "{}", holder.output());
