@@ -542,7 +542,9 @@ fn a_stopped_pipeline_is_reported_stalled_and_recovers_without_a_burst() {
 fn a_command_flood_is_bounded_and_the_walk_still_starts_and_stops() {
     let endpoint = free_endpoint();
     let up = up(&endpoint);
-    let status = || status_table(&endpoint);
+    let watcher = session(&endpoint, auth::OBSERVER);
+    let (_watch, seen) = watch_ticks(&watcher);
+    let before = joints_after(&seen, 0, 1)[0].0;
     // Valid commands as fast as an operator's session puts them: 10 000, and on until more
     // than the queue's 256 have come within one tick (the pace of the puts and of the ticks
     // is the machine's): the excess is dropped, and said so.
@@ -560,19 +562,23 @@ fn a_command_flood_is_bounded_and_the_walk_still_starts_and_stops() {
         sent += 1000;
     }
     let flood = started.elapsed();
-    // The clock keeps its rate through and after it: no freeze, no catch-up burst.
-    let table = status();
-    let footstep = table.lines().find(|l| l.trim_start().starts_with("footstep")).expect(&table);
-    let rate: f64 = footstep.split_whitespace().nth(2).unwrap().parse().unwrap();
-    assert!((80.0..=120.0).contains(&rate), "after a flood of {flood:?}:\n{table}");
+    // The clock keeps its rate through it and for a second after: no freeze, no catch-up
+    // burst.
+    let through = (seen.lock().unwrap().newest_joints() - before) as usize;
+    let (average, typical) = clock_rates(&joints_after(&seen, before, through + 100));
+    assert!(
+        average <= 120.0 && (80.0..=120.0).contains(&typical),
+        "{typical:.1} Hz ({average:.1} Hz on average) through a flood of {flood:?}"
+    );
     flooder.close().wait().unwrap();
+    watcher.close().wait().unwrap();
     // Whatever the queue dropped (reported), an operator still starts and stops the walk.
     let holder = hold_walk(&endpoint);
     let mut stop = Proc::spawn(&bin("wpg"), &["teleop", "--stop", "--connect", &endpoint]);
     assert!(stop.wait(Duration::from_secs(30)).success(), "{}", stop.output());
     assert!(stop.output().contains("stop accepted"), "{}", stop.output());
     holder.wait_for("the walk ended at tick", Duration::from_secs(20));
-    eprintln!("{sent} commands put in {flood:?}; footstep at {rate} Hz after");
+    eprintln!("{sent} commands put in {flood:?}; {typical:.1} Hz, {average:.1} Hz on average");
     eprintln!("{}", up.wait_for(DROPPED, Duration::ZERO));
 }
 
