@@ -13,12 +13,12 @@ import struct
 import subprocess
 import time
 from pathlib import Path
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import pytest
 
 from conftest import BIN_DIR, REPO, client_when_up, free_port, require_binaries
-from hybrid_wpg import keys
+from hybrid_wpg import Client, keys
 from recordings import (
     LINKS,
     LOG_TIME_BASE_NS,
@@ -36,6 +36,10 @@ ROBOT = "humanoid28"
 #: The pipeline's tick rate [Hz] (config/gait.toml) and the tolerance on the measured one.
 TICK_RATE_HZ = 100.0
 RATE_TOLERANCE = 0.15
+#: The longest a tick typically takes from its clock through the viewer to its client [s]:
+#: live, not queued behind the ticks before it (a viewer that cannot keep up falls behind by
+#: a second every two seconds of a walk at half its rate).
+LIVE_LAG_S = 0.25
 #: How long the WebSocket client measures [s].
 MEASURE_S = 2.0
 #: The longest a viewer subscribing mid-walk waits for the robot's geometry: the next tick
@@ -64,7 +68,7 @@ stop = true
 
 
 def link_transforms(url: str, deadline: float) -> Tuple[List[Tuple[float, int]], float]:
-    """(receipt wall time [s], tick) of every link transform message on /tf for MEASURE_S,
+    """(receipt wall-clock time [s], tick) of every link transform message on /tf for MEASURE_S,
     through the Foxglove WebSocket protocol; then, subscribing to the robot's geometry only
     now (mid-walk, long after it was first logged), how long it took to arrive [s]."""
     while True:
@@ -99,7 +103,7 @@ def link_transforms(url: str, deadline: float) -> Tuple[List[Tuple[float, int]],
             if len(msg.transforms) != LINKS:
                 continue  # the reference frames, on the same channel
             assert msg.transforms[0].timestamp.ToNanoseconds() == log_time
-            received.append((time.monotonic(), round((log_time - LOG_TIME_BASE_NS) / 1e7)))
+            received.append((time.time(), round((log_time - LOG_TIME_BASE_NS) / 1e7)))
             end = end or time.monotonic() + MEASURE_S
         asked = time.monotonic()
         ws.send(json.dumps({"op": "subscribe",
@@ -140,9 +144,13 @@ def test_live_view_and_recordings_of_one_walk(tmp_path: Path) -> None:
                            endpoint, "--record", str(tmp_path / "up")],
                           cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
     viewers: List[subprocess.Popen] = []
+    #: The clock's stamp of each tick [ns since the epoch], from the joints that close it.
+    issued: Dict[int, int] = {}
+    c: Optional[Client] = None
     try:
-        with client_when_up(up, robot=ROBOT, connect=[endpoint]) as c:
-            c.wait_alive(keys.PIPELINE, timeout=120.0)
+        c = client_when_up(up, robot=ROBOT, connect=[endpoint])
+        c.wait_alive(keys.PIPELINE, timeout=120.0)
+        clock = c.on_joints(lambda j: issued.__setitem__(j.header.tick, j.header.origin_ns))
         node = ["--connect", endpoint, "--robot", ROBOT]
         view = subprocess.Popen([str(BIN_DIR / "wpg"), "view", "--bind", f"127.0.0.1:{ws_port}",
                                  *node], cwd=REPO, stdout=subprocess.PIPE,
@@ -153,18 +161,31 @@ def test_live_view_and_recordings_of_one_walk(tmp_path: Path) -> None:
         viewers = [view, record]
         received, geometry_wait = link_transforms(f"ws://127.0.0.1:{ws_port}",
                                                   time.monotonic() + 30)
+        clock.close()
+        c.close()
+        c = None
         print(f"the robot's geometry reached a late subscriber after {geometry_wait:.3f} s")
         assert geometry_wait < LATE_GEOMETRY_S
 
-        # Decodable transforms at the tick rate, their ticks advancing.
+        # Decodable transforms of every tick, advancing, at the tick rate and live. The rate is
+        # the clock's, by its stamps of the ticks received: typically a period apart (a stall
+        # of a loaded machine delays one tick and the schedule restarts from it, the ticks
+        # missed are not caught up with: the count over the window falls, not the period).
         (t0, k0), (t1, k1) = received[0], received[-1]
-        rate = (len(received) - 1) / (t1 - t0)
-        print(f"{len(received)} link transform messages over {t1 - t0:.2f} s: {rate:.1f} Hz, "
-              f"ticks {k0}..{k1}")
-        assert abs(rate - TICK_RATE_HZ) < RATE_TOLERANCE * TICK_RATE_HZ, (rate, len(received))
         ticks = [k for _, k in received]
         assert all(b > a for a, b in zip(ticks, ticks[1:])), ticks
         assert k1 - k0 <= 1.1 * (len(received) - 1), "ticks missing in the stream"
+        stamped = [k for k in ticks if k in issued]
+        assert len(stamped) >= 0.9 * len(ticks), (len(stamped), len(ticks))
+        periods = sorted((issued[b] - issued[a]) / 1e9 / (b - a)
+                         for a, b in zip(stamped, stamped[1:]))
+        rate = 1.0 / periods[len(periods) // 2]
+        lags = sorted(t - issued[k] / 1e9 for t, k in received if k in issued)
+        lag = lags[len(lags) // 2]
+        print(f"{len(received)} link transform messages over {t1 - t0:.2f} s, ticks {k0}..{k1}: "
+              f"{rate:.1f} Hz by the clock's stamps, {lag * 1e3:.1f} ms from the clock typically")
+        assert abs(rate - TICK_RATE_HZ) < RATE_TOLERANCE * TICK_RATE_HZ, (rate, len(received))
+        assert lag < LIVE_LAG_S, lags
 
         view.send_signal(signal.SIGINT)
         out, _ = view.communicate(timeout=30)
@@ -174,6 +195,8 @@ def test_live_view_and_recordings_of_one_walk(tmp_path: Path) -> None:
         assert record.returncode == 0, out
         assert up.wait(timeout=120) == 0, (tmp_path / "wpg-up.log").read_text()
     finally:
+        if c is not None:
+            c.close()
         for p in [*viewers, up]:
             if p.poll() is None:
                 p.kill()
@@ -187,5 +210,6 @@ def test_live_view_and_recordings_of_one_walk(tmp_path: Path) -> None:
     assert set(csv_ticks) <= set(up_ticks), sorted(set(csv_ticks) - set(up_ticks))[:10]
     # wpg record's file: consecutive ticks through the whole walk (it joined while standing).
     rec_ticks = mcap_link_ticks(tmp_path / "record.mcap")
+    print(f"wpg record: ticks {rec_ticks[0]}..{rec_ticks[-1]}, the walk {csv_ticks[0]}..{csv_ticks[-1]}")
     assert rec_ticks == list(range(rec_ticks[0], rec_ticks[0] + len(rec_ticks)))
     assert rec_ticks[0] < csv_ticks[0] + 300 and rec_ticks[-1] >= csv_ticks[-1] - 100
