@@ -38,6 +38,26 @@ pub fn free_endpoint() -> String {
     format!("tcp/127.0.0.1:{port}")
 }
 
+/// A session as `user` with the router at `endpoint` (with Zenoh id `id`, if given), once
+/// the launcher starting it has written the user's credentials (on a fresh machine, the
+/// test's `wpg up` does) and its router listens: tried every 100 ms for up to 90 s.
+pub fn session_when_up(endpoint: &str, user: &str, id: Option<&str>) -> zenoh::Session {
+    use zenoh::Wait;
+    let deadline = Instant::now() + Duration::from_secs(90);
+    loop {
+        if let Ok(mut config) = wpg_node::NodeArgs::client_of(endpoint).config(user) {
+            if let Some(id) = id {
+                config.insert_json5("id", &format!("\"{id}\"")).expect("a Zenoh id");
+            }
+            if let Ok(s) = zenoh::open(config).wait() {
+                return s;
+            }
+        }
+        assert!(Instant::now() < deadline, "no router at {endpoint} within 90 s");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
 /// A fresh scratch directory, `<target>/<profile>/e2e/<name>`: kept after a failure for a
 /// look, replaced by the next run of the same test (never accumulating in the system's temp).
 pub fn scratch(name: &str) -> PathBuf {
@@ -53,6 +73,8 @@ pub fn scratch(name: &str) -> PathBuf {
 pub struct Proc {
     pub child: Child,
     pub lines: Arc<Mutex<Vec<String>>>,
+    /// Its output streams not yet read to their end.
+    open: Arc<std::sync::atomic::AtomicUsize>,
 }
 
 impl Proc {
@@ -79,6 +101,7 @@ impl Proc {
             .spawn()
             .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
         let lines = Arc::new(Mutex::new(Vec::new()));
+        let open = Arc::new(std::sync::atomic::AtomicUsize::new(2));
         for stream in [
             child.stdout.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
             child.stderr.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
@@ -86,26 +109,35 @@ impl Proc {
         .into_iter()
         .flatten()
         {
-            let lines = lines.clone();
+            let (lines, open) = (lines.clone(), open.clone());
             std::thread::spawn(move || {
                 for line in BufReader::new(stream).lines().map_while(Result::ok) {
                     lines.lock().unwrap().push(line);
                 }
+                open.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
             });
         }
-        Proc { child, lines }
+        Proc { child, lines, open }
     }
 
-    /// Wait until a line contains `needle`; panics with the output after `timeout`.
+    /// Wait until a line contains `needle`; panics with the output after `timeout`, or as
+    /// soon as the process has exited and its output is read to the end without one.
     pub fn wait_for(&self, needle: &str, timeout: Duration) -> String {
         let deadline = Instant::now() + timeout;
         loop {
+            // Whether everything it will ever print is in: checked before the lines are.
+            let ended = self.open.load(std::sync::atomic::Ordering::SeqCst) == 0;
             if let Some(l) = self.lines.lock().unwrap().iter().find(|l| l.contains(needle)) {
                 return l.clone();
             }
             assert!(
-                Instant::now() < deadline,
-                "no line with {needle:?} within {timeout:?}:\n{}",
+                Instant::now() < deadline && !ended,
+                "no line with {needle:?} {}:\n{}",
+                if ended {
+                    "before its output ended".to_owned()
+                } else {
+                    format!("within {timeout:?}")
+                },
                 self.output()
             );
             std::thread::sleep(Duration::from_millis(20));
