@@ -282,24 +282,45 @@ pub fn scene_messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
     scene
 }
 
-/// Recordings `a` and `b` show the same scene, message for message. With `resumed_once`, `b`
-/// is of a walk that resumed after a crash: it may also hold again, byte for byte, the messages
-/// of the one tick that was published both before the crash and at the resume, and nothing
-/// else.
-pub fn same_scene(a: &Path, b: &Path, resumed_once: bool) {
-    let (sa, mut sb) = (scene_messages(a), scene_messages(b));
-    if resumed_once {
-        let before = sb.clone();
-        sb.dedup();
-        let mut repeated: Vec<u64> =
-            before.windows(2).filter(|w| w[0] == w[1]).map(|w| w[0].1).collect();
-        repeated.dedup();
-        assert!(
-            repeated.len() <= 1,
-            "{}: messages repeated at log times {repeated:?}",
-            b.display()
-        );
+/// The ticks recording `path` holds the pipeline head's output of more than once (the gait
+/// state, on its JSON channel), as log times: the ticks the scheduler sent again (an answer
+/// over 200 ms late, which a loaded machine makes; the unanswered tick at a resume), whose
+/// outputs every stage publishes again, the same bytes.
+pub fn resent_ticks(path: &Path) -> std::collections::BTreeSet<u64> {
+    use wpg_common::keys::GAIT_STATE;
+    let head = format!("/{}/{}", GAIT_STATE.service, GAIT_STATE.name);
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut seen = std::collections::BTreeSet::new();
+    let mut again = std::collections::BTreeSet::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+    {
+        let m = m.unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        if m.channel.topic.ends_with(&head) && !seen.insert(m.log_time) {
+            again.insert(m.log_time);
+        }
     }
+    again
+}
+
+/// Recordings `a` (of the offline run) and `b` (of a networked one) show the same scene,
+/// message for message: the same messages, and in `b` besides only copies, byte for byte, of
+/// the messages of ticks the scheduler sent again ([`resent_ticks`]): how often that happens
+/// is the machine's, not the pipeline's.
+pub fn same_scene(a: &Path, b: &Path) {
+    let (sa, mut sb) = (scene_messages(a), scene_messages(b));
+    assert!(sa.windows(2).all(|w| w[0] != w[1]), "{}: a message repeated offline", a.display());
+    let resent = resent_ticks(b);
+    // Messages of `b` that repeat the one before, at a tick not sent again.
+    let stray: Vec<u64> = (sb.windows(2).filter(|w| w[0] == w[1]).map(|w| w[0].1))
+        .filter(|ns| !resent.contains(ns))
+        .collect();
+    assert!(
+        stray.is_empty(),
+        "{}: messages repeated at log times {stray:?}, where no tick was sent again \
+         (sent again: {resent:?})",
+        b.display()
+    );
+    sb.dedup();
     if let Some(i) = (0..sa.len().max(sb.len())).find(|&i| sa.get(i) != sb.get(i)) {
         let show = |m: Option<&(String, u64, Vec<u8>)>| {
             m.map_or("<end>".into(), |(t, ns, d)| format!("{t} at {ns} ns, {} bytes", d.len()))

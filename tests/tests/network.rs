@@ -37,7 +37,7 @@ fn network_equals_offline(compose: &str) {
     let off = dir.join("off");
     offline(scenario, &off);
     same_files(&off, &net);
-    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"), false);
+    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"));
     // Every process stopped cleanly.
     let c = wpg::compose::Compose::load(&wpg_tests::root().join(compose)).unwrap();
     for p in c.processes.iter().filter(|p| p.enabled(&[])) {
@@ -81,7 +81,7 @@ fn networked_run_at_1khz_equals_the_offline_run() {
     let off = dir.join("off");
     offline(scenario, &off);
     same_files(&off, &net);
-    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"), false);
+    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"));
 }
 
 /// Kill process `process` of deployment `compose` with SIGKILL once the walk is under way,
@@ -165,7 +165,7 @@ fn kill_and_resume(compose: &str, process: &str) {
     let off = dir.join("off");
     offline(scenario, &off);
     same_files(&off, &net);
-    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"), true);
+    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"));
 }
 
 #[test]
@@ -253,10 +253,12 @@ fn two_hosts_joined_through_the_router() {
     assert!(body.output().contains("body │ started"), "{}", body.output());
     assert!(!body.output().contains("gait │ started"), "{}", body.output());
     assert!(body.terminate(Duration::from_secs(20)).success(), "{}", body.output());
+    // (Shown if a comparison below fails.)
+    eprintln!("gait:\n{}\nbody:\n{}", gait.output(), body.output());
     let off = dir.join("off");
     offline(scenario, &off);
     same_files(&off, &net);
-    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"), false);
+    same_scene(&off.join("walk.mcap"), &net.join("walk.mcap"));
 }
 
 #[test]
