@@ -471,7 +471,8 @@ fn a_frozen_operator_loses_the_walk_within_the_link_lease() {
     // In the ticks the clock issued from the freeze to the deadman's: the time the walk went
     // on, whatever the delays of the log and of this test's threads.
     let frozen = seen.lock().unwrap().tick_at(frozen_ns);
-    let after = TICK * (tick_after(&released, "] tick ") - frozen) as u32;
+    let ticks = tick_after(&released, "] tick ").checked_sub(frozen).expect("after the freeze");
+    let after = TICK * ticks as u32;
     eprintln!("frozen operator: the deadman stopped the walk {after:?} after the freeze");
     let lease = Duration::from_millis(wpg_node::LINK_LEASE_MS);
     assert!(
