@@ -159,6 +159,10 @@ async fn record(out: PathBuf, scene: SceneArgs, keep: bool, node: NodeArgs) -> R
     eprintln!("recording wpg/{robot}/** to {} (Ctrl-C stops)", out.display());
     let until = if keep { wpg::viz::Until::Stopped } else { wpg::viz::Until::WalkEnd };
     let summary = bridge.run(&mut rec.scene, until, std::future::pending()).await?;
+    // Unsubscribed before the session closes: with the walk still publishing, the bridge's
+    // channel, no longer read, fills and holds up the session's receiving, and its close
+    // with it (timed out after 10 s, an error exit for a recording written whole).
+    drop(bridge);
     let (path, size) = rec.close()?;
     report_bridge(&summary);
     eprintln!("wrote {} ({size} bytes)", path.display());
@@ -179,6 +183,8 @@ async fn view(bind: std::net::SocketAddr, scene: SceneArgs, node: NodeArgs) -> R
     );
     let until = wpg::viz::Until::Stopped;
     let summary = bridge.run(&mut live.scene, until, std::future::pending()).await?;
+    // Unsubscribed before the session closes (see `record`).
+    drop(bridge);
     live.stop().await;
     report_bridge(&summary);
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
