@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import signal
 import struct
 import subprocess
@@ -191,8 +192,8 @@ def test_live_view_and_recordings_of_one_walk(tmp_path: Path) -> None:
         out, _ = view.communicate(timeout=30)
         assert view.returncode == 0, out
         # The recorder ends by itself with the walk.
-        out, _ = record.communicate(timeout=120)
-        assert record.returncode == 0, out
+        record_out, _ = record.communicate(timeout=120)
+        assert record.returncode == 0, record_out
         assert up.wait(timeout=120) == 0, (tmp_path / "wpg-up.log").read_text()
     finally:
         if c is not None:
@@ -208,8 +209,15 @@ def test_live_view_and_recordings_of_one_walk(tmp_path: Path) -> None:
         csv_ticks = [int(r["tick"]) for r in csv.DictReader(f)]
     up_ticks = mcap_link_ticks(tmp_path / "up" / "walk.mcap")
     assert set(csv_ticks) <= set(up_ticks), sorted(set(csv_ticks) - set(up_ticks))[:10]
-    # wpg record's file: consecutive ticks through the whole walk (it joined while standing).
+    # wpg record's file: the ticks in order through the whole walk (it joined while standing),
+    # every one but those it said it lost. (An observer is not a service: the router drops
+    # what its session cannot take at once, so that nobody stalls the walk by not reading;
+    # on a loaded machine it happens.)
     rec_ticks = mcap_link_ticks(tmp_path / "record.mcap")
-    print(f"wpg record: ticks {rec_ticks[0]}..{rec_ticks[-1]}, the walk {csv_ticks[0]}..{csv_ticks[-1]}")
-    assert rec_ticks == list(range(rec_ticks[0], rec_ticks[0] + len(rec_ticks)))
+    lost = re.search(r"(\d+) joint ticks lost", record_out)
+    missing = sorted(set(range(rec_ticks[0], rec_ticks[-1] + 1)) - set(rec_ticks))
+    print(f"wpg record: ticks {rec_ticks[0]}..{rec_ticks[-1]}, the walk {csv_ticks[0]}..{csv_ticks[-1]}"
+          f", lost {missing}")
+    assert all(b > a for a, b in zip(rec_ticks, rec_ticks[1:])), "ticks repeated or out of order"
+    assert len(missing) == (int(lost.group(1)) if lost else 0), (missing, record_out)
     assert rec_ticks[0] < csv_ticks[0] + 300 and rec_ticks[-1] >= csv_ticks[-1] - 100

@@ -193,6 +193,13 @@ async fn view(bind: std::net::SocketAddr, scene: SceneArgs, node: NodeArgs) -> R
 
 fn report_bridge(s: &wpg::viz::BridgeSummary) {
     eprintln!("{} messages, last joints tick {:?}", s.messages, s.last_tick);
+    if s.lost_joints > 0 {
+        eprintln!(
+            "{} joint ticks lost: not received (the router drops what an observer cannot take \
+             at once; this machine did not run the bridge in time)",
+            s.lost_joints
+        );
+    }
     if let Some(why) = &s.first_rejection {
         eprintln!("{} messages not shown; the first: {why}", s.rejected);
     }

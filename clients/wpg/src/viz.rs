@@ -150,6 +150,10 @@ pub struct BridgeSummary {
     pub first_rejection: Option<String>,
     /// The last tick of a `JointState`.
     pub last_tick: Option<u64>,
+    /// Ticks missing between the `JointState`s logged: the router drops what an observer's
+    /// session cannot take at once (so that nobody stalls the walk by not reading), which a
+    /// machine too loaded to run the bridge in time makes happen.
+    pub lost_joints: u64,
 }
 
 /// The subscription to every key of one robot, feeding a scene.
@@ -210,7 +214,13 @@ impl Bridge {
             };
             summary.messages += 1;
             match &msg {
-                AnyMessage::JointState(j) => summary.last_tick = Some(j.header.tick),
+                AnyMessage::JointState(j) => {
+                    let tick = j.header.tick;
+                    if let Some(last) = summary.last_tick.filter(|&last| tick > last + 1) {
+                        summary.lost_joints += tick - last - 1;
+                    }
+                    summary.last_tick = Some(tick);
+                }
                 AnyMessage::CartesianRef(r) if until == Until::WalkEnd => {
                     if r.sagittal.state == WalkState::Idle {
                         let since = *idle_since.get_or_insert(r.header.t);
