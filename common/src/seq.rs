@@ -50,39 +50,9 @@ impl SequenceMonitor {
     }
 }
 
-/// What a stateful stage does with an input of tick `tick` after having processed `last`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum TickAction {
-    /// New: process it (a gap, `tick > last + 1`, is processed too and counted as lost).
-    Process,
-    /// The tick just processed, sent again (the chain being re-driven after a peer came
-    /// back): publish the same output again, do not process it twice.
-    Resend,
-    /// Older than the last one: drop it.
-    Skip,
-}
-
-/// Decide what to do with tick `tick` when the last processed tick is `last`.
-pub fn tick_action(last: Option<u64>, tick: u64) -> TickAction {
-    match last {
-        Some(l) if tick == l => TickAction::Resend,
-        Some(l) if tick < l => TickAction::Skip,
-        _ => TickAction::Process,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn tick_actions() {
-        assert_eq!(tick_action(None, 0), TickAction::Process);
-        assert_eq!(tick_action(Some(4), 5), TickAction::Process);
-        assert_eq!(tick_action(Some(4), 9), TickAction::Process);
-        assert_eq!(tick_action(Some(4), 4), TickAction::Resend);
-        assert_eq!(tick_action(Some(4), 3), TickAction::Skip);
-    }
 
     #[test]
     fn classifies_and_counts() {

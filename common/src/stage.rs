@@ -21,6 +21,10 @@ pub struct StageIo {
     pub malformed: Option<(u64, String)>,
     /// Commands dropped since the last tick: more arrived than the runtime's queue holds.
     pub dropped_commands: u64,
+    /// Time since this stage's last processed input, by the runtime's monotonic clock \[s\]
+    /// (`None` before the first): what a plausibility check in time divides by, since no
+    /// stamp a peer writes can stretch it.
+    pub since_last: Option<f64>,
     /// How many operators hold the walk (the deadman's leases); `None`: no deadman.
     pub holders: Option<usize>,
     /// Acknowledgements to publish (`keys::ACK`).

@@ -10,6 +10,7 @@
 pub mod auth;
 pub mod runtime;
 pub mod scheduler;
+pub mod tick_gate;
 
 use std::collections::BTreeSet;
 use std::marker::PhantomData;

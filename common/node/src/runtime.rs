@@ -26,7 +26,6 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, anyhow};
 use wpg_common::keys::{self, Service};
 use wpg_common::msgs::{Command, CommandAck, Header, RobotInfo, Snapshot, Stamped, Tick};
-use wpg_common::seq::{TickAction, tick_action};
 use wpg_common::stage::{COMMAND_QUEUE, Stage, StageIo};
 use wpg_common::wire::{self, Message};
 use zenoh::Session;
@@ -34,6 +33,7 @@ use zenoh::liveliness::LivelinessToken;
 use zenoh::sample::Sample;
 
 use crate::scheduler::{Decision, Scheduler};
+use crate::tick_gate::{REBASE_AFTER, TickGate, Verdict};
 use crate::{Health, PeerWatch, Pub, Sub, now_ns};
 
 /// Where an in-process chain hands a message on: the next stage here, which returns the tick
@@ -56,12 +56,6 @@ struct Inbox {
     malformed: Option<(u64, String)>,
 }
 
-/// An input this far ahead of the last tick processed \[s of ticks\] is refused: no upstream
-/// stage skips that far (a restarted one resumes its numbering, the scheduler re-sends within
-/// its window), so it is forged or corrupt, and taking it would make every real tick after
-/// it look old and freeze the stage.
-pub const MAX_TICK_JUMP_S: f64 = 2.0;
-
 /// The runtime part of one stage.
 pub struct Runner<S: Stage> {
     stage: S,
@@ -70,15 +64,18 @@ pub struct Runner<S: Stage> {
     depth: usize,
     /// The buffer the next output is written into.
     spare: S::Output,
-    last: Option<u64>,
-    /// Whether `last` was resumed from the cache with the stage's state (not a fresh start).
+    /// The last tick processed and which input ticks are taken ([`TickGate`]).
+    gate: TickGate,
+    /// The last output (and snapshot) in the router's cache, not yet judged: a stage fed by
+    /// another resumes from it only once the pipeline's first tick shows it is of this run
+    /// ([`Runner::judge_cache`]).
+    cached: Option<(S::Output, Option<Snapshot>)>,
+    /// Whether the stage resumed from the cache with its state (not a fresh start).
     resumed: bool,
     /// Why this stage started afresh although the pipeline had run before it (its cached
     /// state refused): reported as degraded for as long as it runs, since the walk it had is
     /// lost, whatever its ticks say.
     afresh: Option<String>,
-    /// [`MAX_TICK_JUMP_S`] in ticks.
-    max_jump: u64,
     output: Pub<S::Output>,
     acks: Option<Pub<CommandAck>>,
     inbox: Option<Arc<Mutex<Inbox>>>,
@@ -157,7 +154,7 @@ impl<S: Stage> Runner<S> {
         session: &Session,
         robot: &str,
         dt: f64,
-        mut stage: S,
+        stage: S,
         next: Option<Box<dyn Sink<S::Output>>>,
         options: RunnerOptions,
     ) -> Result<Self> {
@@ -167,13 +164,13 @@ impl<S: Stage> Runner<S> {
             Pub::<S::Output>::declare_batched(session, S::OUTPUT.key(robot), next.is_some())
                 .await?;
         let mut health = Health::new(session, robot, service, dt).await?;
-        let mut spare = stage.empty_output();
-        let mut ring = VecDeque::with_capacity(options.depth + 1);
-        let mut last = None;
-        let mut afresh = None;
-        let mut resumed = false;
-        // Resume: the last output from the cache (and the snapshot, if the stage keeps one).
+        let spare = stage.empty_output();
+        let ring = VecDeque::with_capacity(options.depth + 1);
+        // The last output in the cache (and the snapshot, if the stage keeps one), judged
+        // once the stage is built: at once by the head, which numbers the ticks; by the others
+        // against the pipeline's first tick to reach them.
         let snapshot_key = S::SNAPSHOT.map(|t| t.key(robot));
+        let mut cached = None;
         if S::RESUMES {
             let wait = options.resume_timeout;
             let previous =
@@ -183,31 +180,7 @@ impl<S: Stage> Runner<S> {
                 None => Ok(None),
             };
             match (previous, previous_snapshot) {
-                (Ok(Some(out)), Ok(snap)) => match stage.resume(&out, snap.as_ref()) {
-                    Ok(t) => {
-                        eprintln!("[{service}] resuming after tick {t} from the router's cache");
-                        last = Some(t);
-                        resumed = true;
-                        if out.header().tick == t {
-                            ring.push_back(out);
-                        }
-                    }
-                    Err(e) => {
-                        let why = format!("not resuming from the cache: {e}");
-                        health.set_degraded(Some(why.clone()));
-                        spare = stage.empty_output();
-                        // The head numbers the ticks: it goes on after the cached ones, so the
-                        // stages that did resume take its fresh output as the next tick (and
-                        // judge it: the IK refuses a reference that jumps) instead of seeing
-                        // the pipeline's ticks go back and freeze on them.
-                        if S::INPUT == keys::CLOCK {
-                            last = Some(out.header().tick);
-                            afresh = stage
-                                .start_after(&out)
-                                .map(|lost| format!("started afresh: {lost} ({why})"));
-                        }
-                    }
-                },
+                (Ok(Some(out)), Ok(snap)) => cached = Some((out, snap)),
                 (Ok(None), _) => {}
                 (Err(e), _) | (_, Err(e)) => {
                     health.set_degraded(Some(format!("not resuming: {e:#}")));
@@ -279,15 +252,15 @@ impl<S: Stage> Runner<S> {
             Some(info) => Some(info_queryable(session, keys::ROBOT_INFO.key(robot), &info).await?),
             None => None,
         };
-        Ok(Runner {
+        let mut runner = Runner {
             stage,
             ring,
             depth: options.depth.max(1),
             spare,
-            resumed,
-            last,
-            afresh,
-            max_jump: (MAX_TICK_JUMP_S / dt).ceil() as u64,
+            gate: TickGate::new(options.depth.max(1) as u64, Duration::from_secs_f64(dt)),
+            cached,
+            resumed: false,
+            afresh: None,
             output,
             acks,
             inbox,
@@ -299,14 +272,19 @@ impl<S: Stage> Runner<S> {
             next,
             _subscriptions: subscriptions,
             _queryable: queryable,
-            _token: Some(crate::announce(session, robot, service).await?),
-        })
+            _token: None,
+        };
+        if S::INPUT == keys::CLOCK {
+            runner.resume_cached(Instant::now(), None);
+        }
+        runner._token = Some(crate::announce(session, robot, service).await?);
+        Ok(runner)
     }
 
     /// The last tick this stage processed (resumed or run), or, for a head that started
     /// afresh after a refused resume, the last tick the pipeline had published.
     pub fn last_tick(&self) -> Option<u64> {
-        self.last
+        self.gate.last()
     }
 
     /// Whether the stage took back its state from the cache: its last tick's output is
@@ -325,6 +303,59 @@ impl<S: Stage> Runner<S> {
     /// normal stopping steps before it exits.
     pub fn release(&mut self) {
         self.released = true;
+    }
+
+    /// Take back the stage's state from the cached last output, or refuse it (reported).
+    /// With `tick_ahead`, the output's tick is ahead of the pipeline's: the state is taken,
+    /// its tick not (the next input is processed as the next tick, and the stages after this
+    /// one judge what it gives).
+    fn resume_cached(&mut self, now: Instant, tick_ahead: Option<u64>) {
+        let Some((out, snapshot)) = self.cached.take() else { return };
+        match (self.stage.resume(&out, snapshot.as_ref()), tick_ahead) {
+            (Ok(t), None) => {
+                eprintln!("[{}] resuming after tick {t} from the router's cache", S::SERVICE);
+                self.gate.processed(t, now);
+                self.resumed = true;
+                if out.header().tick == t {
+                    self.ring.push_back(out);
+                }
+            }
+            (Ok(t), Some(tick)) => {
+                self.resumed = true;
+                self.health.set_degraded(Some(format!(
+                    "the cached last output is of tick {t}, ahead of the pipeline's tick \
+                     {tick}: resuming its state, not its tick"
+                )));
+            }
+            (Err(e), _) => {
+                self.refuse_cache(&out, format!("not resuming from the cache: {e}"), now)
+            }
+        }
+    }
+
+    fn refuse_cache(&mut self, out: &S::Output, why: String, now: Instant) {
+        self.health.set_degraded(Some(why.clone()));
+        self.spare = self.stage.empty_output();
+        // The head numbers the ticks: it goes on after the cached ones, so the stages that did
+        // resume take its fresh output as the next tick (and judge it: the IK refuses a
+        // reference that jumps) instead of seeing the pipeline's ticks go back and freeze on
+        // them.
+        if S::INPUT == keys::CLOCK {
+            self.gate.processed(out.header().tick, now);
+            self.afresh =
+                self.stage.start_after(out).map(|lost| format!("started afresh: {lost} ({why})"));
+        }
+    }
+
+    /// The cache is a hint, the clock the authority: a stage fed by another takes the tick
+    /// of its cached output only when that is not ahead of the pipeline's first tick to reach
+    /// it (by more than the ticks a restarted chain re-sends). A later one was forged, or left
+    /// by a stage that took a forged tick: resuming after it would make every real tick look
+    /// old.
+    fn judge_cache(&mut self, tick: u64, now: Instant) {
+        let Some((out, _)) = &self.cached else { return };
+        let ahead = out.header().tick > tick.saturating_add(self.depth as u64);
+        self.resume_cached(now, ahead.then_some(tick));
     }
 
     fn publish(&mut self, idx: usize) -> Result<()> {
@@ -347,10 +378,11 @@ impl<S: Stage> Runner<S> {
         self.io.dropped_commands = std::mem::take(&mut inbox.dropped);
     }
 
-    fn process(&mut self, input: &S::Input) -> Result<Option<usize>> {
+    fn process(&mut self, input: &S::Input, now: Instant) -> Result<Option<usize>> {
         let tick = input.header().tick;
         self.take_commands();
         self.io.clear_outputs();
+        self.io.since_last = self.gate.since_last(now).map(|d| d.as_secs_f64());
         if let Err(e) = self.stage.step(input, &mut self.io, &mut self.spare) {
             self.health.set_degraded(Some(format!("tick {tick}: {e}; holding the last output")));
             return Ok(None);
@@ -364,7 +396,7 @@ impl<S: Stage> Runner<S> {
             std::mem::replace(&mut self.spare, self.stage.empty_output())
         };
         self.ring.push_back(fresh);
-        self.last = Some(tick);
+        self.gate.processed(tick, now);
         let idx = self.ring.len() - 1;
         self.publish(idx)?;
         if let Some(acks) = &mut self.acks {
@@ -389,28 +421,47 @@ impl<S: Stage> Runner<S> {
 impl<S: Stage> Sink<S::Input> for Runner<S> {
     fn accept(&mut self, input: &S::Input) -> Result<Option<u64>> {
         let tick = input.header().tick;
-        // The head's ticks come from this process's scheduler (it steps whatever their number).
-        if S::INPUT != keys::CLOCK
-            && let Some(last) = self.last.filter(|&l| tick > l.saturating_add(self.max_jump))
-        {
+        let now = Instant::now();
+        if self.cached.is_some() {
+            self.judge_cache(tick, now);
+        }
+        let verdict = match self.gate.judge(tick, now) {
+            // The head's ticks come from this process's scheduler (it steps whatever their
+            // number).
+            Verdict::Ahead { .. } if S::INPUT == keys::CLOCK => Verdict::Process,
+            v => v,
+        };
+        if let Verdict::Ahead { last, allowed } = verdict {
             self.health.set_degraded(Some(format!(
-                "input tick {tick} is {} ticks ahead of the last one processed ({last}), \
-                     more than {MAX_TICK_JUMP_S} s: refused, holding the last output",
-                tick - last
+                "input tick {tick} is ahead of any the clock can have issued (tick {allowed}, \
+                 {} after the last one processed, {last}): refused, holding the last output",
+                allowed - last
             )));
             return Ok(None);
         }
         self.health.observe(input.header());
-        let idx = match tick_action(self.last, tick) {
-            TickAction::Process => self.process(input)?,
-            // A re-sent tick: its output again (the same bytes), never processed twice.
-            TickAction::Resend | TickAction::Skip => {
-                let found = self.ring.iter().rposition(|o| o.header().tick == tick);
-                if let Some(i) = found {
+        let idx = match verdict {
+            Verdict::Answer => match self.ring.iter().rposition(|o| o.header().tick == tick) {
+                // A re-sent tick: its output again (the same bytes), never processed twice.
+                Some(i) => {
+                    self.gate.answered();
                     self.publish(i)?;
+                    Some(i)
                 }
-                found
-            }
+                // (The head's ticks are its own scheduler's: never ahead of it.)
+                None => match self.gate.unanswered(now).filter(|_| S::INPUT != keys::CLOCK) {
+                    Some(ahead) => {
+                        self.health.set_degraded(Some(format!(
+                            "the last tick processed ({ahead}) is ahead of the pipeline's \
+                             (tick {tick}), which it could not answer for {REBASE_AFTER:?}: \
+                             taking the pipeline's ticks again"
+                        )));
+                        self.process(input, now)?
+                    }
+                    None => None,
+                },
+            },
+            _ => self.process(input, now)?,
         };
         if let Err(e) = self.health.maybe_report() {
             eprintln!("[{}] health report: {e:#}", S::SERVICE);
