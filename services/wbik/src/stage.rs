@@ -38,7 +38,17 @@ impl IkStage {
     /// start or a resume, farther than one tick at that speed from where the IK's posture
     /// puts them: a stage restarted without its state (a refused cache) holds the joints
     /// rather than jump to a walk under way.
-    fn check_plausible(&self, r: &CartesianRef) -> Result<[[f64; 3]; 3], StageError> {
+    ///
+    /// The time the speed is taken over is the ticks between the two references, but never
+    /// more than the time that passed here since the last one was taken (`since_last`, the
+    /// runtime's clock) plus one tick: a reference stamped a few ticks ahead cannot stretch
+    /// the bound (a sole 0.25 m up "in 4 ticks" arriving one tick after the last is a move of
+    /// 0.25 m in two ticks: refused).
+    fn check_plausible(
+        &self,
+        r: &CartesianRef,
+        since_last: Option<f64>,
+    ) -> Result<[[f64; 3]; 3], StageError> {
         let targets = [r.com, r.t_world_lsole.position, r.t_world_rsole.position];
         let tick = r.header.tick;
         let finite = targets.iter().flatten().all(|v| v.is_finite())
@@ -50,11 +60,11 @@ impl IkStage {
         if !finite {
             return Err(StageError(format!("reference of tick {tick} is not finite: refused")));
         }
-        let since = match self.last_targets.0 {
-            Some(k) if tick <= k => return Ok(targets),
-            since => since,
-        };
-        let elapsed = since.map_or(1, |k| tick - k) as f64 * self.dt;
+        let since = self.last_targets.0;
+        // A tick at or before the last one taken (the runtime took the pipeline's ticks
+        // again after a last tick ahead of them) is judged as the next one.
+        let stamped = since.map_or(1, |k| tick.saturating_sub(k).max(1)) as f64 * self.dt;
+        let elapsed = since_last.map_or(stamped, |s| stamped.min(s + self.dt));
         let last = &self.last_targets.1;
         for (name, (a, b)) in
             ["CoM", "left sole", "right sole"].iter().zip(last.iter().zip(&targets))
@@ -66,7 +76,7 @@ impl IkStage {
                     None => "from the posture the IK starts from".to_owned(),
                 };
                 return Err(StageError(format!(
-                    "reference of tick {tick}: the {name} moves {moved:.3} m in {elapsed} s \
+                    "reference of tick {tick}: the {name} moves {moved:.3} m in {elapsed:.3} s \
                      {from} (over {MAX_TARGET_SPEED} m/s): refused"
                 )));
             }
@@ -108,7 +118,7 @@ impl Stage for IkStage {
         io: &mut StageIo,
         out: &mut JointState,
     ) -> Result<(), StageError> {
-        let targets = self.check_plausible(reference)?;
+        let targets = self.check_plausible(reference, io.since_last)?;
         self.last_targets = (Some(reference.header.tick), targets);
         let result = self.ik.solve(&self.model, reference, self.dt);
         result.write_joint_state(&reference.header, out);

@@ -115,8 +115,20 @@ fn the_stage_refuses_a_teleported_or_non_finite_reference_and_takes_the_next_rea
             let mut forged = real.clone();
             forged.t_world_lsole.position[2] += 0.25;
             let e = stage.step(&forged, &mut io, &mut out).unwrap_err();
-            assert!(e.0.contains("the left sole moves 0.2") && e.0.contains("in 0.01 s"), "{e}");
+            assert!(e.0.contains("the left sole moves 0.2") && e.0.contains("in 0.010 s"), "{e}");
             assert!(0.25 / dt > MAX_TARGET_SPEED);
+        }
+        if tick == 60 {
+            // A reference stamped 3 ticks ahead, the left sole 0.1 m up: over the 30 ms its
+            // stamp claims that is 3.3 m/s, under the bound, but it came right after the last
+            // (io.since_last = 0 s), so only one tick of time has passed: 10 m/s, refused.
+            let mut forged = traj.reference(tick + 2);
+            forged.t_world_lsole.position[2] += 0.1;
+            io.since_last = Some(0.0);
+            let e = stage.step(&forged, &mut io, &mut out).unwrap_err();
+            assert!(e.0.contains("the left sole moves 0.1") && e.0.contains("in 0.010 s"), "{e}");
+            assert!(0.1 / (3.0 * dt) < MAX_TARGET_SPEED && 0.1 / dt > MAX_TARGET_SPEED);
+            io.since_last = None;
         }
         if tick == 80 {
             let mut forged = real.clone();
@@ -136,6 +148,13 @@ fn the_stage_refuses_a_teleported_or_non_finite_reference_and_takes_the_next_rea
     let mut fresh = IkStage::new("humanoid28", dt, model, ik);
     let mut fresh_out = fresh.empty_output();
     let e = fresh.step(&traj.reference(120), &mut io, &mut fresh_out).unwrap_err();
+    assert!(e.0.contains("from the posture the IK starts from"), "{e}");
+    // Resumed from a cached posture of all zeros (a forged or corrupted cache: straight
+    // legs, the soles 8.6 cm below the walk's) it holds too, and takes the real one after.
+    let mut zeros = out.clone();
+    zeros.q.iter_mut().for_each(|q| *q = 0.0);
+    fresh.resume(&zeros, None).unwrap();
+    let e = fresh.step(&traj.reference(121), &mut io, &mut fresh_out).unwrap_err();
     assert!(e.0.contains("from the posture the IK starts from"), "{e}");
     fresh.resume(&out, None).unwrap();
     fresh.step(&traj.reference(121), &mut io, &mut fresh_out).unwrap();
