@@ -354,9 +354,11 @@ fn the_walk_stops_when_its_operator_is_killed_and_services_do_not_outlive_the_la
 }
 
 #[test]
-fn a_tick_far_ahead_from_an_authorised_peer_is_refused_and_the_walk_goes_on() {
+fn a_tick_stamped_ahead_by_an_authorised_peer_is_refused_and_the_walk_goes_on() {
     // gait | body: the body process takes the sync stage's preview from the network. The gait
-    // process's own user (allowed on that key) publishes one 10¹² ticks ahead.
+    // process's own user (allowed on that key) publishes one 1.5 s of ticks ahead (within the
+    // 2 s a stage took before it followed the clock, after which the pipeline froze for
+    // good), then one 10¹² ticks ahead.
     let endpoint = free_endpoint();
     let mut up = Proc::spawn(
         &bin("wpg"),
@@ -365,31 +367,94 @@ fn a_tick_far_ahead_from_an_authorised_peer_is_refused_and_the_walk_goes_on() {
     up.wait_for("all services of robot humanoid28 are up", STARTUP);
     let watcher = session(&endpoint, auth::OBSERVER);
     let (_watch, seen) = watch_ticks(&watcher);
-    let real: wpg_common::msgs::LateralInput = newest(&watcher, &keys::PREVIEW.key(ROBOT));
     let forger = impostor(&endpoint, &auth::service_user("gait"));
-    let mut forged = real.clone();
-    forged.header.tick = FORGED_TICK;
-    // Put until the body process has seen it (a put before the new session's routes are
-    // known is lost).
+    for ahead in [150, FORGED_TICK] {
+        let real: wpg_common::msgs::LateralInput = newest(&watcher, &keys::PREVIEW.key(ROBOT));
+        let mut forged = real.clone();
+        forged.header.tick = if ahead == FORGED_TICK { ahead } else { real.header.tick + ahead };
+        let refused = format!("input tick {} is ahead of any the clock", forged.header.tick);
+        // Put until the body process has seen it (a put before the new session's routes are
+        // known is lost).
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while !up.output().contains(&refused) {
+            assert!(Instant::now() < deadline, "the forged tick never arrived:\n{}", up.output());
+            forger.put(keys::PREVIEW.key(ROBOT), wire::encode(&forged)).wait().unwrap();
+            std::thread::sleep(Duration::from_millis(250));
+        }
+        let before = seen.lock().unwrap().newest_joints();
+        let (average, typical) = clock_rates(&joints_after(&seen, before, 100));
+        eprintln!(
+            "after a preview {} ticks ahead: {typical:.1} Hz, {average:.1} Hz on average",
+            forged.header.tick - real.header.tick
+        );
+        assert!(
+            average <= 120.0 && (80.0..=120.0).contains(&typical),
+            "the joints came at {typical:.1} Hz ({average:.1} Hz on average) after the forgery"
+        );
+    }
+    assert!(seen.lock().unwrap().ticks.iter().all(|&t| t < FORGED_TICK), "a stage took it");
+    forger.close().wait().unwrap();
+    watcher.close().wait().unwrap();
+    assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
+}
+
+#[test]
+fn a_teleport_stamped_a_few_ticks_ahead_is_refused_by_the_ik_and_the_joints_do_not_jump() {
+    // One process per stage: the IK takes the lateral stage's reference from the network. The
+    // lateral process's user puts the newest reference with the left sole 0.25 m up, stamped
+    // three ticks ahead: "0.25 m in 30 ms" passed the 6 m/s bound when it divided by the
+    // stamps; by the IK's own clock it is 0.25 m in about two ticks.
+    let endpoint = free_endpoint();
+    let up = Proc::spawn(
+        &bin("wpg"),
+        &["up", "--compose", "deploy/compose.per-stage.toml", "--router", &endpoint],
+    );
+    up.wait_for("all services of robot humanoid28 are up", STARTUP);
+    let _holder = hold_walk(&endpoint);
+    up.wait_for("step 2 landed", Duration::from_secs(30));
+    let watcher = session(&endpoint, auth::OBSERVER);
+    let joints = watcher.declare_subscriber(keys::JOINTS.key(ROBOT)).wait().unwrap();
+    let forger = impostor(&endpoint, &auth::service_user("lateral"));
     let deadline = Instant::now() + Duration::from_secs(30);
-    while !up.output().contains("input tick 1000000000000 is") {
-        assert!(Instant::now() < deadline, "the forged tick never arrived:\n{}", up.output());
-        forger.put(keys::PREVIEW.key(ROBOT), wire::encode(&forged)).wait().unwrap();
+    let mut forged_ticks = Vec::new();
+    while !up.output().contains("left sole moves 0.2") {
+        assert!(Instant::now() < deadline, "the forged reference never arrived:\n{}", up.output());
+        let mut forged: CartesianRef = newest(&watcher, &keys::REFERENCE.key(ROBOT));
+        forged.header.tick += 3;
+        forged.t_world_lsole.position[2] += 0.25;
+        forged_ticks.push(forged.header.tick);
+        forger.put(keys::REFERENCE.key(ROBOT), wire::encode(&forged)).wait().unwrap();
         std::thread::sleep(Duration::from_millis(250));
     }
-    let before = seen.lock().unwrap().newest_joints();
-    let (average, typical) = clock_rates(&joints_after(&seen, before, 100));
-    eprintln!("after the forged tick: {typical:.1} Hz, {average:.1} Hz on average");
-    assert!(seen.lock().unwrap().ticks.iter().all(|&t| t < FORGED_TICK), "a stage took it");
+    let refusal = up.wait_for("left sole moves 0.2", Duration::ZERO);
+    eprintln!("{refusal}");
+    // The joints of the 300 ticks from the forgery on: every tick's, none moved by more
+    // than the walk moves them (under 0.05 rad a tick: the shipped gaits' fastest joint
+    // turns at under 3 rad/s), and the clock at its rate.
+    let mut q: BTreeMap<u64, (u64, Vec<f64>)> = BTreeMap::new();
+    while q.len() < 300 {
+        let s = joints.recv_timeout(Duration::from_secs(5)).unwrap().expect("joints");
+        let j: JointState = wire::decode(&s.payload().to_bytes()).unwrap();
+        q.insert(j.header.tick, (j.header.origin_ns, j.q));
+    }
+    let steps = q.iter().zip(q.iter().skip(1)).map(|((t0, (_, a)), (t1, (_, b)))| {
+        let most = a.iter().zip(b).map(|(x, y)| (y - x).abs()).fold(0.0, f64::max);
+        most / (t1 - t0) as f64
+    });
+    let jump = steps.fold(0.0, f64::max);
+    let ticks: Vec<(u64, u64)> = q.iter().map(|(&t, (o, _))| (t, *o)).collect();
+    let (average, typical) = clock_rates(&ticks);
+    eprintln!(
+        "forged ticks {forged_ticks:?}: largest joint step {jump:.4} rad a tick, \
+               {typical:.1} Hz, {average:.1} Hz on average"
+    );
+    assert!(jump < 0.05, "a joint moved {jump:.3} rad in a tick");
     assert!(
         average <= 120.0 && (80.0..=120.0).contains(&typical),
         "the joints came at {typical:.1} Hz ({average:.1} Hz on average) after the forgery"
     );
-    let joints: JointState = newest(&watcher, &keys::JOINTS.key(ROBOT));
-    assert!(joints.header.tick < FORGED_TICK && joints.header.tick > before);
     forger.close().wait().unwrap();
     watcher.close().wait().unwrap();
-    assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
 }
 
 #[test]
@@ -777,4 +842,46 @@ fn a_corrupt_cached_snapshot_makes_the_restarted_generator_start_afresh_and_the_
         assert!(row.contains("yes"), "{service} is not alive:\n{table}");
         assert!(table.contains(why), "{service} does not say {why:?}:\n{table}");
     }
+}
+
+#[test]
+fn a_cached_reference_stamped_far_ahead_resumes_the_lateral_stage_on_the_pipelines_ticks() {
+    // The poison: the lateral stage's last reference, stamped 10¹² (the restarted stage
+    // "resumed after tick 1000000000000" and waited for it: no joints from then on).
+    let endpoint = free_endpoint();
+    let r = poisoned_restart(&endpoint, &keys::REFERENCE.key(ROBOT), |c: &mut CartesianRef| {
+        c.header.tick = FORGED_TICK;
+    });
+    let line = r.up.wait_for("ahead of the pipeline's tick", STARTUP);
+    assert!(line.contains("[lateral]") && line.contains("of tick 1000000000000"), "{line}");
+    let resumed = tick_after(&line, "ahead of the pipeline's tick ");
+    // The walk goes on from where the pipeline was, at the clock's rate, none of its ticks
+    // the forged one, and its steps land.
+    let joints = joints_after(&r.seen, resumed, 200);
+    let (average, typical) = clock_rates(&joints);
+    eprintln!("{line}\nafter the restart: {typical:.1} Hz, {average:.1} Hz on average");
+    assert!(
+        average <= 120.0 && (80.0..=120.0).contains(&typical),
+        "{typical:.1} Hz ({average:.1} Hz on average) after the restart"
+    );
+    // (The forged reference itself was seen on its key: the chain's own output never is.)
+    let newest = r.seen.lock().unwrap().newest_joints();
+    assert!(newest < FORGED_TICK, "joints of tick {newest}");
+    let log = r.up.output();
+    let after_restart = &log[log.find("pipeline │ restarting").expect("restarted")..];
+    assert!(after_restart.contains("landed"), "no step landed after the restart:\n{log}");
+    assert!(!after_restart.contains("m/s): refused"), "the IK refused the walk:\n{log}");
+}
+
+#[test]
+fn a_cached_all_zero_posture_makes_the_restarted_ik_hold_not_jump() {
+    // The poison: every joint at 0 rad, within every limit (the joints jumped 0.70 rad).
+    let endpoint = free_endpoint();
+    let r = poisoned_restart(&endpoint, &keys::JOINTS.key(ROBOT), |j: &mut JointState| {
+        j.header.tick += 1;
+        j.q.iter_mut().for_each(|q| *q = 0.0);
+    });
+    let refused = r.up.wait_for("from the posture the IK starts from", STARTUP);
+    eprintln!("{refused}");
+    holds_without_joints(&r.up, &r.watcher);
 }
