@@ -517,10 +517,11 @@ pub struct Command {
 }
 
 /// The ids one client gives its commands: its tag in the high 32 bits, a counter from 1 in
-/// the low 32. A scenario's script uses tag 0 (ids 1, 2, …: a run is reproducible). An
-/// interactive client instead draws every id at random ([`CommandIds::interactive`]): another
-/// operator who saw its earlier ids in the acknowledgements cannot predict the next one and
-/// take it first.
+/// the low 32. The offline scenario runner (`wpg sim`) uses tag 0 (ids 1, 2, …: a run is
+/// reproducible). A client on a network, interactive or the scenario driver of `wpg up
+/// --walk`, instead draws every id at random ([`CommandIds::interactive`]): another operator
+/// who saw its earlier ids in the acknowledgements cannot predict the next one and take it
+/// first.
 #[derive(Clone, Debug)]
 pub struct CommandIds {
     tag: u32,

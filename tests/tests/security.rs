@@ -885,3 +885,58 @@ fn a_cached_all_zero_posture_makes_the_restarted_ik_hold_not_jump() {
     eprintln!("{refused}");
     holds_without_joints(&r.up, &r.watcher);
 }
+
+#[test]
+fn a_scenario_driver_s_ids_cannot_be_squatted_by_another_operator() {
+    // The squat: an operator puts commands under ids 1..=64, 64 every 100 ms, from before
+    // the scenario's first command to its end (a stride of NaN: refused, changing nothing,
+    // but taking the id). A driver numbering its commands 1, 2, … had its Start, Steer and
+    // Stop refused "already taken by another command" (72 steps walked instead of 10). The
+    // pipeline on its own clock (100 Hz from start-up): at most 64 commands a tick, under the
+    // queue's 256, so that none of the driver's is dropped.
+    const SCENARIO: &str = "config/scenarios/hardware_steer10.toml";
+    let endpoint = free_endpoint();
+    let mut up = Proc::spawn(&bin("wpg"), &["up", "--walk", SCENARIO, "--router", &endpoint]);
+    up.wait_for("router │ listening", STARTUP);
+    let squatter = session(&endpoint, auth::OPERATOR);
+    // The squatter's own answers: every id it put was taken, and refused as not finite.
+    let acks = squatter.declare_subscriber(keys::ACK.key(ROBOT)).wait().unwrap();
+    let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let squat = std::thread::spawn({
+        let done = done.clone();
+        move || {
+            let mut puts = 0u64;
+            while !done.load(std::sync::atomic::Ordering::Relaxed) {
+                for id in 1..=64 {
+                    let kind = CommandKind::Stride { stride: f64::NAN };
+                    let c = Command { robot: ROBOT.into(), id, kind };
+                    squatter.put(keys::COMMAND.key(ROBOT), wire::encode(&c)).wait().unwrap();
+                }
+                puts += 64;
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            puts
+        }
+    });
+    let ok = up.wait(Duration::from_secs(180)).success();
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
+    let puts = squat.join().unwrap();
+    let log = up.output();
+    assert!(ok, "{log}");
+    let mut squatted = BTreeSet::new();
+    while let Ok(Some(s)) = acks.try_recv() {
+        let ack: CommandAck = wire::decode(&s.payload().to_bytes()).unwrap();
+        if let AckOutcome::Refused { reason } = &ack.outcome
+            && ack.id <= 64
+            && reason.contains("stride NaN is not finite")
+        {
+            squatted.insert(ack.id);
+        }
+    }
+    let summary = log.lines().find(|l| l.contains(" steps landed")).expect("a summary");
+    eprintln!("{puts} squatting commands put, ids {squatted:?} taken by them; {summary}");
+    assert_eq!(squatted.len(), 64, "the squat did not take every id: {squatted:?}\n{log}");
+    assert!(!log.contains("already taken") && !log.contains("dropped"), "{log}");
+    // Every command of the script taken: the scenario's 10 steps, steered at step 3.
+    assert!(summary.contains(", 10 steps landed,"), "{log}");
+}

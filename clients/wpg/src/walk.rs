@@ -350,7 +350,8 @@ pub async fn walk(
         Some(d) => Some(Recorder::create(d, joint_names, dt)?),
         None => None,
     };
-    let mut player = ScriptPlayer::new(robot, &scenario.script);
+    // Its ids drawn at random: another operator cannot take them first (`common/wire.md`).
+    let mut player = ScriptPlayer::networked(robot, &scenario.script);
     let mut summary = WalkSummary::default();
     let mut commands = Vec::new();
     // The ids of this driver's commands: only their acknowledgements are its business (the
