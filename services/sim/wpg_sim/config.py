@@ -3,9 +3,9 @@
 Three sources:
 
 - the robot config (``config/robots/<robot>.toml``): ``urdf``, ``package_path``,
-  ``[frames]``, ``[sole]``, ``[home]`` (shared with the Rust services, which validate them
-  too) and ``[servo]``, which only this package reads: default ``kp`` [N·m/rad], ``kd``
-  [N·m·s/rad] and ``armature`` [kg·m²] of every joint's position servo, and
+  ``[frames]``, ``[sole]``, ``[home]``, ``[joints]`` (shared with the Rust services, which
+  validate them too) and ``[servo]``, which only this package reads: default ``kp``
+  [N·m/rad], ``kd`` [N·m·s/rad] and ``armature`` [kg·m²] of every joint's position servo, and
   ``[servo.joints.<URDF joint name>]`` overrides with any of the same keys. Torque limits are
   the URDF ``effort`` of each joint. The ``urdf`` key and the URDF's collision mesh filenames
   are resource URIs (``package://PKG/...``, ``file://...`` or paths), resolved by
@@ -34,7 +34,8 @@ named in :attr:`RobotInfo.unbalanced_inertia`.
 Every invalid value raises :class:`ConfigError`, whose message names the file and the dotted
 key, e.g. ``config/robots/humanoid28.toml: servo.joints.LKneeSag.kp: -5 is negative``. Unknown
 keys in the sections this package owns (``[servo]``, the sim file, ``[[disturbance]]``) are
-errors. Only the URDF's XML is read here (joint names, efforts, links); MuJoCo is not needed.
+errors. Only the URDF's XML is read here (joint names, efforts, position and velocity limits,
+links); MuJoCo is not needed.
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ __all__ = [
     "Disturbance",
     "FallCriteria",
     "Frame",
+    "JointLimits",
     "JointServo",
     "RobotInfo",
     "SimConfig",
@@ -108,6 +110,17 @@ class JointServo:
     kd: float  # gain on the velocity error [N·m·s/rad]
     armature: float  # rotor inertia reflected at the joint [kg·m²]
     effort: float  # torque limit, the URDF `effort` [N·m]
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """The limits of one joint as the whole-body IK obeys them (``wpg_model``): the URDF
+    ``<limit lower upper velocity>``, replaced key by key by the robot config's
+    ``[joints.<URDF joint name>]`` (``lower``, ``upper``, ``velocity``)."""
+
+    lower: float  # lower position limit [rad]; -inf for a continuous joint
+    upper: float  # upper position limit [rad]; +inf for a continuous joint
+    velocity: float  # velocity limit [rad/s], positive
 
 
 #: Largest |xyz| component of a frame's offset from its link [m] (as the Rust side).
@@ -166,6 +179,7 @@ class RobotInfo:
     home: dict[str, float]  # home posture [rad]; joints not listed are at 0; mimic joints at
     # their mimic value
     servos: dict[str, JointServo]  # joint name -> servo, URDF joint order; no mimic joints
+    limits: dict[str, JointLimits] = field(default_factory=dict)  # every hinge joint's limits
     search_path: tuple[Path, ...] = ()  # package search path (resources.search_path)
     meshes: dict[str, Path] = field(default_factory=dict)  # collision mesh URI -> its file
     floating_joint: str | None = None  # the URDF's floating joint (the free base), if any
@@ -366,6 +380,9 @@ class _Urdf:
     links: tuple[str, ...]
     joints: tuple[str, ...]  # hinge joints in element order
     efforts: dict[str, float]  # servoed (non-mimic) hinges
+    limits: dict[str, dict[str, float]]  # hinge -> the <limit> attributes it has, of
+    # lower, upper [rad], velocity [rad/s]; continuous joints: velocity only
+    continuous: frozenset[str]  # the continuous hinges (no position limits)
     meshes: dict[str, str]  # collision mesh URI -> the dotted key of its first element
     floating_joint: str | None
     mimic: dict[str, tuple[str, float, float]]  # mimic hinge -> (master, multiplier, offset)
@@ -385,7 +402,7 @@ def _read_urdf(urdf: Path, robot_path: Path) -> _Urdf:
         raise ConfigError(robot_path, "urdf", f"{_show(urdf)} is not valid XML: {e}") from None
     link_elems = {link.get("name", ""): link for link in root.findall("link")}
     links = tuple(link_elems)
-    children, joints, efforts, mimic = set(), [], {}, {}
+    children, joints, efforts, mimic, limits = set(), [], {}, {}, {}
     # parent link -> [(joint, type, child link)]
     child_joints: dict[str, list[tuple[str, str, str | None]]] = {}
     for j in root.findall("joint"):
@@ -403,6 +420,7 @@ def _read_urdf(urdf: Path, robot_path: Path) -> _Urdf:
                               f"type {kind!r} is not supported by the simulator "
                               f"({', '.join(HINGE_TYPES)}, fixed, floating at the root)")
         joints.append(name)
+        limits[name] = _limit_attributes(urdf, j, name, kind)
         tag = j.find("mimic")
         if tag is not None:
             try:
@@ -464,8 +482,30 @@ def _read_urdf(urdf: Path, robot_path: Path) -> _Urdf:
         inertia = elem.find("inertial/inertia")
         if inertia is not None and _breaks_triangle_inequality(inertia):
             unbalanced.append(lname)
-    return _Urdf(base, links, tuple(joints), efforts, meshes, floating, mimic,
-                 tuple(unbalanced))
+    continuous = frozenset(j.get("name", "") for j in root.findall("joint")
+                           if j.get("type") == "continuous")
+    return _Urdf(base, links, tuple(joints), efforts, limits, continuous, meshes, floating,
+                 mimic, tuple(unbalanced))
+
+
+def _limit_attributes(urdf: Path, joint: ET.Element, name: str,
+                      kind: str) -> dict[str, float]:
+    """The ``lower``, ``upper`` [rad] and ``velocity`` [rad/s] attributes the ``<limit>`` of
+    hinge `joint` has (a continuous joint's position limits are not read: it has none)."""
+    limit = joint.find("limit")
+    out = {}
+    for attr in ("lower", "upper", "velocity") if kind == "revolute" else ("velocity",):
+        text = None if limit is None else limit.get(attr)
+        if text is None:
+            continue
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not math.isfinite(v):
+            raise ConfigError(urdf, f"joint.{name}.limit.{attr}", f"{text!r} is not a number")
+        out[attr] = v
+    return out
 
 
 def _massless(link: ET.Element) -> bool:
@@ -533,11 +573,13 @@ def load_robot(path: Path | str) -> RobotInfo:
         home[joint] = home_t.number(joint, unit="rad")
     home.update(_mimic_home(home_t, info.mimic, home))
     servos = _servos(top, info, urdf)
+    limits = _limits(top, info, urdf)
     return RobotInfo(
         path=path, name=name, urdf=urdf, root_link=info.root_link, links=info.links,
         joints=info.joints, left_sole=sole_frames["left_sole"],
         right_sole=sole_frames["right_sole"], sole_length_m=length,
-        sole_width_m=width, home=home, servos=servos, search_path=search, meshes=meshes,
+        sole_width_m=width, home=home, servos=servos, limits=limits, search_path=search,
+        meshes=meshes,
         floating_joint=info.floating_joint, mimic=info.mimic,
         unbalanced_inertia=info.unbalanced_inertia)
 
@@ -591,6 +633,42 @@ def _mimic_home(home_t: _Table, mimic: dict[str, tuple[str, float, float]],
         if j in home and abs(home[j] - out[j]) > MIMIC_HOME_TOLERANCE:
             raise home_t.error(j, f"{_fmt(home[j])} rad is not the mimic value {out[j]!r} rad "
                                   f"of the joint it follows ({mimic[j][0]})")
+    return out
+
+
+def _limits(top: _Table, info: _Urdf, urdf: Path) -> dict[str, JointLimits]:
+    """Every hinge joint's limits: the URDF's, replaced key by key by ``[joints.<name>]``
+    (the Rust side's ``RobotConfig::joints``, which it validates too); a revolute joint
+    needs both position limits and every joint a positive velocity limit, from one or the
+    other."""
+    overrides = top.sub("joints", {})
+    for joint in overrides.table:
+        if joint not in info.limits:
+            raise overrides.error(joint, f"unknown joint (not a revolute joint of {_show(urdf)})")
+    out = {}
+    for joint, urdf_limits in info.limits.items():
+        values = dict(urdf_limits)
+        if overrides.has(joint):
+            t = overrides.sub(joint)
+            unit = {"lower": "rad", "upper": "rad", "velocity": "rad/s"}
+            values.update({k: t.number(k, unit=u) for k, u in unit.items() if t.has(k)})
+            t.finish()
+        continuous = joint in info.continuous
+        for k in ("velocity",) if continuous else ("lower", "upper", "velocity"):
+            if k not in values:
+                raise ConfigError(urdf, f"joint.{joint}.limit.{k}",
+                                  f"missing (needed by the simulator's guard, as by the IK; "
+                                  f"or set joints.{joint}.{k} in {_show(top.path)})")
+        lower = values.get("lower", -math.inf)
+        upper = values.get("upper", math.inf)
+        velocity = values["velocity"]
+        if not lower <= upper:
+            raise ConfigError(urdf, f"joint.{joint}.limit",
+                              f"lower {_fmt(lower)} rad is above upper {_fmt(upper)} rad")
+        if not velocity > 0.0:
+            raise ConfigError(urdf, f"joint.{joint}.limit.velocity",
+                              f"{_fmt(velocity)} rad/s is not positive")
+        out[joint] = JointLimits(lower=lower, upper=upper, velocity=velocity)
     return out
 
 
