@@ -1,10 +1,11 @@
-"""``python -m wpg_sim play|render|serve``: the simulated robot from the command line.
+"""``python -m wpg_sim play|render|guard|serve``: the simulated robot from the command line.
 
     python -m wpg_sim play DIR_OR_JOINTS_CSV [--trajectory trajectory.csv]
                            [--scenario S.toml] [--robot R.toml] [--sim sim.toml] [--out sim.csv]
     python -m wpg_sim render DIR_OR_JOINTS_CSV --out walk.gif [--width W --height H --fps F
                            --start S --end E --colors N --no-dither --mp4 walk.mp4]
                            [--scenario ...] [--robot ...]
+    python -m wpg_sim guard DIR_OR_JOINTS_CSV [--scenario S.toml] [--robot R.toml]
     python -m wpg_sim serve [--scenario S.toml] [--robot R.toml] [--sim sim.toml]
                            [--ticks issue|follow] [--realtime] [--record DIR]
                            [--connect ENDPOINT] [--mode peer|client] [--user NAME] [--zenoh-config FILE]
@@ -12,7 +13,9 @@
 ``DIR`` is the ``--out`` directory of ``wpg sim --ik``: its ``joints.csv`` is played and its
 ``trajectory.csv``, when present, is the reference. ``--robot`` with ``--scenario`` replaces the
 scenario's robot (as ``wpg sim --scenario S --robot R``). Exit status: 0 upright at the end, 1 fell,
-2 usage or configuration error.
+2 usage or configuration error. ``guard`` puts every target of ``joints.csv`` through the
+simulator's guard (:mod:`wpg_sim.guard`) and prints how close the walk comes to each bound; exit
+status 0 if every target is admitted, 1 if one is refused (it names the first), 2 as above.
 """
 
 from __future__ import annotations
@@ -74,6 +77,11 @@ def _parser() -> argparse.ArgumentParser:
                         help="GIF palette size, 2-256 (default 255)")
     render.add_argument("--no-dither", action="store_true",
                         help="no dithering: a smaller GIF, some banding")
+    guard = sub.add_parser("guard", help="check every target of joints.csv against the "
+                                         "simulator's guard, print the margins (exit 0 all "
+                                         "admitted, 1 one refused, 2 usage error)")
+    common(guard)
+
     serve = sub.add_parser("serve", help="the simulated robot as a pipeline service over Zenoh "
                                          "(wpg_sim.service)")
     serve.add_argument("--scenario", type=Path,
@@ -159,6 +167,32 @@ def _play(args: argparse.Namespace) -> int:
     return EXIT_FELL if verdict.fallen else EXIT_UPRIGHT
 
 
+def _guard(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from . import guard, playback
+
+    cfg, joints_path, _ = _inputs(args)
+    robot = cfg.robot
+    joints = playback.read_joints(joints_path, robot.joints)
+    servoed = np.array([i for i, n in enumerate(robot.joints) if n in robot.servos], dtype=int)
+    g = guard.JointGuard(robot.joints, robot.limits, servoed, joints.period)
+    print(f"{joints_path}: {len(joints.tick)} ticks of {joints.period:g} s on {robot.name}")
+    for tick, q in zip(joints.tick, joints.q):
+        why = g.check(int(tick), q)
+        if why is not None:
+            print(f"  tick {int(tick)} refused: {why}")
+            return EXIT_FELL
+        g.take(int(tick), q)
+    m = guard.margins(g, joints.tick, joints.q)
+    (pos, pj, pt), (vel, vj, vt), (acc, aj, at) = m["position"], m["velocity"], m["acceleration"]
+    print(f"  every target admitted; smallest position margin {pos:.4g} rad ({pj}, tick {pt}), "
+          f"largest velocity {vel:.3f} x its limit ({vj}, tick {vt}; the bound "
+          f"{guard.VELOCITY_FACTOR:g} x), largest acceleration {acc:.4g} rad/s² ({aj}, tick "
+          f"{at}; the bound {guard.ACCELERATION_MAX_RADPS2:g})")
+    return EXIT_UPRIGHT
+
+
 def _render(args: argparse.Namespace) -> int:
     from . import render
 
@@ -194,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     from .render import GLUnavailable
 
     try:
-        run = {"play": _play, "render": _render, "serve": _serve}[args.command]
+        run = {"play": _play, "render": _render, "guard": _guard, "serve": _serve}[args.command]
         return run(args)
     except (ConfigError, PlaybackError, UsageError, GLUnavailable) as e:
         print(f"wpg_sim: error: {e}", file=sys.stderr)
