@@ -408,6 +408,8 @@ pub struct Health {
     pub late: u64,
     latencies_us: Vec<f64>,
     period_start: Instant,
+    /// New ticks (in order or after a gap) since `period_start`: re-sent and older ticks do
+    /// not count, so a chain that only re-sends its unanswered ticks reports 0 Hz.
     period_ticks: u64,
     degraded: Option<String>,
     /// The log of input discontinuities and of degraded reasons, each held to a line a
@@ -504,6 +506,7 @@ impl Health {
     }
 
     /// Record an input tick; returns its continuity and logs a gap, duplicate or reordering.
+    /// Only a new tick counts toward the reported rate.
     pub fn observe(&mut self, header: &Header) -> Continuity {
         let c = self.seq.observe(header.tick);
         match c {
@@ -512,7 +515,9 @@ impl Health {
                 .input_log
                 .print(&format!("[{}] input tick {}: {other:?}", self.service, header.tick)),
         }
-        self.period_ticks += 1;
+        if matches!(c, Continuity::InOrder | Continuity::Gap { .. }) {
+            self.period_ticks += 1;
+        }
         c
     }
 
