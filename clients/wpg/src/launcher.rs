@@ -24,6 +24,25 @@ const DEPENDENCY_TIMEOUT: Duration = Duration::from_secs(60);
 /// Grace period between SIGTERM and SIGKILL when stopping a service.
 const STOP_GRACE: Duration = Duration::from_secs(5);
 
+/// How long the router gives a new connection to complete its Zenoh handshake, the
+/// authentication included, before it closes it \[ms\] (Zenoh's
+/// `transport/unicast/accept_timeout`, default 10 s): how long a socket that never speaks
+/// holds a place among the pending connections. A handshake takes two round trips (a few
+/// milliseconds on loopback or a LAN).
+pub const ACCEPT_TIMEOUT_MS: u64 = 1000;
+/// Connections in their handshake at once (Zenoh's `transport/unicast/accept_pending`,
+/// default 100): one count for the whole router, over all its endpoints; a connection
+/// beyond it is closed as soon as accepted. Every pending connection is a file descriptor:
+/// with [`MAX_SESSIONS`] and [`FD_RESERVE`] it must fit in the launcher's file limit.
+pub const ACCEPT_PENDING: u64 = 512;
+/// Authenticated sessions the router admits at once (Zenoh's
+/// `transport/unicast/max_sessions`, default 1000; a deployment has one per process, plus
+/// each client).
+pub const MAX_SESSIONS: u64 = 256;
+/// File descriptors the launcher keeps for itself beside the router's connections: the
+/// services' log pipes, Zenoh's own (timers, wakers), the Python environment's setup.
+pub const FD_RESERVE: u64 = 128;
+
 /// What to bring up.
 #[derive(Clone, Debug)]
 pub struct UpOptions {
@@ -158,6 +177,12 @@ impl Up {
             )?;
             set(&mut config, "scouting/multicast/enabled", "false".into())?;
             set(&mut config, "transport/link/tx/lease", wpg_node::LINK_LEASE_MS.to_string())?;
+            // Sockets that connect and never speak (no credentials needed for that) are
+            // dropped after ACCEPT_TIMEOUT_MS, and it takes ACCEPT_PENDING of them at once
+            // to make the router refuse a connection.
+            for (key, value) in connection_limits(accept_pending()?) {
+                set(&mut config, key, value.to_string())?;
+            }
             // TLS links (mutual, by the local CA) on tls/ endpoints.
             let endpoints = compose
                 .file
@@ -316,6 +341,51 @@ impl Up {
         self.session.close().await.map_err(|e| anyhow!("closing the session: {e}"))?;
         Ok(())
     }
+}
+
+/// The router's limits on connections, as Zenoh configuration keys and values, with
+/// `pending` connections in their handshake at once.
+pub fn connection_limits(pending: u64) -> [(&'static str, u64); 3] {
+    [
+        ("transport/unicast/accept_timeout", ACCEPT_TIMEOUT_MS),
+        ("transport/unicast/accept_pending", pending),
+        ("transport/unicast/max_sessions", MAX_SESSIONS),
+    ]
+}
+
+/// The router's limit of pending connections: [`ACCEPT_PENDING`], with the launcher's soft
+/// file limit raised (up to the hard one) to hold them, the sessions and [`FD_RESERVE`];
+/// where the hard limit is lower, fewer, and said so.
+fn accept_pending() -> Result<u64> {
+    let mut limit = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: getrlimit and setrlimit only read or write the struct passed.
+    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) } != 0 {
+        bail!("reading the file limit: {}", std::io::Error::last_os_error());
+    }
+    let wanted = ACCEPT_PENDING + MAX_SESSIONS + FD_RESERVE;
+    if limit.rlim_cur < wanted {
+        let raised = libc::rlimit { rlim_cur: wanted.min(limit.rlim_max), ..limit };
+        // SAFETY: as above.
+        if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &raised) } == 0 {
+            limit = raised;
+        }
+    }
+    let room = limit.rlim_cur.saturating_sub(MAX_SESSIONS + FD_RESERVE);
+    if room < ACCEPT_PENDING {
+        if room < 16 {
+            bail!(
+                "the file limit ({} open files, `ulimit -n`) leaves no room for the router's \
+                 connections: it needs {wanted}",
+                limit.rlim_cur
+            );
+        }
+        eprintln!(
+            "{:>9} │ the file limit ({} open files, `ulimit -n`; {wanted} wanted) holds {room} \
+             pending connections instead of {ACCEPT_PENDING}",
+            "router", limit.rlim_cur
+        );
+    }
+    Ok(room.min(ACCEPT_PENDING))
 }
 
 /// Why the router did not start on `listen`, with what to do when its port is taken (a
@@ -487,5 +557,26 @@ async fn supervise(
             _ = shutdown.changed() => return,
         }
         backoff = (backoff * 2).min(Duration::from_secs(5));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_connection_limits_are_zenoh_keys_and_replace_its_defaults() {
+        let mut config = zenoh::Config::default();
+        let defaults = ["10000", "100", "1000"];
+        for ((key, value), default) in connection_limits(300).into_iter().zip(defaults) {
+            assert_eq!(config.get_json(key).unwrap(), default, "{key}");
+            config.insert_json5(key, &value.to_string()).unwrap();
+            assert_eq!(config.get_json(key).unwrap(), value.to_string(), "{key}");
+        }
+        assert_eq!(config.get_json("transport/unicast/accept_pending").unwrap(), "300");
+        // A misspelt key is an error, not ignored.
+        let e = config.insert_json5("transport/unicast/accept_pendings", "300").unwrap_err();
+        eprintln!("{e}");
+        assert!(config.get_json("transport/unicast/accept_pendings").is_err());
     }
 }
