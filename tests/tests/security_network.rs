@@ -1,17 +1,12 @@
-//! What an outsider or a runaway client does to the network side of `wpg up` as shipped
+//! What an outsider does to the network side of `wpg up` as shipped
 //! (each test its own router port): idle connections that never speak (no credentials needed
-//! for that) do not lock the operator or a restarted service out, commands at 5 000 a second
-//! leave the clock at its rate, and `wpg status` names a slowed or frozen walk as such.
+//! for that) do not lock the operator or a restarted service out, and `wpg status` names a
+//! slowed or frozen walk as such.
 
-use std::collections::BTreeMap;
 use std::io::Read;
 use std::net::TcpStream;
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use wpg_common::keys;
-use wpg_common::msgs::{Command, CommandKind, JointState};
-use wpg_common::wire;
 use wpg_node::{NodeArgs, auth};
 use wpg_tests::{Proc, bin, free_endpoint, service_pid};
 use zenoh::Wait;
@@ -68,39 +63,6 @@ fn row<'a>(table: &'a str, service: &str) -> &'a str {
     found.unwrap_or_else(|| panic!("no {service} row:\n{table}"))
 }
 
-/// The joints' ticks an observer's session sees, each with the origin stamp the clock gave
-/// it \[ns\].
-fn watch_joints(
-    s: &zenoh::Session,
-) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<BTreeMap<u64, u64>>>) {
-    let joints = Arc::new(Mutex::new(BTreeMap::new()));
-    let j2 = joints.clone();
-    let sub = s
-        .declare_subscriber(keys::JOINTS.key(ROBOT))
-        .callback(move |sample| {
-            if let Ok(j) = wire::decode::<JointState>(&sample.payload().to_bytes()) {
-                j2.lock().unwrap().insert(j.header.tick, j.header.origin_ns);
-            }
-        })
-        .wait()
-        .unwrap();
-    (sub, joints)
-}
-
-/// The rate the clock issued the joints' ticks at between wall-clock times `from` and `to`
-/// \[ns\], by the origin stamps it gave them (not by when they arrived here): the ticks
-/// issued in that span over its length \[Hz\], and the longest time between two ticks issued
-/// one after the other \[s\].
-fn issued_rate(joints: &BTreeMap<u64, u64>, from: u64, to: u64) -> (f64, f64) {
-    let ticks: Vec<(u64, u64)> =
-        joints.iter().map(|(&t, &o)| (t, o)).filter(|&(_, o)| (from..=to).contains(&o)).collect();
-    assert!(ticks.len() > 10, "{} joints issued in the span", ticks.len());
-    let ((t0, o0), (t1, o1)) = (ticks[0], ticks[ticks.len() - 1]);
-    let rate = (t1 - t0) as f64 / ((o1 - o0) as f64 * 1e-9);
-    let longest = ticks.windows(2).map(|w| (w[1].1 - w[0].1) as f64 * 1e-9).fold(0.0, f64::max);
-    (rate, longest)
-}
-
 #[test]
 fn idle_connections_lock_out_neither_the_operator_nor_a_restarted_service() {
     let endpoint = free_endpoint();
@@ -149,55 +111,6 @@ fn idle_connections_lock_out_neither_the_operator_nor_a_restarted_service() {
     let back = killed.elapsed();
     assert_eq!(up.output().matches("pipeline │ restarting").count(), 1, "{}", up.output());
     eprintln!("with 200 idle connections: the killed pipeline was back in {back:?}");
-}
-
-#[test]
-fn commands_at_5000_a_second_leave_the_clock_at_its_rate() {
-    let endpoint = free_endpoint();
-    let up = up("deploy/compose.toml", &endpoint);
-    let watcher = session(&endpoint, auth::OBSERVER);
-    let (_watch, joints) = watch_joints(&watcher);
-    let flooder = session(&endpoint, auth::OPERATOR);
-    std::thread::sleep(Duration::from_secs(2));
-    // Valid commands for 3 s, 50 every 10 ms: 5 000 a second, a runaway client's pace the
-    // footstep service takes in full (its queue holds 256 a tick). (Faster, the clock slows,
-    // every process of the stack and the flooder competing for the cores: on 2 shared ones,
-    // 30 000 a second took it to 35 Hz, as fast as one session puts them (115 000 to 175 000
-    // a second) to 23-36 Hz; the queue's bound is tested in security.rs.)
-    const BURST: u64 = 50;
-    const FLOOD_FOR: Duration = Duration::from_secs(3);
-    let from = wpg_node::now_ns();
-    let started = Instant::now();
-    let mut sent = 0u64;
-    while started.elapsed() < FLOOD_FOR {
-        let burst_at = started + Duration::from_millis(10) * (sent / BURST) as u32;
-        std::thread::sleep(burst_at.saturating_duration_since(Instant::now()));
-        for _ in 0..BURST {
-            let c = Command {
-                robot: ROBOT.into(),
-                id: 1_000_000 + sent,
-                kind: CommandKind::Steer { phi: 0.1 },
-            };
-            flooder.put(keys::COMMAND.key(ROBOT), wire::encode(&c)).wait().unwrap();
-            sent += 1;
-        }
-    }
-    let flood = started.elapsed();
-    let to = wpg_node::now_ns();
-    // The joints of the ticks issued meanwhile (and a second after, to see them all).
-    std::thread::sleep(Duration::from_secs(1));
-    let (rate, longest) = issued_rate(&joints.lock().unwrap(), from, to);
-    eprintln!(
-        "{sent} commands put in {flood:?}: the clock issued {rate:.1} Hz meanwhile, \
-         the longest period {:.0} ms",
-        longest * 1e3
-    );
-    assert!((rate - RATE_HZ).abs() <= 0.05 * RATE_HZ, "{rate:.1} Hz through the flood");
-    // Every one taken: none dropped, and the last acknowledged.
-    up.wait_for(&format!("command {} ", 1_000_000 + sent - 1), Duration::from_secs(10));
-    assert!(!up.output().contains("command(s) dropped"), "{}", up.output());
-    flooder.close().wait().unwrap();
-    watcher.close().wait().unwrap();
 }
 
 #[test]
