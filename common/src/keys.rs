@@ -138,8 +138,9 @@ pub fn alive_all(robot: &str) -> String {
     format!("{ROOT}/{robot}/alive/*")
 }
 
-/// Liveliness token of an operator holding `robot`'s walk (the deadman's lease); `holder` is
-/// unique per holder (its session id).
+/// Liveliness token of an operator holding `robot`'s walk (the deadman's lease), and the key
+/// of its heartbeat, an empty put every 100 ms; `holder` is unique per holder (its session
+/// id). Only the operator may declare or put it (`clients/wpg/src/acl.rs`).
 pub fn lease(robot: &str, holder: &str) -> String {
     format!("{ROOT}/{robot}/lease/{holder}")
 }

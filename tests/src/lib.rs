@@ -370,3 +370,117 @@ pub fn walk_recorded(compose: &str, scenario: &str, net: &Path, endpoint: &str) 
         ],
     )
 }
+
+/// How long `wpg up` may take to bring its services up on a loaded machine.
+pub const STARTUP: Duration = Duration::from_secs(90);
+/// The robot of `wpg up` as shipped (`deploy/compose.toml`).
+pub const ROBOT: &str = "humanoid28";
+
+/// `wpg up --router ENDPOINT`, once all its services are up.
+pub fn up(endpoint: &str) -> Proc {
+    let up = Proc::spawn(&bin("wpg"), &["up", "--router", endpoint]);
+    up.wait_for("all services of robot humanoid28 are up", STARTUP);
+    up
+}
+
+/// A session as `user` with the router at `endpoint`, which is up.
+pub fn session(endpoint: &str, user: &str) -> zenoh::Session {
+    use zenoh::Wait;
+    wpg_node::NodeArgs::client_of(endpoint)
+        .config(user)
+        .and_then(|c| zenoh::open(c).wait().map_err(|e| anyhow::anyhow!("{e}")))
+        .unwrap_or_else(|e| panic!("opening a session as {user}: {e:#}"))
+}
+
+/// What a watching session saw of [`ROBOT`]'s walk.
+#[derive(Default)]
+pub struct Seen {
+    /// Every tick, on any of the keys watched: the forged ones too.
+    pub ticks: std::collections::BTreeSet<u64>,
+    /// The gait states by tick: when the clock issued the tick (its origin stamp \[ns\]) and
+    /// the walking state.
+    pub gait: std::collections::BTreeMap<u64, (u64, wpg_common::msgs::WalkState)>,
+    /// The joints (the end of the chain) by tick: the tick's origin stamp \[ns\].
+    pub joints: std::collections::BTreeMap<u64, u64>,
+}
+
+impl Seen {
+    /// The tick the clock had issued last at wall-clock time `ns` (when a signal was sent),
+    /// by the gait states' origin stamps: the same tick whatever delays their delivery had.
+    pub fn tick_at(&self, ns: u64) -> u64 {
+        let issued = self.gait.iter().rev().find(|(_, (origin, _))| *origin <= ns);
+        issued.map(|(&tick, _)| tick).expect("gait states issued before the signal")
+    }
+}
+
+/// Every tick seen on `wpg/{ROBOT}/**` by a watching session (the forged ones too), and the
+/// gait states and joints with their stamps.
+pub fn watch_ticks(s: &zenoh::Session) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<Seen>>) {
+    use wpg_common::keys;
+    use wpg_common::msgs::{CartesianRef, GaitState, JointState, Stamped, Tick};
+    use wpg_common::wire;
+    use zenoh::Wait;
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let s2 = seen.clone();
+    let key = format!("{}/{ROBOT}/**", keys::ROOT);
+    let sub = s
+        .declare_subscriber(key)
+        .callback(move |sample| {
+            let bytes = sample.payload().to_bytes();
+            let key = sample.key_expr().as_str();
+            let mut seen = s2.lock().unwrap();
+            let tick = if key == keys::REFERENCE.key(ROBOT) {
+                wire::decode::<CartesianRef>(&bytes).ok().map(|m| m.header().tick)
+            } else if key == keys::JOINTS.key(ROBOT) {
+                wire::decode::<JointState>(&bytes).ok().map(|m| {
+                    seen.joints.insert(m.header.tick, m.header.origin_ns);
+                    m.header.tick
+                })
+            } else if key == keys::GAIT_STATE.key(ROBOT) {
+                wire::decode::<GaitState>(&bytes).ok().map(|m| {
+                    seen.gait.insert(m.header.tick, (m.header.origin_ns, m.sagittal.state));
+                    m.header.tick
+                })
+            } else if key == keys::CLOCK.key(ROBOT) {
+                wire::decode::<Tick>(&bytes).ok().map(|m| m.header.tick)
+            } else {
+                None
+            };
+            if let Some(t) = tick {
+                seen.ticks.insert(t);
+            }
+        })
+        .wait()
+        .unwrap();
+    (sub, seen)
+}
+
+/// The tick log line `line` names right after `before` ("... at tick 240 ...").
+pub fn tick_after(line: &str, before: &str) -> u64 {
+    let after = line.split(before).nth(1).unwrap_or_else(|| panic!("no {before:?} in {line:?}"));
+    let digits: String = after.chars().take_while(char::is_ascii_digit).collect();
+    digits.parse().unwrap_or_else(|_| panic!("no tick after {before:?} in {line:?}"))
+}
+
+/// Put `command` as `session` every 250 ms (a put before the new session's routes are known
+/// is lost) until `acks` has its acknowledgement, for up to 30 s.
+pub fn request(
+    session: &zenoh::Session,
+    acks: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    command: &wpg_common::msgs::Command,
+) -> wpg_common::msgs::CommandAck {
+    use wpg_common::{keys, wire};
+    use zenoh::Wait;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline {
+        session.put(keys::COMMAND.key(ROBOT), wire::encode(command)).wait().unwrap();
+        while let Ok(Some(sample)) = acks.recv_timeout(Duration::from_millis(250)) {
+            let a: wpg_common::msgs::CommandAck =
+                wire::decode(&sample.payload().to_bytes()).unwrap();
+            if a.id == command.id {
+                return a;
+            }
+        }
+    }
+    panic!("no acknowledgement of {command:?} within 30 s");
+}

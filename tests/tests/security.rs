@@ -522,7 +522,8 @@ fn on_tls_endpoints_only_peers_with_a_certificate_of_the_local_ca_connect() {
 #[test]
 fn a_frozen_operator_loses_the_walk_within_the_link_lease() {
     // SIGSTOP: the teleop's process still exists and its socket stays open, but it answers
-    // nothing, as on a lost network. Its session, and its lease, expire after the link lease.
+    // nothing, as on a lost network. Its heartbeats stop: the deadman's timeout stops the walk
+    // (`security_deadman.rs` measures it); its session would go after the link lease.
     let endpoint = free_endpoint();
     let up = up(&endpoint);
     let watcher = session(&endpoint, auth::OBSERVER);

@@ -3,9 +3,9 @@ gait commands and wait for their acknowledgements, query its description, drive 
 external clock.
 
 The session is opened with the same options as the Rust services (``wpg_node::NodeArgs``):
-a client of the launcher's router at ``tcp/127.0.0.1:7447`` unless told otherwise (listening
-nowhere), multicast scouting off unless asked for (so separate runs on one host never meet),
-authenticated as the operator from the credentials ``wpg up`` writes (:mod:`.auth`).
+a client of the launcher's router at ``tcp/127.0.0.1:7447`` unless told otherwise, multicast
+scouting off, the 2 s link lease (these three whatever a config file says), authenticated as
+the operator from the credentials ``wpg up`` writes (:mod:`.auth`).
 """
 
 from __future__ import annotations
@@ -61,6 +61,17 @@ log = logging.getLogger("hybrid_wpg")
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 #: The link lease every session announces [ms], as ``wpg_node::LINK_LEASE_MS``.
 LINK_LEASE_MS = 2000
+#: How often a holder of the walk puts its heartbeat [ms], as ``wpg_node::LEASE_BEAT_MS``.
+LEASE_BEAT_MS = 100
+#: The settings safety relies on, forced whatever a config file says (as
+#: ``wpg_node::NodeArgs::config``): key → (JSON value, why).
+FORCED: Dict[str, Tuple[str, str]] = {
+    "mode": (json.dumps("client"), "every session is a client of the router"),
+    "scouting/multicast/enabled": ("false", "sessions meet only through the router"),
+    "transport/link/tx/lease": (
+        json.dumps(LINK_LEASE_MS), "a lost session and its lease on the walk go within the link lease"
+    ),
+}
 #: How long to wait for a command's acknowledgement by default [s]: long enough for the
 #: launcher to restart a crashed footstep service, which then takes the re-sent command.
 ACK_TIMEOUT_S = 8.0
@@ -100,21 +111,28 @@ def session_config(
     connect: Optional[Sequence[str]] = None,
     mode: Optional[str] = None,
     config_file: Optional[Union[str, Path]] = None,
-    multicast: bool = False,
     listen: Sequence[str] = (),
     user: Optional[str] = None,
 ) -> zenoh.Config:
     """The session configuration ``wpg_node::NodeArgs::config`` builds from the same options:
-    the config file (or zenoh's defaults in client mode), then ``mode``; ``connect`` (default
-    :data:`DEFAULT_ROUTER` when there is no config file); ``listen``; multicast scouting set
-    to ``multicast`` unless a config file decides it; authenticated as ``user`` (its password
-    from :func:`.auth.password`) unless ``user`` is ``None`` (a router without
-    authentication)."""
+    the config file (or zenoh's defaults), then the settings of :data:`FORCED` (client mode,
+    multicast scouting off, the link lease; a config file's other values are logged as
+    overridden); ``connect`` (default :data:`DEFAULT_ROUTER` when there is no config file);
+    ``listen``; authenticated as ``user`` (its password from :func:`.auth.password`) unless
+    ``user`` is ``None`` (a router without authentication). ``mode`` may only be ``None`` or
+    ``"client"``: a session in another mode would bypass the router's access control."""
+    if mode not in (None, "client"):
+        raise ValueError(f"mode {mode!r}: every session is a client of the router (mode \"client\")")
     config = zenoh.Config.from_file(config_file) if config_file is not None else zenoh.Config()
-    if mode is not None:
-        config.insert_json5("mode", json.dumps(mode))
-    elif config_file is None:
-        config.insert_json5("mode", json.dumps("client"))
+    if config_file is not None:
+        default = zenoh.Config()
+        for key, (value, why) in FORCED.items():
+            theirs = json.loads(config.get_json(key))
+            if theirs != json.loads(value) and theirs != json.loads(default.get_json(key)):
+                log.warning("zenoh config %s: %s = %s overridden: %s (%s)", config_file, key,
+                            json.dumps(theirs), value, why)
+    for key, (value, _) in FORCED.items():
+        config.insert_json5(key, value)
     endpoints = list(connect) if connect is not None else []
     if not endpoints and config_file is None:
         endpoints = [DEFAULT_ROUTER]
@@ -122,18 +140,12 @@ def session_config(
         config.insert_json5("connect/endpoints", json.dumps(endpoints))
     if listen:
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    if config_file is None or multicast:
-        config.insert_json5("scouting/multicast/enabled", json.dumps(multicast))
-    if config_file is None:
-        # wpg_node::LINK_LEASE_MS: a lost operator's lease goes within 2 s (the deadman).
-        config.insert_json5("transport/link/tx/lease", json.dumps(LINK_LEASE_MS))
     if any(e.startswith("tls/") for e in [*endpoints, *listen]):
         # TLS with mutual authentication by the local CA, as wpg_node::auth::tls.
         ca, cert, key = auth.tls_files()
-        side = "listen" if mode == "router" else "connect"
         config.insert_json5("transport/link/tls", json.dumps({
-            "root_ca_certificate": str(ca), f"{side}_certificate": str(cert),
-            f"{side}_private_key": str(key), "enable_mtls": True,
+            "root_ca_certificate": str(ca), "connect_certificate": str(cert),
+            "connect_private_key": str(key), "enable_mtls": True,
         }))
     if user is not None:
         secret = auth.password(user)
@@ -240,16 +252,18 @@ class Client:
 
     ``robot``: the robot to talk to; ``None`` picks the only robot whose footstep service is
     alive. ``connect``: endpoints to connect to (default :data:`DEFAULT_ROUTER` unless
-    ``config_file`` is given). ``mode``: ``"client"`` (the default without a config file),
-    ``"peer"`` or ``"router"``; ``None`` keeps the config file's. ``config_file``: a zenoh
-    JSON5 config that the other options override. ``multicast``: enable multicast scouting.
+    ``config_file`` is given). ``mode``: ``None`` or ``"client"``, the only mode (see
+    :func:`session_config`). ``config_file``: a zenoh JSON5 config that the other options
+    override, and so do client mode, multicast scouting off and the 2 s link lease.
     ``listen``: endpoints to listen on. ``user``: who to authenticate as: ``"operator"`` (may
     command), ``"observer"`` (read-only: its commands are dropped by the router), or ``None``
     for a router without authentication.
 
-    The first command makes the client hold the walk (the deadman's lease) until it closes:
-    with ``wpg up``'s default ``[safety] deadman = "stop"``, the walk stops with its normal
-    stopping steps when the last holder closes, exits or loses the network.
+    The first command makes the client hold the walk (the deadman's lease, with a heartbeat
+    every :data:`LEASE_BEAT_MS` from a thread of its own) until it closes: with ``wpg up``'s
+    default ``[safety] deadman = "stop"``, the walk stops with its normal stopping steps when
+    the last holder closes, exits, loses the network or stops beating (frozen) for longer than
+    the footstep service's ``deadman_timeout_ms`` (300 ms by default).
     """
 
     def __init__(
@@ -258,13 +272,10 @@ class Client:
         connect: Optional[Sequence[str]] = None,
         mode: Optional[str] = None,
         config_file: Optional[Union[str, Path]] = None,
-        multicast: bool = False,
         listen: Sequence[str] = (),
         user: Optional[str] = auth.OPERATOR,
     ) -> None:
-        self.session = zenoh.open(
-            session_config(connect, mode, config_file, multicast, listen, user)
-        )
+        self.session = zenoh.open(session_config(connect, mode, config_file, listen, user))
         try:
             self.robot = keys.check_robot(robot) if robot is not None else self._only_robot()
             # Ids of the commands sent and not yet acknowledged; acknowledgements received.
@@ -277,13 +288,20 @@ class Client:
             self._command_pub = self._publisher(keys.COMMAND.key(self.robot), Command)
             self._tick_pub: Optional[zenoh.Publisher] = None
             self._lease: Optional[zenoh.LivelinessToken] = None
+            # Set to stop the heartbeat thread of the lease.
+            self._unhold = threading.Event()
+            self._beat: Optional[threading.Thread] = None
             self._info: Optional[RobotInfo] = None
         except BaseException:
             self.session.close()
             raise
 
     def close(self) -> None:
-        """Close the session (every subscription and stream with it)."""
+        """Close the session (every subscription and stream with it, and the hold on the
+        walk)."""
+        self._unhold.set()
+        if self._beat is not None:
+            self._beat.join()
         self.session.close()
 
     def __enter__(self) -> Client:
@@ -446,10 +464,33 @@ class Client:
                 self._acks_changed.notify_all()
 
     def hold(self) -> None:
-        """Hold the walk (the deadman's lease) until :meth:`close`; the first command does."""
+        """Hold the walk (the deadman's lease) until :meth:`close`; the first command does.
+
+        As ``wpg_node::hold_walk``: a liveliness token under :func:`.keys.lease`, named by the
+        session's id, and an empty put on the same key every :data:`LEASE_BEAT_MS`, from a
+        thread of its own; the footstep service counts the holder while both are alive."""
         if self._lease is None:
             key = keys.lease(self.robot, str(self.session.zid()))
             self._lease = self.session.liveliness().declare_token(key)
+            # The commands' lane: a command put after a heartbeat reaches the footstep service
+            # after it. Dropped, not blocked, when congested: a late heartbeat is no use.
+            beats = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.REAL_TIME, express=True,
+            )
+            beats.put(b"")
+            self._beat = threading.Thread(target=self._heartbeat, args=(beats,),
+                                          name="walk-lease", daemon=True)
+            self._beat.start()
+
+    def _heartbeat(self, beats: zenoh.Publisher) -> None:
+        """Put the lease's heartbeat every :data:`LEASE_BEAT_MS` until :meth:`close`."""
+        while not self._unhold.wait(LEASE_BEAT_MS / 1000):
+            try:
+                beats.put(b"")
+            except zenoh.ZError as e:  # the session closed under it: nothing to hold
+                log.warning("the walk's heartbeat %s: %s; stopped", beats.key_expr, e)
+                return
 
     def _new_command(self, kind: CommandKind) -> Tuple[int, bytes]:
         """A fresh id for ``kind``, awaited from now on, and the encoded command."""

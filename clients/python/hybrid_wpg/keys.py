@@ -104,7 +104,8 @@ def alive_all(robot: str) -> str:
 
 
 def lease(robot: str, holder: str) -> str:
-    """Liveliness token of an operator holding ``robot``'s walk (the deadman's lease)."""
+    """Liveliness token of an operator holding ``robot``'s walk (the deadman's lease), and the
+    key of its heartbeat (an empty put every 100 ms)."""
     return f"{ROOT}/{robot}/lease/{holder}"
 
 

@@ -18,7 +18,8 @@ import zenoh
 from conftest import GOLDEN, REPO
 from hybrid_wpg import Client, ClientError, auth, keys, wire
 from hybrid_wpg.client import (
-    LINK_LEASE_MS, RESEND_PERIOD_S, STREAMS, AckTimeoutError, StreamTimeoutError, session_config,
+    LEASE_BEAT_MS, LINK_LEASE_MS, RESEND_PERIOD_S, STREAMS, AckTimeoutError, StreamTimeoutError,
+    session_config,
 )
 
 ROBOT = "humanoid28"
@@ -36,7 +37,7 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-def test_session_config_mirrors_node_args(tmp_path: Path) -> None:
+def test_session_config_mirrors_node_args(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     c = session_config()
     assert json.loads(c.get_json("mode")) == "client"  # through the router, listening nowhere
     assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
@@ -44,23 +45,35 @@ def test_session_config_mirrors_node_args(tmp_path: Path) -> None:
     assert json.loads(c.get_json("transport/link/tx/lease")) == LINK_LEASE_MS
     node_rs = (REPO / "common" / "node" / "src" / "lib.rs").read_text()
     assert f"pub const LINK_LEASE_MS: u64 = {LINK_LEASE_MS};" in node_rs
-    c = session_config(connect=["tcp/127.0.0.1:7500"], mode="client", multicast=True,
-                       listen=["tcp/127.0.0.1:7501"])
+    assert f"pub const LEASE_BEAT_MS: u64 = {LEASE_BEAT_MS};" in node_rs
+    c = session_config(connect=["tcp/127.0.0.1:7500"], mode="client", listen=["tcp/127.0.0.1:7501"])
     assert json.loads(c.get_json("mode")) == "client"
     assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7500"]
     assert json.loads(c.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7501"]
-    assert json.loads(c.get_json("scouting/multicast/enabled")) is True
-    # A config file decides what the options leave open, multicast included.
+    with pytest.raises(ValueError, match="every session is a client of the router"):
+        session_config(mode="peer")
+    # A config file decides what the options leave open, but not what safety relies on:
+    # each of those it sets otherwise is overridden, with a line saying so.
     f = tmp_path / "zenoh.json5"
-    f.write_text('{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7600"] },'
-                 ' scouting: { multicast: { enabled: true } } }')
-    c = session_config(config_file=str(f))
+    f.write_text('{ mode: "peer", connect: { endpoints: ["tcp/127.0.0.1:7600"] },'
+                 ' scouting: { multicast: { enabled: true } },'
+                 ' transport: { link: { tx: { lease: 60000 } } } }')
+    with caplog.at_level(logging.WARNING, logger="hybrid_wpg"):
+        c = session_config(config_file=str(f))
     assert json.loads(c.get_json("mode")) == "client"
     assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7600"]
-    assert json.loads(c.get_json("scouting/multicast/enabled")) is True
-    c = session_config(config_file=str(f), mode="peer", connect=["tcp/127.0.0.1:7700"])
-    assert json.loads(c.get_json("mode")) == "peer"
-    assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7700"]
+    assert json.loads(c.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(c.get_json("transport/link/tx/lease")) == LINK_LEASE_MS
+    overridden = [r.getMessage() for r in caplog.records if "overridden" in r.getMessage()]
+    assert len(overridden) == 3, overridden
+    assert any("transport/link/tx/lease = 60000 overridden: 2000" in m for m in overridden), overridden
+    # A file that leaves them alone is not reported.
+    caplog.clear()
+    f.write_text('{ connect: { endpoints: ["tcp/127.0.0.1:7700"] } }')
+    with caplog.at_level(logging.WARNING, logger="hybrid_wpg"):
+        c = session_config(config_file=str(f), connect=["tcp/127.0.0.1:7800"])
+    assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7800"]
+    assert not [r for r in caplog.records if "overridden" in r.getMessage()]
 
 
 def test_credentials_come_from_the_users_file_and_a_shared_file_is_refused(

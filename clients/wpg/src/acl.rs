@@ -7,7 +7,8 @@
 //!   that service's own keys (`wpg/{robot}/{service}/…` of its topics and its status) and
 //!   declare only that service's liveliness token; the footstep's process alone acknowledges
 //!   commands, the wbik's alone answers the robot-info query;
-//! - the operator alone puts commands and holds walk leases (the deadman);
+//! - the operator alone puts commands, holds walk leases and puts their heartbeats (the
+//!   deadman, on the leases' own keys);
 //! - the clock key is written only by the configured external clock ([`TickSource`]): the
 //!   simulator, or an operator's client (`wpg up --external-clock` driven from Python); the
 //!   launcher's own scenario driver runs in the router's session, which the router does not

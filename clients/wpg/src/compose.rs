@@ -37,7 +37,7 @@ pub struct ComposeFile {
 }
 
 /// `[safety]` of a compose file.
-#[derive(Clone, Debug, Default, Deserialize)]
+#[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Safety {
     /// When no operator holds the walk (teleop, the Python client, a scenario driver each
@@ -45,6 +45,21 @@ pub struct Safety {
     /// within one step and refuses starts; "off" lets it go on (a bench, a robot on a gantry).
     #[serde(default)]
     pub deadman: wpg_node::runtime::Deadman,
+    /// The deadman's timeout \[ms\] (default 300, 200 to 2000): a holder whose last
+    /// heartbeat (every 100 ms) is older no longer holds the walk, whatever link lease its
+    /// session announced.
+    #[serde(default = "default_deadman_timeout_ms")]
+    pub deadman_timeout_ms: u64,
+}
+
+fn default_deadman_timeout_ms() -> u64 {
+    wpg_node::runtime::DEADMAN_TIMEOUT_MS
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Safety { deadman: Default::default(), deadman_timeout_ms: default_deadman_timeout_ms() }
+    }
 }
 
 /// A virtual environment the launcher creates on first use and keeps up to date: the
@@ -194,6 +209,9 @@ impl Compose {
         }
         if file.router.listen.is_empty() {
             return Err(err("router.listen".into(), "needs at least one endpoint".into()));
+        }
+        if let Err(e) = wpg_node::runtime::deadman_timeout(file.safety.deadman_timeout_ms) {
+            return Err(err("safety.deadman_timeout_ms".into(), e));
         }
         if let Some(py) = &file.python {
             for p in &py.packages {
@@ -535,6 +553,20 @@ mod tests {
             )
         });
         assert!(e.contains("services.footstep.depends_on") && e.contains("profile"), "{e}");
+    }
+
+    #[test]
+    fn the_deadman_timeout_is_checked_with_its_unit() {
+        assert_eq!(edited(|t| t).unwrap().file.safety.deadman_timeout_ms, 300);
+        let set = |ms: &str| {
+            let line = format!("deadman_timeout_ms = {ms}");
+            move |t: String| t.replace("deadman_timeout_ms = 300", &line)
+        };
+        assert_eq!(edited(set("500")).unwrap().file.safety.deadman_timeout_ms, 500);
+        for bad in ["0", "60000"] {
+            let e = error_of(set(bad));
+            assert!(e.contains("safety.deadman_timeout_ms") && e.contains("200 to 2000 ms"), "{e}");
+        }
     }
 
     #[test]

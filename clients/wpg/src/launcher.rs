@@ -278,8 +278,10 @@ impl Up {
             launch.args.extend(["--connect".into(), endpoint]);
             launch.args.extend(["--user".into(), wpg_node::auth::service_user(&process.name)]);
             if process.services.iter().any(|s| s == "footstep") {
-                let deadman = up.compose.file.safety.deadman.name();
-                launch.args.extend(["--deadman".into(), deadman.into()]);
+                let safety = &up.compose.file.safety;
+                launch.args.extend(["--deadman".into(), safety.deadman.name().into()]);
+                let timeout = safety.deadman_timeout_ms.to_string();
+                launch.args.extend(["--deadman-timeout-ms".into(), timeout]);
                 if opts.external_clock {
                     launch.args.extend(["--clock".into(), "external".into()]);
                 }

@@ -76,12 +76,12 @@ pub async fn until_standing(session: &zenoh::Session, robot: &str) -> Result<()>
 }
 
 /// A command sender that waits for acknowledgements, holding the walk (the deadman's
-/// lease) while it lives.
+/// lease, with its heartbeat) while it lives.
 pub struct Teleop {
     robot: String,
     cmd: Pub<Command>,
     acks: Sub<CommandAck>,
-    _lease: zenoh::liveliness::LivelinessToken,
+    _lease: wpg_node::WalkLease,
 }
 
 impl Teleop {

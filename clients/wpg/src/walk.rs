@@ -332,7 +332,8 @@ pub async fn walk(
     let mut tick_pub = Pub::<Tick>::declare(session, keys::CLOCK.key(robot)).await?;
     let sim_sub = Sub::<SimState>::declare(session, keys::SIM_STATE.key(robot)).await?;
     let peers = PeerWatch::start(session, robot).await?;
-    // The scenario's driver holds the walk (the deadman's lease) while it plays.
+    // The scenario's driver holds the walk (the deadman's lease, with its heartbeat) while it
+    // plays.
     let _lease = wpg_node::hold_walk(session, robot).await?;
     let deadline = Instant::now() + Duration::from_secs(30);
     let needed: Vec<Service> =

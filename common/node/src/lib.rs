@@ -36,12 +36,11 @@ pub use zenoh;
 /// Zenoh connection options, the same flags on every binary.
 #[derive(Clone, Debug, Default, clap::Args)]
 pub struct NodeArgs {
-    /// Zenoh configuration file (JSON5); the flags below override it.
+    /// Zenoh configuration file (JSON5); the flags below override it, and so do the settings
+    /// the deadman and the access control rely on (client mode, multicast scouting off, the
+    /// 2 s link lease), with a log line for each the file sets otherwise.
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
-    /// Session mode: client (default: through the router, listening nowhere), peer or router.
-    #[arg(long, value_name = "MODE")]
-    pub mode: Option<String>,
     /// User to authenticate as (default: the program's own; see `wpg_node::auth`). The
     /// password is read from the credentials file `wpg up` creates.
     #[arg(long, value_name = "NAME")]
@@ -52,16 +51,32 @@ pub struct NodeArgs {
     /// Endpoint to listen on (repeatable).
     #[arg(long = "listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
-    /// Enable multicast scouting (off by default so separate runs on one host never meet).
-    #[arg(long)]
-    pub multicast: bool,
 }
 
 /// The link lease every session announces \[ms\] (Zenoh's `transport/link/tx/lease`, default
 /// 10 s): a peer that stops answering (network loss, a frozen process) is dropped after it,
-/// with its liveliness tokens, so the deadman stops the walk of an operator lost that way
-/// within 2 s (five steps of 0.4 s); a process that exits or crashes is dropped at once.
+/// with its liveliness tokens; a process that exits or crashes is dropped at once. The
+/// deadman does not wait for it: a holder's heartbeats stop with it ([`LEASE_BEAT_MS`]).
 pub const LINK_LEASE_MS: u64 = 2000;
+
+/// How often a holder of the walk puts its heartbeat \[ms\] ([`hold_walk`]): the footstep
+/// service counts a holder only while its last heartbeat is younger than the deadman's
+/// timeout (`runtime::DEADMAN_TIMEOUT_MS`, at least two periods).
+pub const LEASE_BEAT_MS: u64 = 100;
+
+/// The settings of every session that the deadman and the access control rely on, forced
+/// whatever a configuration file says: (key, JSON value, why).
+fn forced() -> [(&'static str, String, &'static str); 3] {
+    [
+        ("mode", "\"client\"".into(), "every session is a client of the router"),
+        ("scouting/multicast/enabled", "false".into(), "sessions meet only through the router"),
+        (
+            "transport/link/tx/lease",
+            LINK_LEASE_MS.to_string(),
+            "a lost session and its lease on the walk go within the link lease",
+        ),
+    ]
+}
 
 /// Default router endpoint of `wpg up`.
 pub const DEFAULT_ROUTER: &str = "tcp/127.0.0.1:7447";
@@ -73,8 +88,9 @@ impl NodeArgs {
     }
 
     /// The session configuration these options describe, authenticated as `--user` or else
-    /// as `default_user`. Without a configuration file the session is a client of the router:
-    /// it listens nowhere, and everything it sends passes the router's access control.
+    /// as `default_user`. The session is a client of the router whatever the configuration
+    /// file says: it listens nowhere, and everything it sends passes the router's access
+    /// control.
     pub fn config(&self, default_user: &str) -> Result<zenoh::Config> {
         let mut config = match &self.zenoh_config {
             Some(path) => zenoh::Config::from_file(path)
@@ -86,10 +102,13 @@ impl NodeArgs {
                 .insert_json5(key, &value)
                 .map_err(|e| anyhow!("zenoh config {key} = {value}: {e}"))
         };
-        match &self.mode {
-            Some(mode) => set(&mut config, "mode", serde_json::to_string(mode)?)?,
-            None if self.zenoh_config.is_none() => set(&mut config, "mode", "\"client\"".into())?,
-            None => {}
+        if let Some(path) = &self.zenoh_config {
+            for line in overridden(&config) {
+                eprintln!("zenoh config {}: {line}", path.display());
+            }
+        }
+        for (key, value, _) in forced() {
+            set(&mut config, key, value)?;
         }
         let connect = if self.connect.is_empty() && self.zenoh_config.is_none() {
             vec![DEFAULT_ROUTER.to_owned()]
@@ -102,14 +121,8 @@ impl NodeArgs {
         if !self.listen.is_empty() {
             set(&mut config, "listen/endpoints", serde_json::to_string(&self.listen)?)?;
         }
-        if self.zenoh_config.is_none() || self.multicast {
-            set(&mut config, "scouting/multicast/enabled", self.multicast.to_string())?;
-        }
-        if self.zenoh_config.is_none() {
-            set(&mut config, "transport/link/tx/lease", LINK_LEASE_MS.to_string())?;
-        }
         if self.connect.iter().chain(&self.listen).any(|e| auth::is_tls(e)) {
-            auth::tls(&mut config, self.mode.as_deref() == Some("router"))?;
+            auth::tls(&mut config, false)?;
         }
         auth::authenticate(&mut config, self.user.as_deref().unwrap_or(default_user))?;
         Ok(config)
@@ -121,6 +134,22 @@ impl NodeArgs {
         let user = self.user.as_deref().unwrap_or(default_user);
         zenoh::open(config).await.map_err(|e| anyhow!("opening the zenoh session as {user:?}: {e}"))
     }
+}
+
+/// What a configuration file sets otherwise than [`forced`] (and than Zenoh's default, which
+/// a file that does not name the setting leaves): one line each, saying what is used instead.
+fn overridden(file: &zenoh::Config) -> Vec<String> {
+    let default = zenoh::Config::default();
+    forced()
+        .into_iter()
+        .filter_map(|(key, value, why)| {
+            let ours: serde_json::Value = serde_json::from_str(&value).ok()?;
+            let theirs: serde_json::Value = serde_json::from_str(&file.get_json(key).ok()?).ok()?;
+            let unset = default.get_json(key).ok().and_then(|d| serde_json::from_str(&d).ok());
+            (theirs != ours && Some(&theirs) != unset.as_ref())
+                .then(|| format!("{key} = {theirs} overridden: {value} ({why})"))
+        })
+        .collect()
 }
 
 /// Wall-clock time \[ns since the UNIX epoch\].
@@ -209,16 +238,67 @@ pub async fn announce(session: &Session, robot: &str, service: Service) -> Resul
         .map_err(|e| anyhow!("declaring liveliness token {key}: {e}"))
 }
 
-/// Hold `robot`'s walk (the deadman's lease) until the token is dropped: a liveliness token
-/// under `keys::lease`, named by this session's id. The footstep service stops the walk when
-/// the last one goes (exit, crash, lost network: the router drops a dead session's tokens).
-pub async fn hold_walk(session: &Session, robot: &str) -> Result<LivelinessToken> {
+/// A hold on `robot`'s walk (the deadman's lease), from [`hold_walk`] until dropped: a
+/// liveliness token under `keys::lease`, named by the session's id, and a heartbeat on the
+/// same key every [`LEASE_BEAT_MS`], put by a thread of its own (whatever the caller's
+/// runtime does). The footstep service counts the holder only while both are alive.
+pub struct WalkLease {
+    /// Dropped to stop the heartbeat thread (it wakes at once).
+    stop: Option<std::sync::mpsc::Sender<()>>,
+    beat: Option<std::thread::JoinHandle<()>>,
+    _token: LivelinessToken,
+}
+
+impl Drop for WalkLease {
+    fn drop(&mut self) {
+        drop(self.stop.take());
+        if let Some(beat) = self.beat.take() {
+            let _ = beat.join();
+        }
+    }
+}
+
+/// Hold `robot`'s walk until the returned lease is dropped. The footstep service stops the
+/// walk when the last holder goes (exit, crash, lost network: the router drops a dead
+/// session's tokens) or when its heartbeats stop (a frozen process, whatever link lease its
+/// session announced) for longer than the deadman's timeout. The heartbeat is an empty put
+/// on the token's own key: the key says who beats, and only the operator may put it.
+pub async fn hold_walk(session: &Session, robot: &str) -> Result<WalkLease> {
     let key = keys::lease(robot, &session.zid().to_string());
-    session
+    let token = session
         .liveliness()
         .declare_token(key.clone())
         .await
-        .map_err(|e| anyhow!("declaring the walk's lease {key}: {e}"))
+        .map_err(|e| anyhow!("declaring the walk's lease {key}: {e}"))?;
+    // The commands' lane (`Pub`): a command put after a heartbeat reaches the footstep
+    // service after it. Dropped, not blocked, when congested: a late heartbeat is no use.
+    let beats = session
+        .declare_publisher(key.clone())
+        .congestion_control(CongestionControl::Drop)
+        .priority(Priority::RealTime)
+        .express(true)
+        .await
+        .map_err(|e| anyhow!("declaring the walk's heartbeat {key}: {e}"))?;
+    beats
+        .put(zenoh::bytes::ZBytes::new())
+        .await
+        .map_err(|e| anyhow!("the walk's heartbeat {key}: {e}"))?;
+    let (stop, stopped) = std::sync::mpsc::channel::<()>();
+    let period = Duration::from_millis(LEASE_BEAT_MS);
+    let beat = std::thread::Builder::new()
+        .name("walk-lease".into())
+        .spawn(move || {
+            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = stopped.recv_timeout(period)
+            {
+                // Fails only once the session is closed: nothing to hold any more.
+                if let Err(e) = beats.put(zenoh::bytes::ZBytes::new()).wait() {
+                    eprintln!("the walk's heartbeat {}: {e}; stopped", beats.key_expr());
+                    break;
+                }
+            }
+        })
+        .map_err(|e| anyhow!("starting the walk's heartbeat thread: {e}"))?;
+    Ok(WalkLease { stop: Some(stop), beat: Some(beat), _token: token })
 }
 
 /// The set of `robot`'s services currently alive, kept up to date from liveliness tokens.

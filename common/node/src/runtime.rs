@@ -17,7 +17,7 @@
 //! one tick behind a scheduler or simulator that already moved on: a lost tick
 //! (`killed_body_process_is_restarted_and_the_walk_resumes_exactly` catches it).
 
-use std::collections::{BTreeSet, VecDeque};
+use std::collections::{HashMap, VecDeque};
 use std::future::Future;
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
@@ -30,7 +30,7 @@ use wpg_common::stage::{COMMAND_QUEUE, Stage, StageIo};
 use wpg_common::wire::{self, Message};
 use zenoh::Session;
 use zenoh::liveliness::LivelinessToken;
-use zenoh::sample::Sample;
+use zenoh::sample::{Sample, SampleKind};
 
 use crate::scheduler::{Decision, Scheduler};
 use crate::tick_gate::{REBASE_AFTER, TickGate, Verdict};
@@ -80,7 +80,7 @@ pub struct Runner<S: Stage> {
     acks: Option<Pub<CommandAck>>,
     inbox: Option<Arc<Mutex<Inbox>>>,
     /// Operators holding the walk (the deadman's leases), with the deadman on.
-    leases: Option<Arc<Mutex<BTreeSet<String>>>>,
+    leases: Option<Leases>,
     /// The process is shutting down: as if nobody held the walk ([`Runner::release`]).
     released: bool,
     snapshot: Option<(Pub<Snapshot>, Snapshot)>,
@@ -101,6 +101,8 @@ pub struct RunnerOptions {
     pub resume_timeout: Duration,
     /// The deadman of a stage taking commands.
     pub deadman: Deadman,
+    /// A holder whose last heartbeat is older no longer holds the walk ([`deadman_timeout`]).
+    pub deadman_timeout: Duration,
 }
 
 impl Default for RunnerOptions {
@@ -109,12 +111,14 @@ impl Default for RunnerOptions {
             depth: 4,
             resume_timeout: Duration::from_millis(300),
             deadman: Deadman::Stop,
+            deadman_timeout: Duration::from_millis(DEADMAN_TIMEOUT_MS),
         }
     }
 }
 
-/// What happens when no operator holds the walk (no lease, `keys::lease`, is alive): the
-/// compose file's `[safety] deadman`, `wpg-stages --deadman`.
+/// What happens when no operator holds the walk (no lease, `keys::lease`, is alive with a
+/// heartbeat younger than the deadman's timeout): the compose file's `[safety] deadman`,
+/// `wpg-stages --deadman`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Deadman {
@@ -143,6 +147,119 @@ impl std::str::FromStr for Deadman {
             "off" => Ok(Deadman::Off),
             other => Err(format!("deadman {other:?}: use \"stop\" or \"off\"")),
         }
+    }
+}
+
+/// The deadman's timeout by default \[ms\]: a holder whose last heartbeat is older no longer
+/// holds the walk, whatever link lease its session announced (compose `[safety]
+/// deadman_timeout_ms`, `wpg-stages --deadman-timeout-ms`).
+pub const DEADMAN_TIMEOUT_MS: u64 = 300;
+
+/// The deadman timeouts allowed \[ms\]: at least two heartbeat periods
+/// ([`crate::LEASE_BEAT_MS`]: one late heartbeat does not stop a walk), at most the link lease
+/// ([`crate::LINK_LEASE_MS`], after which the router drops a lost session of ours anyway).
+pub const DEADMAN_TIMEOUTS_MS: std::ops::RangeInclusive<u64> =
+    2 * crate::LEASE_BEAT_MS..=crate::LINK_LEASE_MS;
+
+/// The deadman's timeout of `ms` \[ms\], if in [`DEADMAN_TIMEOUTS_MS`]; else why not.
+pub fn deadman_timeout(ms: u64) -> std::result::Result<Duration, String> {
+    match DEADMAN_TIMEOUTS_MS.contains(&ms) {
+        true => Ok(Duration::from_millis(ms)),
+        false => Err(format!(
+            "deadman timeout {ms} ms: use {} to {} ms (at least two heartbeats of {} ms, at most \
+             the link lease)",
+            DEADMAN_TIMEOUTS_MS.start(),
+            DEADMAN_TIMEOUTS_MS.end(),
+            crate::LEASE_BEAT_MS
+        )),
+    }
+}
+
+/// The walk's holders as a stage taking commands sees them: the lease tokens alive
+/// (`keys::lease`), and the instant of the last heartbeat under each lease's key, an empty
+/// put on the token's own key ([`crate::hold_walk`]). A holder counts while its token is
+/// alive and its last heartbeat is younger than the timeout; a token alone counts for
+/// nothing (a client without heartbeats does not hold the walk), except the tokens a stage
+/// finds in its first timeout (a restarted stage takes the holders it finds as beating, for
+/// one timeout: their next heartbeat comes within it). Heartbeats are kept whether or not
+/// their token arrived yet (the two travel apart), and forgotten once too old.
+struct Leases {
+    state: Arc<Mutex<LeaseState>>,
+    timeout: Duration,
+}
+
+#[derive(Default)]
+struct LeaseState {
+    /// The tokens alive, with the instant they count from without a heartbeat: `Some` for
+    /// those found in the stage's first timeout.
+    tokens: HashMap<String, Option<Instant>>,
+    /// The last heartbeat under each key.
+    beats: HashMap<String, Instant>,
+}
+
+impl Leases {
+    /// Watch `robot`'s leases and their heartbeats; the subscribers keep it up to date.
+    async fn watch(
+        session: &Session,
+        robot: &str,
+        service: Service,
+        timeout: Duration,
+    ) -> Result<(Self, [zenoh::pubsub::Subscriber<()>; 2])> {
+        let state: Arc<Mutex<LeaseState>> = Arc::default();
+        let key = keys::lease_all(robot);
+        let started = Instant::now();
+        let s2 = state.clone();
+        let tokens = session
+            .liveliness()
+            .declare_subscriber(key.clone())
+            .history(true)
+            .callback(move |sample: Sample| {
+                let mut state = s2.lock().unwrap_or_else(|p| p.into_inner());
+                let holder = sample.key_expr().to_string();
+                match sample.kind() {
+                    SampleKind::Put => {
+                        let now = Instant::now();
+                        let found = now.saturating_duration_since(started) < timeout;
+                        state.tokens.insert(holder, found.then_some(now));
+                    }
+                    SampleKind::Delete => {
+                        state.tokens.remove(&holder);
+                    }
+                };
+            })
+            .await
+            .map_err(|e| anyhow!("watching the walk's leases {key}: {e}"))?;
+        let s3 = state.clone();
+        let bad = BadInput::new(service, key.clone());
+        let heartbeats = session
+            .declare_subscriber(key.clone())
+            .callback(move |sample: Sample| {
+                let len = sample.payload().len();
+                if len != 0 {
+                    return bad.report(|| format!("a heartbeat of {len} bytes (they are empty)"));
+                }
+                let now = Instant::now();
+                let mut state = s3.lock().unwrap_or_else(|p| p.into_inner());
+                state.beats.retain(|_, &mut last| now.saturating_duration_since(last) < timeout);
+                state.beats.insert(sample.key_expr().to_string(), now);
+            })
+            .await
+            .map_err(|e| anyhow!("subscribing to the walk's heartbeats {key}: {e}"))?;
+        Ok((Leases { state, timeout }, [tokens, heartbeats]))
+    }
+
+    /// How many hold the walk at `now`: tokens alive whose last heartbeat is younger than
+    /// the timeout.
+    fn holders(&self, now: Instant) -> usize {
+        let state = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        let young = |t: &Instant| now.saturating_duration_since(*t) < self.timeout;
+        state
+            .tokens
+            .iter()
+            .filter(|(key, found)| {
+                state.beats.get(*key).is_some_and(young) || found.is_some_and(|f| young(&f))
+            })
+            .count()
     }
 }
 
@@ -242,8 +359,9 @@ impl<S: Stage> Runner<S> {
         // The walk's leases alive now (with history: a restarted stage sees them at once).
         let leases = match S::TAKES_COMMANDS && options.deadman == Deadman::Stop {
             true => {
-                let (sub, leases) = crate::watch_tokens(session, &keys::lease_all(robot)).await?;
-                subscriptions.push(sub);
+                let (leases, subs) =
+                    Leases::watch(session, robot, service, options.deadman_timeout).await?;
+                subscriptions.extend(subs);
                 Some(leases)
             }
             false => None,
@@ -369,7 +487,7 @@ impl<S: Stage> Runner<S> {
         let Some(inbox) = &self.inbox else { return };
         self.io.holders = match (self.released, &self.leases) {
             (true, _) => Some(0),
-            (false, l) => l.as_ref().map(|l| l.lock().unwrap_or_else(|p| p.into_inner()).len()),
+            (false, l) => l.as_ref().map(|l| l.holders(Instant::now())),
         };
         self.io.commands.clear();
         let mut inbox = inbox.lock().unwrap_or_else(|p| p.into_inner());
@@ -737,6 +855,44 @@ impl Driver {
                     f.log.ticks.push((k, us));
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_holder_counts_while_its_token_lives_and_its_last_heartbeat_is_young() {
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        let key = |k: &str| k.to_owned();
+        let state = LeaseState {
+            // c: found at start-up (no heartbeat yet); d: a token that never beat.
+            tokens: HashMap::from([
+                (key("a"), None),
+                (key("b"), None),
+                (key("c"), Some(t0 + ms(100))),
+                (key("d"), None),
+            ]),
+            // e: a heartbeat without a token.
+            beats: HashMap::from([(key("a"), t0), (key("b"), t0 + ms(250)), (key("e"), t0)]),
+        };
+        let leases = Leases { state: Arc::new(Mutex::new(state)), timeout: ms(300) };
+        assert_eq!(leases.holders(t0 + ms(299)), 3, "a, b and c");
+        assert_eq!(leases.holders(t0 + ms(300)), 2, "a beat 300 ms ago is too old");
+        assert_eq!(leases.holders(t0 + ms(400)), 1, "c's grace is over");
+        assert_eq!(leases.holders(t0 + ms(550)), 0);
+    }
+
+    #[test]
+    fn the_deadman_timeout_is_checked() {
+        assert_eq!(deadman_timeout(DEADMAN_TIMEOUT_MS), Ok(Duration::from_millis(300)));
+        assert!(deadman_timeout(200).is_ok() && deadman_timeout(2000).is_ok());
+        for bad in [0, 199, 2001, 60_000] {
+            let e = deadman_timeout(bad).unwrap_err();
+            assert!(e.contains("use 200 to 2000 ms"), "{e}");
         }
     }
 }

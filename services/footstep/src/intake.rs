@@ -82,7 +82,8 @@ impl Footstep {
             return self.refuse(
                 cmd,
                 "no operator holds the walk (deadman): start it from a client that holds a \
-                 lease (wpg teleop, the Python client, a scenario driver)",
+                 lease and beats (wpg teleop, the Python client, a scenario driver; a lease \
+                 token without heartbeats, from an older client, holds nothing)",
             );
         }
         if self.state() != WalkState::Idle {

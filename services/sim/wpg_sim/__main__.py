@@ -8,7 +8,7 @@
     python -m wpg_sim guard DIR_OR_JOINTS_CSV [--scenario S.toml] [--robot R.toml]
     python -m wpg_sim serve [--scenario S.toml] [--robot R.toml] [--sim sim.toml]
                            [--ticks issue|follow] [--realtime] [--record DIR]
-                           [--connect ENDPOINT] [--mode peer|client] [--user NAME] [--zenoh-config FILE]
+                           [--connect ENDPOINT] [--mode client] [--user NAME] [--zenoh-config FILE]
 
 ``DIR`` is the ``--out`` directory of ``wpg sim --ik``: its ``joints.csv`` is played and its
 ``trajectory.csv``, when present, is the reference. ``--robot`` with ``--scenario`` replaces the
@@ -102,8 +102,8 @@ def _parser() -> argparse.ArgumentParser:
     serve.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                        help="Zenoh endpoint to connect to (repeatable; default the router "
                             "tcp/127.0.0.1:7447)")
-    serve.add_argument("--mode", choices=("peer", "client"),
-                       help="Zenoh session mode (default client: through the router)")
+    serve.add_argument("--mode", choices=("client",),
+                       help="Zenoh session mode: client, the only one (through the router)")
     serve.add_argument("--user", default=service_user("sim"),
                        help="user to authenticate as, its password from the credentials file "
                             "`wpg up` writes (default %(default)s)")

@@ -76,10 +76,21 @@ struct Args {
     /// and refuse starts, or "off" (a bench).
     #[arg(long, value_name = "stop|off", default_value = "stop")]
     deadman: Deadman,
+    /// The deadman's timeout [ms]: a holder whose last heartbeat is older no longer holds the
+    /// walk, whatever link lease its session announced (200-2000).
+    #[arg(long, value_name = "MS", default_value_t = wpg_node::runtime::DEADMAN_TIMEOUT_MS,
+          value_parser = deadman_timeout_ms)]
+    deadman_timeout_ms: u64,
     /// At exit, write each tick's chain latency (issue → answer) [µs] as `tick µs` lines,
     /// after a `# late N` line (ticks issued more than a period after their due time).
     #[arg(long, value_name = "FILE")]
     latency_log: Option<PathBuf>,
+}
+
+/// `--deadman-timeout-ms`, checked (`runtime::deadman_timeout`).
+fn deadman_timeout_ms(s: &str) -> std::result::Result<u64, String> {
+    let ms = s.parse::<u64>().map_err(|e| format!("{s:?}: {e}"))?;
+    wpg_node::runtime::deadman_timeout(ms).map(|_| ms)
 }
 
 async fn run(args: Args) -> Result<()> {
@@ -93,6 +104,7 @@ async fn run(args: Args) -> Result<()> {
     let options = RunnerOptions {
         depth: args.in_flight as usize + 1,
         deadman: args.deadman,
+        deadman_timeout: Duration::from_millis(args.deadman_timeout_ms),
         ..Default::default()
     };
     let Chain { footstep, fed } =
