@@ -383,6 +383,13 @@ pub fn up(endpoint: &str) -> Proc {
     up
 }
 
+/// `wpg teleop --start`: the walk started and held (the deadman's lease) by it.
+pub fn hold_walk(endpoint: &str) -> Proc {
+    let holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", endpoint]);
+    holder.wait_for("holding the walk", Duration::from_secs(30));
+    holder
+}
+
 /// A session as `user` with the router at `endpoint`, which is up.
 pub fn session(endpoint: &str, user: &str) -> zenoh::Session {
     use zenoh::Wait;
@@ -410,6 +417,11 @@ impl Seen {
     pub fn tick_at(&self, ns: u64) -> u64 {
         let issued = self.gait.iter().rev().find(|(_, (origin, _))| *origin <= ns);
         issued.map(|(&tick, _)| tick).expect("gait states issued before the signal")
+    }
+
+    /// The newest tick of the joints seen.
+    pub fn newest_joints(&self) -> u64 {
+        *self.joints.keys().next_back().expect("joints seen")
     }
 }
 
@@ -453,6 +465,22 @@ pub fn watch_ticks(s: &zenoh::Session) -> (zenoh::pubsub::Subscriber<()>, Arc<Mu
         .wait()
         .unwrap();
     (sub, seen)
+}
+
+/// The rates \[Hz\] the clock issued `ticks` (tick, origin stamp \[ns\]) at, by the stamps it
+/// gave them, not by when they arrived here: on average, and typically (the median period),
+/// which a stall of a loaded machine leaves alone (a tick issued late restarts the schedule
+/// from it, the ticks missed are not caught up with) while a clock frozen or slowed by the
+/// walk's inputs moves it. A burst of catching up moves both.
+pub fn clock_rates(ticks: &[(u64, u64)]) -> (f64, f64) {
+    let ((t0, o0), (t1, o1)) = (ticks[0], ticks[ticks.len() - 1]);
+    let average = (t1 - t0) as f64 / ((o1 - o0) as f64 * 1e-9);
+    let mut periods: Vec<f64> = ticks
+        .windows(2)
+        .map(|w| (w[1].1 - w[0].1) as f64 * 1e-9 / (w[1].0 - w[0].0) as f64)
+        .collect();
+    periods.sort_by(f64::total_cmp);
+    (average, 1.0 / periods[periods.len() / 2])
 }
 
 /// The tick log line `line` names right after `before` ("... at tick 240 ...").

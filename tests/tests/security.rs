@@ -13,35 +13,16 @@ use wpg_common::msgs::{
 };
 use wpg_common::wire::{self, Message};
 use wpg_node::{NodeArgs, auth};
-use wpg_tests::{Proc, bin, free_endpoint, listening_ports, service_pid};
+use wpg_tests::{
+    Proc, ROBOT, STARTUP, Seen, bin, clock_rates, free_endpoint, hold_walk, listening_ports,
+    request, service_pid, session, tick_after, up, watch_ticks,
+};
 use zenoh::Wait;
 
-const STARTUP: Duration = Duration::from_secs(90);
-const ROBOT: &str = "humanoid28";
 /// The tick period (config/gait.toml).
 const TICK: Duration = Duration::from_millis(10);
 /// The tick forged messages carry: far ahead of any real one.
 const FORGED_TICK: u64 = 1_000_000_000_000;
-
-fn up(endpoint: &str) -> Proc {
-    let up = Proc::spawn(&bin("wpg"), &["up", "--router", endpoint]);
-    up.wait_for("all services of robot humanoid28 are up", STARTUP);
-    up
-}
-
-/// `wpg teleop --start`: the walk started and held (the deadman's lease) by it.
-fn hold_walk(endpoint: &str) -> Proc {
-    let holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", endpoint]);
-    holder.wait_for("holding the walk", Duration::from_secs(30));
-    holder
-}
-
-fn session(endpoint: &str, user: &str) -> zenoh::Session {
-    NodeArgs::client_of(endpoint)
-        .config(user)
-        .and_then(|c| zenoh::open(c).wait().map_err(|e| anyhow::anyhow!("{e}")))
-        .unwrap_or_else(|e| panic!("opening a session as {user}: {e:#}"))
-}
 
 /// A session as the service user `user` beside that service, which holds the id derived
 /// from the password (`auth::session_id`): the password's holder picks another id.
@@ -81,52 +62,6 @@ fn status_table(endpoint: &str) -> String {
     p.output()
 }
 
-/// Put `command` as `session` every 250 ms (a put before the new session's routes are known
-/// is lost) until `acks` has its acknowledgement, for up to 30 s.
-fn request(
-    session: &zenoh::Session,
-    acks: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
-    command: &Command,
-) -> CommandAck {
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while Instant::now() < deadline {
-        session.put(keys::COMMAND.key(ROBOT), wire::encode(command)).wait().unwrap();
-        while let Ok(Some(sample)) = acks.recv_timeout(Duration::from_millis(250)) {
-            let a: CommandAck = wire::decode(&sample.payload().to_bytes()).unwrap();
-            if a.id == command.id {
-                return a;
-            }
-        }
-    }
-    panic!("no acknowledgement of {command:?} within 30 s");
-}
-
-/// What a watching session saw on `wpg/**`.
-#[derive(Default)]
-struct Seen {
-    /// Every tick, on any of the keys watched: the forged ones too.
-    ticks: BTreeSet<u64>,
-    /// The gait states by tick: when the clock issued the tick (its origin stamp \[ns\]) and
-    /// the walking state.
-    gait: BTreeMap<u64, (u64, WalkState)>,
-    /// The joints (the end of the chain) by tick: the tick's origin stamp \[ns\].
-    joints: BTreeMap<u64, u64>,
-}
-
-impl Seen {
-    /// The tick the clock had issued last at wall-clock time `ns` (when a signal was sent),
-    /// by the gait states' origin stamps: the same tick whatever delays their delivery had.
-    fn tick_at(&self, ns: u64) -> u64 {
-        let issued = self.gait.iter().rev().find(|(_, (origin, _))| *origin <= ns);
-        issued.map(|(&tick, _)| tick).expect("gait states issued before the signal")
-    }
-
-    /// The newest tick of the joints seen.
-    fn newest_joints(&self) -> u64 {
-        *self.joints.keys().next_back().expect("joints seen")
-    }
-}
-
 /// The first `n` joints after tick `after` (tick, origin stamp \[ns\]), once they have come
 /// (30 s at most: a frozen clock never gets there).
 fn joints_after(seen: &Mutex<Seen>, after: u64, n: usize) -> Vec<(u64, u64)> {
@@ -140,67 +75,6 @@ fn joints_after(seen: &Mutex<Seen>, after: u64, n: usize) -> Vec<(u64, u64)> {
         assert!(Instant::now() < deadline, "{} joints after tick {after} in 30 s", joints.len());
         std::thread::sleep(Duration::from_millis(50));
     }
-}
-
-/// The rates \[Hz\] the clock issued `ticks` (tick, origin stamp \[ns\]) at, by the stamps it
-/// gave them, not by when they arrived here: on average, and typically (the median period),
-/// which a stall of a loaded machine leaves alone (a tick issued late restarts the schedule
-/// from it, the ticks missed are not caught up with) while a clock frozen or slowed by the
-/// walk's inputs moves it. A burst of catching up moves both.
-fn clock_rates(ticks: &[(u64, u64)]) -> (f64, f64) {
-    let ((t0, o0), (t1, o1)) = (ticks[0], ticks[ticks.len() - 1]);
-    let average = (t1 - t0) as f64 / ((o1 - o0) as f64 * 1e-9);
-    let mut periods: Vec<f64> = ticks
-        .windows(2)
-        .map(|w| (w[1].1 - w[0].1) as f64 * 1e-9 / (w[1].0 - w[0].0) as f64)
-        .collect();
-    periods.sort_by(f64::total_cmp);
-    (average, 1.0 / periods[periods.len() / 2])
-}
-
-/// Every tick seen on `wpg/**` by a watching session (for the forged ones), and the gait
-/// states and joints with their stamps.
-fn watch_ticks(s: &zenoh::Session) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<Seen>>) {
-    let seen = Arc::new(Mutex::new(Seen::default()));
-    let s2 = seen.clone();
-    let key = format!("{}/{ROBOT}/**", keys::ROOT);
-    let sub = s
-        .declare_subscriber(key)
-        .callback(move |sample| {
-            let bytes = sample.payload().to_bytes();
-            let key = sample.key_expr().as_str();
-            let mut seen = s2.lock().unwrap();
-            let tick = if key == keys::REFERENCE.key(ROBOT) {
-                wire::decode::<CartesianRef>(&bytes).ok().map(|m| m.header().tick)
-            } else if key == keys::JOINTS.key(ROBOT) {
-                wire::decode::<JointState>(&bytes).ok().map(|m| {
-                    seen.joints.insert(m.header.tick, m.header.origin_ns);
-                    m.header.tick
-                })
-            } else if key == keys::GAIT_STATE.key(ROBOT) {
-                wire::decode::<GaitState>(&bytes).ok().map(|m| {
-                    seen.gait.insert(m.header.tick, (m.header.origin_ns, m.sagittal.state));
-                    m.header.tick
-                })
-            } else if key == keys::CLOCK.key(ROBOT) {
-                wire::decode::<Tick>(&bytes).ok().map(|m| m.header.tick)
-            } else {
-                None
-            };
-            if let Some(t) = tick {
-                seen.ticks.insert(t);
-            }
-        })
-        .wait()
-        .unwrap();
-    (sub, seen)
-}
-
-/// The tick log line `line` names right after `before` ("... at tick 240 ...").
-fn tick_after(line: &str, before: &str) -> u64 {
-    let after = line.split(before).nth(1).unwrap_or_else(|| panic!("no {before:?} in {line:?}"));
-    let digits: String = after.chars().take_while(char::is_ascii_digit).collect();
-    digits.parse().unwrap_or_else(|_| panic!("no tick after {before:?} in {line:?}"))
 }
 
 #[test]

@@ -7,12 +7,10 @@ use std::io::Read;
 use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
-use wpg_node::{NodeArgs, auth};
-use wpg_tests::{Proc, bin, free_endpoint, service_pid};
+use wpg_node::auth;
+use wpg_tests::{Proc, ROBOT, STARTUP, bin, free_endpoint, hold_walk, service_pid, session};
 use zenoh::Wait;
 
-const STARTUP: Duration = Duration::from_secs(90);
-const ROBOT: &str = "humanoid28";
 /// The clock's rate (config/gait.toml) \[Hz\].
 const RATE_HZ: f64 = 100.0;
 
@@ -20,20 +18,6 @@ fn up(compose: &str, endpoint: &str) -> Proc {
     let up = Proc::spawn(&bin("wpg"), &["up", "--compose", compose, "--router", endpoint]);
     up.wait_for("all services of robot humanoid28 are up", STARTUP);
     up
-}
-
-fn session(endpoint: &str, user: &str) -> zenoh::Session {
-    NodeArgs::client_of(endpoint)
-        .config(user)
-        .and_then(|c| zenoh::open(c).wait().map_err(|e| anyhow::anyhow!("{e}")))
-        .unwrap_or_else(|e| panic!("opening a session as {user}: {e:#}"))
-}
-
-/// `wpg teleop --start`: the walk started and held by it.
-fn hold_walk(endpoint: &str) -> Proc {
-    let holder = Proc::spawn(&bin("wpg"), &["teleop", "--start", "--connect", endpoint]);
-    holder.wait_for("holding the walk", Duration::from_secs(30));
-    holder
 }
 
 /// `wpg ARGS… --connect ENDPOINT`: its output, once it exited successfully, and how long

@@ -11,7 +11,7 @@ use wpg_common::keys::{self, Service};
 use wpg_common::msgs::{JointState, ServiceStatus, SimState, Tick};
 use wpg_common::wire;
 use wpg_node::{NodeArgs, auth};
-use wpg_tests::{Proc, bin, free_endpoint, root, session_when_up};
+use wpg_tests::{Proc, bin, clock_rates, free_endpoint, root, session_when_up};
 use zenoh::Wait;
 
 const ROBOT: &str = "humanoid28";
@@ -151,20 +151,6 @@ fn ticks_after(seen: &Mutex<Seen>, after: u64, n: usize) -> Vec<(u64, u64)> {
         assert!(Instant::now() < deadline, "{} states after tick {after} in 30 s", got.len());
         std::thread::sleep(Duration::from_millis(50));
     }
-}
-
-/// The rates \[Hz\] the simulator issued `ticks` (tick, origin stamp \[ns\]) at, by the stamps
-/// it gave them: on average and typically (the median period, which a stall of a loaded
-/// machine leaves alone while a frozen or slowed clock moves it).
-fn clock_rates(ticks: &[(u64, u64)]) -> (f64, f64) {
-    let ((t0, o0), (t1, o1)) = (ticks[0], ticks[ticks.len() - 1]);
-    let average = (t1 - t0) as f64 / ((o1 - o0) as f64 * 1e-9);
-    let mut periods: Vec<f64> = ticks
-        .windows(2)
-        .map(|w| (w[1].1 - w[0].1) as f64 * 1e-9 / (w[1].0 - w[0].0) as f64)
-        .collect();
-    periods.sort_by(f64::total_cmp);
-    (average, 1.0 / periods[periods.len() / 2])
 }
 
 /// The largest base tilt \[deg\] of the states measured from tick `from` on, and the first
