@@ -19,8 +19,6 @@ use wpg_tests::{
 };
 use zenoh::Wait;
 
-/// The tick period (config/gait.toml).
-const TICK: Duration = Duration::from_millis(10);
 /// The tick forged messages carry: far ahead of any real one.
 const FORGED_TICK: u64 = 1_000_000_000_000;
 
@@ -391,36 +389,6 @@ fn on_tls_endpoints_only_peers_with_a_certificate_of_the_local_ca_connect() {
         }
     }
     assert!(up.terminate(Duration::from_secs(30)).success(), "{}", up.output());
-}
-
-#[test]
-fn a_frozen_operator_loses_the_walk_within_the_link_lease() {
-    // SIGSTOP: the teleop's process still exists and its socket stays open, but it answers
-    // nothing, as on a lost network. Its heartbeats stop: the deadman's timeout stops the walk
-    // (`security_deadman.rs` measures it); its session would go after the link lease.
-    let endpoint = free_endpoint();
-    let up = up(&endpoint);
-    let watcher = session(&endpoint, auth::OBSERVER);
-    let (_watch, seen) = watch_ticks(&watcher);
-    let mut holder = hold_walk(&endpoint);
-    up.wait_for("step 2 landed", Duration::from_secs(30));
-    let frozen_ns = wpg_node::now_ns();
-    let pid = nix::unistd::Pid::from_raw(holder.child.id() as i32);
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
-    let released = up.wait_for("no operator holds the walk any more (deadman)", STARTUP);
-    // In the ticks the clock issued from the freeze to the deadman's: the time the walk went
-    // on, whatever the delays of the log and of this test's threads.
-    let frozen = seen.lock().unwrap().tick_at(frozen_ns);
-    let ticks = tick_after(&released, "] tick ").checked_sub(frozen).expect("after the freeze");
-    let after = TICK * ticks as u32;
-    eprintln!("frozen operator: the deadman stopped the walk {after:?} after the freeze");
-    let lease = Duration::from_millis(wpg_node::LINK_LEASE_MS);
-    assert!(
-        after < lease + Duration::from_millis(800),
-        "the walk stopped {after:?} after the freeze ({released})"
-    );
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
-    let _ = holder.wait(Duration::from_secs(5));
 }
 
 #[test]
